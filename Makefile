@@ -1,0 +1,41 @@
+# armreflex: every target sets itself up on a fresh Debian 12 machine.
+PY      ?= python3
+VENV    := .venv
+VPY     := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed
+
+.PHONY: all install demo test lint bench hw-report clean iverilog
+
+all: test
+
+$(STAMP): pyproject.toml
+	@test -x $(VPY) || $(PY) -m venv $(VENV)
+	$(VPY) -m pip install -q --upgrade pip setuptools wheel
+	$(VPY) -m pip install -q torch==2.13.0
+	$(VPY) -m pip install -q -e ".[dev,bench]"
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+iverilog:
+	@command -v iverilog >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = "0" ]; then \
+	    echo "installing Icarus Verilog from apt"; \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq iverilog) >/dev/null; \
+	  else \
+	    echo "error: Icarus Verilog (iverilog) is missing; run: sudo apt-get update && sudo apt-get install -y iverilog" >&2; exit 1; \
+	  fi; }
+
+demo: $(STAMP)
+	$(VENV)/bin/armreflex demo
+
+test: $(STAMP) iverilog
+	$(VENV)/bin/ruff check .
+	$(VPY) -m pytest -q -x --timeout=900
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check . || true
+
+clean:
+	rm -rf $(VENV) build sim_build out .pytest_cache

@@ -1,0 +1,1 @@
+"""armreflex.hw_model."""

@@ -1,0 +1,1 @@
+"""armreflex.rtl."""

@@ -1,0 +1,204 @@
+"""The local layer's observation vector: the one definition of its layout.
+
+Every consumer (the training env, the HRL controller, the quantiser and the
+accelerator backends) builds observations through :func:`encode` and reads the
+layout from :data:`LAYOUT`. Nothing else rebuilds the vector by hand.
+
+Layout version 1 (``OBS_DIM`` = 69 values, ``float32``), in order:
+
+====================  =====  ======================  ========================
+field                 size   unit (raw)              normalisation
+====================  =====  ======================  ========================
+``q``                 6      rad                     ÷ π
+``ee_to_waypoint``    3      m (waypoint − EE)       ÷ 0.5
+``dq_hint``           6      rad per decision        J⁺·(waypoint − EE), clipped to
+                                                     ±max_dq, ÷ max_dq
+``obstacles``         5×10   see below               see below
+``clearance``         1      m                       ÷ 0.5
+``fuzzy_weights``     3      1 (w1, w2, w3)          none
+====================  =====  ======================  ========================
+
+Each of the ``K_OBSTACLES`` = 5 nearest obstacles (nearest by surface
+distance to the arm) contributes 10 values:
+
+* ``rel`` (3): closest obstacle point − closest arm point, m, ÷ 1.0. Its norm
+  is the surface distance, so static boxes and moving spheres share one form.
+* ``vel`` (3): obstacle velocity, m/s, ÷ 0.5.
+* ``pred_rel`` (3): ``rel`` shifted by the predicted displacement of the
+  obstacle at the prediction horizon (0.5 s), m, ÷ 1.0.
+* ``present`` (1): 1 for a real obstacle, 0 for padding. Padding rows are
+  ``rel = pred_rel = (0, 0, PAD_DISTANCE_M)`` and ``vel = 0``.
+
+After normalisation every value is clipped to ±``CLIP``, which the
+accelerator's input format must represent.
+
+``dq_hint`` is the damped-least-squares joint step that would move the end
+effector straight at the waypoint. It is an observation feature, not an
+action prior: the policy is free to ignore it. Computing it costs one 3×6
+Jacobian on the host, and it shortens SAC training on this CPU a great deal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+OBS_LAYOUT_VERSION = 1
+K_OBSTACLES = 5
+CLIP = 4.0
+PAD_DISTANCE_M = 2.0
+
+Q_SCALE = 1.0 / np.pi
+POS_SCALE = 1.0 / 0.5
+REL_SCALE = 1.0
+VEL_SCALE = 1.0 / 0.5
+CLEARANCE_SCALE = 1.0 / 0.5
+
+
+@dataclass(frozen=True)
+class Field:
+    """One named slice of the observation vector.
+
+    Parameters
+    ----------
+    name : str
+        Field name.
+    start : int
+        First index in the vector.
+    size : int
+        Number of values.
+    unit : str
+        Unit of the raw value before normalisation.
+    """
+
+    name: str
+    start: int
+    size: int
+    unit: str
+
+    @property
+    def slice(self) -> slice:
+        """The slice of the observation vector holding this field."""
+        return slice(self.start, self.start + self.size)
+
+
+def _build_layout() -> tuple[Field, ...]:
+    spec = [
+        ("q", 6, "rad / pi"),
+        ("ee_to_waypoint", 3, "m / 0.5"),
+        ("dq_hint", 6, "rad / max_dq"),
+    ]
+    for k in range(K_OBSTACLES):
+        spec += [
+            (f"obs{k}_rel", 3, "m"),
+            (f"obs{k}_vel", 3, "m/s / 0.5"),
+            (f"obs{k}_pred_rel", 3, "m"),
+            (f"obs{k}_present", 1, "flag"),
+        ]
+    spec += [("clearance", 1, "m / 0.5"), ("fuzzy_weights", 3, "1")]
+    fields, start = [], 0
+    for name, size, unit in spec:
+        fields.append(Field(name, start, size, unit))
+        start += size
+    return tuple(fields)
+
+
+LAYOUT: tuple[Field, ...] = _build_layout()
+OBS_DIM: int = LAYOUT[-1].start + LAYOUT[-1].size
+FIELDS: dict[str, Field] = {f.name: f for f in LAYOUT}
+OBSTACLE_BLOCK = 10
+
+
+def dq_hint(
+    jacobian: np.ndarray, ee_to_waypoint_m: np.ndarray, max_dq_rad: float, damping: float = 0.05
+) -> np.ndarray:
+    """Damped-least-squares joint step toward the waypoint.
+
+    Parameters
+    ----------
+    jacobian : ndarray, shape (3, 6)
+        Position Jacobian of the end effector, m/rad.
+    ee_to_waypoint_m : ndarray, shape (3,)
+        Waypoint minus end-effector position, m.
+    max_dq_rad : float
+        Per-decision joint step bound, rad; the result is clipped to it.
+    damping : float
+        DLS damping λ, m.
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        Joint step, rad.
+    """
+    J = np.asarray(jacobian, dtype=np.float64)
+    jjt = J @ J.T + (damping**2) * np.eye(3)
+    dq = J.T @ np.linalg.solve(jjt, np.asarray(ee_to_waypoint_m, dtype=np.float64))
+    return np.clip(dq, -max_dq_rad, max_dq_rad)
+
+
+def encode(
+    q: np.ndarray,
+    ee_pos: np.ndarray,
+    waypoint: np.ndarray,
+    jacobian: np.ndarray,
+    obstacle_rel_m: np.ndarray,
+    obstacle_vel_mps: np.ndarray,
+    obstacle_pred_disp_m: np.ndarray,
+    clearance_m: float,
+    fuzzy_weights: np.ndarray,
+    max_dq_rad: float = 0.1,
+) -> np.ndarray:
+    """Build one normalised observation vector.
+
+    Parameters
+    ----------
+    q : ndarray, shape (6,)
+        Joint angles, rad.
+    ee_pos, waypoint : ndarray, shape (3,)
+        End-effector position and current waypoint, m, world frame.
+    jacobian : ndarray, shape (3, 6)
+        End-effector position Jacobian at ``q``.
+    obstacle_rel_m : ndarray, shape (N, 3)
+        Closest obstacle point minus closest arm point, per obstacle, m.
+    obstacle_vel_mps : ndarray, shape (N, 3)
+        Obstacle velocities, m/s.
+    obstacle_pred_disp_m : ndarray, shape (N, 3)
+        Predicted obstacle displacement at the prediction horizon, m
+        (zeros for the "no prediction" ablation).
+    clearance_m : float
+        Current minimum arm–obstacle distance, m.
+    fuzzy_weights : ndarray, shape (3,)
+        (w1, w2, w3) from the fuzzy controller.
+    max_dq_rad : float
+        Per-decision joint step bound, rad.
+
+    Returns
+    -------
+    ndarray, shape (OBS_DIM,), float32
+    """
+    obs = np.zeros(OBS_DIM, dtype=np.float64)
+    rel_wp = np.asarray(waypoint, dtype=np.float64) - np.asarray(ee_pos, dtype=np.float64)
+    obs[FIELDS["q"].slice] = np.asarray(q, dtype=np.float64) * Q_SCALE
+    obs[FIELDS["ee_to_waypoint"].slice] = rel_wp * POS_SCALE
+    obs[FIELDS["dq_hint"].slice] = dq_hint(jacobian, rel_wp, max_dq_rad) / max_dq_rad
+
+    rel = np.asarray(obstacle_rel_m, dtype=np.float64).reshape(-1, 3)
+    vel = np.asarray(obstacle_vel_mps, dtype=np.float64).reshape(-1, 3)
+    disp = np.asarray(obstacle_pred_disp_m, dtype=np.float64).reshape(-1, 3)
+    order = np.argsort(np.linalg.norm(rel, axis=1), kind="stable")[:K_OBSTACLES]
+    base = FIELDS["obs0_rel"].start
+    for k in range(K_OBSTACLES):
+        row = slice(base + k * OBSTACLE_BLOCK, base + (k + 1) * OBSTACLE_BLOCK)
+        if k < len(order):
+            i = order[k]
+            block = np.concatenate(
+                [rel[i] * REL_SCALE, vel[i] * VEL_SCALE, (rel[i] + disp[i]) * REL_SCALE, [1.0]]
+            )
+        else:
+            pad = [0.0, 0.0, PAD_DISTANCE_M * REL_SCALE]
+            block = np.array(pad + [0.0, 0.0, 0.0] + pad + [0.0])
+        obs[row] = block
+    obs[FIELDS["clearance"].slice] = float(clearance_m) * CLEARANCE_SCALE
+    obs[FIELDS["fuzzy_weights"].slice] = np.asarray(fuzzy_weights, dtype=np.float64)
+    return np.clip(obs, -CLIP, CLIP).astype(np.float32)
