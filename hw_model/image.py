@@ -1,0 +1,706 @@
+"""The accelerator image: one versioned, checksummed file holding a quantised actor.
+
+File format (``format_version`` 1): an ``.npz`` archive, read with
+``allow_pickle=False``, holding
+
+* ``header``: the UTF-8 bytes of a JSON object (``uint8`` array) with the
+  scalar fields (versions, layer sizes, number formats, interlock thresholds)
+  and ``sha256``;
+* ``w{l}`` (``int16``, shape ``(D_out, D_in)``) and ``b{l}`` (``int32``,
+  shape ``(D_out,)``) for every layer ``l``;
+* ``lut`` (``int16``, ``2**lut_bits``): the output activation table, holding
+  the scaled action ``action_max_rad · tanh(z)`` in the action format;
+* ``input_scale`` and ``input_offset`` (``float64``, ``(D,)``): the observation
+  scaling, ``x_int = sat16(floor(x · scale + offset + 0.5))``.
+
+``sha256`` covers the JSON header without that key (sorted keys) and every
+array (name, dtype, shape, bytes), so any flipped byte is refused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from armreflex.hw_model import formats as fmt
+
+FORMAT_VERSION = 1
+D2_BITS = 34  # three squared 17-bit differences: < 3·2^32 < 2^34
+STATUS_OK, STATUS_SLOW, STATUS_STOP = 0, 1, 2
+SLOW_FRAC = 15
+
+
+class ImageError(ValueError):
+    """An accelerator image is unreadable or inconsistent (one-line reason)."""
+
+
+@dataclass
+class AcceleratorImage:
+    """A quantised actor plus interlock parameters (DESIGN.md contract 2).
+
+    Parameters
+    ----------
+    obs_layout_version : int
+        Observation layout version the actor was trained on.
+    weights : list of ndarray (int16, (D_out, D_in))
+        Layer weights, ``w_frac[l]`` fraction bits.
+    biases : list of ndarray (int32, (D_out,))
+        Layer biases in the accumulator scale ``act_frac[l] + w_frac[l]``.
+    act_frac : list of int
+        Fraction bits of each layer's input activations; the last entry is the
+        output pre-activation ``z`` that indexes the LUT (length ``L + 1``).
+    w_frac : list of int
+        Fraction bits of each layer's weights (length ``L``).
+    lut : ndarray (int16, (2**lut_bits,))
+        Output table, indexed by the top ``lut_bits`` of the saturated ``z``.
+    action_frac : int
+        Fraction bits of the action (rad).
+    action_max_rad : float
+        Action bound, rad; the action is ``action_max_rad · tanh(z)``.
+    action_limit : int
+        Output clip, ``round(action_max_rad · 2**action_frac)``.
+    input_scale, input_offset : ndarray (float64, (D,))
+        Observation scaling into the integer input format.
+    n_spheres, n_obstacles : int
+        Interlock sizes: S arm spheres, M obstacles (each current and predicted).
+    pos_frac : int
+        Fraction bits of positions (m), ``int16``.
+    stop_sq, slow_sq : tuple of int
+        Squared centre-to-centre thresholds in ``2**(-2·pos_frac)`` m², for
+        current and predicted obstacle points; a pair strictly closer than
+        the threshold triggers. They already include sphere and obstacle radii.
+    slow_factor : int
+        Action scale on "slow", Q0.15 (``32768`` = 1.0).
+    description : str
+        Free text (origin of the weights).
+    """
+
+    obs_layout_version: int
+    weights: list[np.ndarray]
+    biases: list[np.ndarray]
+    act_frac: list[int]
+    w_frac: list[int]
+    lut: np.ndarray
+    action_frac: int
+    action_max_rad: float
+    action_limit: int
+    input_scale: np.ndarray
+    input_offset: np.ndarray
+    n_spheres: int
+    n_obstacles: int
+    pos_frac: int
+    stop_sq: tuple[int, int]
+    slow_sq: tuple[int, int]
+    slow_factor: int
+    description: str = ""
+    format_version: int = FORMAT_VERSION
+    acc_bits: int = fmt.ACC_BITS
+    extra: dict = field(default_factory=dict)
+
+    # -- derived shapes -------------------------------------------------
+    @property
+    def layer_sizes(self) -> tuple[int, ...]:
+        """(D_0, D_1, ..., D_L): input size, hidden sizes, output size."""
+        return (int(self.weights[0].shape[1]), *(int(w.shape[0]) for w in self.weights))
+
+    @property
+    def n_layers(self) -> int:
+        """Number of Linear layers L."""
+        return len(self.weights)
+
+    @property
+    def obs_dim(self) -> int:
+        """Input size D_0."""
+        return self.layer_sizes[0]
+
+    @property
+    def act_dim(self) -> int:
+        """Output size D_L."""
+        return self.layer_sizes[-1]
+
+    @property
+    def lut_bits(self) -> int:
+        """Index width of the output LUT."""
+        return int(self.lut.shape[0]).bit_length() - 1
+
+    @property
+    def shifts(self) -> list[int]:
+        """Requantisation right shift of every layer."""
+        return [
+            self.act_frac[i] + self.w_frac[i] - self.act_frac[i + 1] for i in range(self.n_layers)
+        ]
+
+    @property
+    def total_macs(self) -> int:
+        """Multiply-accumulates per decision."""
+        s = self.layer_sizes
+        return sum(s[i] * s[i + 1] for i in range(self.n_layers))
+
+    # -- serialisation --------------------------------------------------
+    def _arrays(self) -> dict[str, np.ndarray]:
+        arrays: dict[str, np.ndarray] = {}
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            arrays[f"w{i}"] = np.ascontiguousarray(w, dtype="<i2")
+            arrays[f"b{i}"] = np.ascontiguousarray(b, dtype="<i4")
+        arrays["lut"] = np.ascontiguousarray(self.lut, dtype="<i2")
+        arrays["input_scale"] = np.ascontiguousarray(self.input_scale, dtype="<f8")
+        arrays["input_offset"] = np.ascontiguousarray(self.input_offset, dtype="<f8")
+        return arrays
+
+    def _header_core(self) -> dict:
+        return {
+            "format_version": int(self.format_version),
+            "obs_layout_version": int(self.obs_layout_version),
+            "layer_sizes": [int(v) for v in self.layer_sizes],
+            "act_bits": fmt.ACT_BITS,
+            "weight_bits": fmt.WEIGHT_BITS,
+            "bias_bits": fmt.BIAS_BITS,
+            "acc_bits": int(self.acc_bits),
+            "act_frac": [int(v) for v in self.act_frac],
+            "w_frac": [int(v) for v in self.w_frac],
+            "rounding": "half_up",
+            "lut_bits": int(self.lut_bits),
+            "action_frac": int(self.action_frac),
+            "action_max_rad": float(self.action_max_rad),
+            "action_limit": int(self.action_limit),
+            "n_spheres": int(self.n_spheres),
+            "n_obstacles": int(self.n_obstacles),
+            "pos_frac": int(self.pos_frac),
+            "stop_sq": [int(v) for v in self.stop_sq],
+            "slow_sq": [int(v) for v in self.slow_sq],
+            "slow_factor": int(self.slow_factor),
+            "description": str(self.description),
+            "extra": self.extra,
+        }
+
+    def sha256(self) -> str:
+        """SHA-256 of the payload (header without the checksum, and all arrays)."""
+        return _digest(self._header_core(), self._arrays())
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Validate and write the image atomically (temp file + ``os.replace``).
+
+        Parameters
+        ----------
+        path : path-like
+            Destination ``.npz``.
+
+        Returns
+        -------
+        Path
+            The written path.
+        """
+        path = Path(path)
+        validate(self, str(path))
+        header = self._header_core()
+        arrays = self._arrays()
+        header["sha256"] = _digest(header, arrays)
+        blob = np.frombuffer(json.dumps(header, sort_keys=True).encode(), dtype=np.uint8)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, header=blob, **arrays)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        return path
+
+    @staticmethod
+    def load(path: str | os.PathLike) -> AcceleratorImage:
+        """Alias of :func:`load_image`."""
+        return load_image(path)
+
+
+def _digest(header_core: dict, arrays: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    h.update(json.dumps(header_core, sort_keys=True).encode())
+    for name in sorted(arrays):
+        a = arrays[name]
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _int(header: dict, key: str, src: str, lo: int, hi: int) -> int:
+    if key not in header:
+        raise ImageError(f"{src}: header field '{key}' is missing")
+    v = header[key]
+    if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
+        raise ImageError(f"{src}: header field '{key}' = {v!r} is not an integer in [{lo}, {hi}]")
+    return v
+
+
+def _int_list(header: dict, key: str, src: str, n: int, lo: int, hi: int) -> list[int]:
+    v = header.get(key)
+    if not isinstance(v, list) or len(v) != n:
+        raise ImageError(f"{src}: header field '{key}' must be a list of {n} integers, got {v!r}")
+    tmp = {f"{key}[{i}]": x for i, x in enumerate(v)}
+    return [_int(tmp, f"{key}[{i}]", src, lo, hi) for i in range(n)]
+
+
+def load_image(path: str | os.PathLike) -> AcceleratorImage:
+    """Load and check an accelerator image.
+
+    Parameters
+    ----------
+    path : path-like
+        ``.npz`` file written by :meth:`AcceleratorImage.save`.
+
+    Returns
+    -------
+    AcceleratorImage
+
+    Raises
+    ------
+    ImageError
+        With a one-line reason: unreadable file, wrong version, bad checksum,
+        inconsistent shapes or out-of-range values.
+    """
+    src = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise ImageError(f"{src}: cannot read file ({exc.strerror or exc})") from None
+    arrays: dict[str, np.ndarray] = {}
+    try:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
+            for name in npz.files:
+                arrays[name] = np.asarray(npz[name])
+    except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile, RuntimeError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ImageError(f"{src}: not a readable npz archive ({reason})") from None
+    except Exception as exc:  # zlib/struct errors from corrupted members
+        raise ImageError(f"{src}: corrupted npz archive ({type(exc).__name__})") from None
+    if "header" not in arrays:
+        raise ImageError(f"{src}: no 'header' array")
+    blob = arrays.pop("header")
+    if blob.dtype != np.uint8 or blob.ndim != 1:
+        raise ImageError(f"{src}: 'header' must be a 1-D uint8 array")
+    try:
+        header = json.loads(blob.tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ImageError(f"{src}: header is not valid JSON ({type(exc).__name__})") from None
+    if not isinstance(header, dict):
+        raise ImageError(f"{src}: header is not a JSON object")
+    version = header.get("format_version")
+    if version != FORMAT_VERSION:
+        raise ImageError(
+            f"{src}: format_version {version!r} is not supported (need {FORMAT_VERSION})"
+        )
+    stored_sha = header.pop("sha256", None)
+    if not isinstance(stored_sha, str):
+        raise ImageError(f"{src}: header field 'sha256' is missing")
+    if _digest(header, arrays) != stored_sha:
+        raise ImageError(f"{src}: SHA-256 mismatch (file corrupted or edited)")
+
+    sizes = header.get("layer_sizes")
+    if (
+        not isinstance(sizes, list)
+        or len(sizes) < 2
+        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in sizes)
+    ):
+        raise ImageError(f"{src}: header field 'layer_sizes' must list >= 2 positive integers")
+    L = len(sizes) - 1
+    for key, bits in (("act_bits", fmt.ACT_BITS), ("weight_bits", fmt.WEIGHT_BITS),
+                      ("bias_bits", fmt.BIAS_BITS)):
+        if header.get(key) != bits:
+            raise ImageError(f"{src}: header field '{key}' = {header.get(key)!r}, need {bits}")
+    if header.get("rounding") != "half_up":
+        raise ImageError(f"{src}: rounding {header.get('rounding')!r} is not supported")
+    weights, biases = [], []
+    for i in range(L):
+        w = _array(arrays, f"w{i}", src, np.dtype("<i2"), (sizes[i + 1], sizes[i]))
+        b = _array(arrays, f"b{i}", src, np.dtype("<i4"), (sizes[i + 1],))
+        weights.append(w.astype(np.int16))
+        biases.append(b.astype(np.int32))
+    lut_bits = _int(header, "lut_bits", src, 2, 16)
+    lut = _array(arrays, "lut", src, np.dtype("<i2"), (1 << lut_bits,)).astype(np.int16)
+    scale = _array(arrays, "input_scale", src, np.dtype("<f8"), (sizes[0],))
+    offset = _array(arrays, "input_offset", src, np.dtype("<f8"), (sizes[0],))
+    expected = {f"w{i}" for i in range(L)} | {f"b{i}" for i in range(L)}
+    expected |= {"lut", "input_scale", "input_offset"}
+    if set(arrays) != expected:
+        raise ImageError(f"{src}: unexpected arrays {sorted(set(arrays) - expected)}")
+    extra = header.get("extra", {})
+    desc = header.get("description", "")
+    if not isinstance(extra, dict) or not isinstance(desc, str):
+        raise ImageError(f"{src}: header fields 'extra'/'description' have the wrong type")
+    img = AcceleratorImage(
+        obs_layout_version=_int(header, "obs_layout_version", src, 0, 1 << 30),
+        weights=weights,
+        biases=biases,
+        act_frac=_int_list(header, "act_frac", src, L + 1, 0, 15),
+        w_frac=_int_list(header, "w_frac", src, L, 0, 15),
+        lut=lut,
+        action_frac=_int(header, "action_frac", src, 0, 15),
+        action_max_rad=_float(header, "action_max_rad", src),
+        action_limit=_int(header, "action_limit", src, 0, fmt.INT16_MAX),
+        input_scale=scale.astype(np.float64),
+        input_offset=offset.astype(np.float64),
+        n_spheres=_int(header, "n_spheres", src, 1, 64),
+        n_obstacles=_int(header, "n_obstacles", src, 1, 64),
+        pos_frac=_int(header, "pos_frac", src, 0, 15),
+        stop_sq=tuple(_int_list(header, "stop_sq", src, 2, 0, (1 << D2_BITS) - 1)),
+        slow_sq=tuple(_int_list(header, "slow_sq", src, 2, 0, (1 << D2_BITS) - 1)),
+        slow_factor=_int(header, "slow_factor", src, 0, 1 << SLOW_FRAC),
+        description=desc,
+        acc_bits=_int(header, "acc_bits", src, 1, 64),
+        extra=extra,
+    )
+    validate(img, src)
+    return img
+
+
+def _float(header: dict, key: str, src: str) -> float:
+    v = header.get(key)
+    if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v) or v <= 0:
+        raise ImageError(f"{src}: header field '{key}' = {v!r} is not a positive number")
+    return float(v)
+
+
+def _array(arrays: dict, name: str, src: str, dtype: np.dtype, shape: tuple) -> np.ndarray:
+    if name not in arrays:
+        raise ImageError(f"{src}: array '{name}' is missing")
+    a = arrays[name]
+    if a.dtype != dtype:
+        raise ImageError(f"{src}: array '{name}' has dtype {a.dtype}, need {dtype}")
+    if a.shape != tuple(shape):
+        raise ImageError(f"{src}: array '{name}' has shape {a.shape}, need {tuple(shape)}")
+    return a
+
+
+def validate(img: AcceleratorImage, src: str = "image") -> None:
+    """Check an image's internal consistency and value ranges.
+
+    Parameters
+    ----------
+    img : AcceleratorImage
+        The image.
+    src : str
+        Name used in messages (file path).
+
+    Raises
+    ------
+    ImageError
+        With a one-line reason.
+    """
+    L = len(img.weights)
+    if L < 1 or len(img.biases) != L:
+        raise ImageError(f"{src}: need >= 1 layer with one bias vector each")
+    for i in range(L):
+        w, b = np.asarray(img.weights[i]), np.asarray(img.biases[i])
+        if w.ndim != 2 or b.shape != (w.shape[0],):
+            raise ImageError(f"{src}: layer {i} weight {w.shape} / bias {b.shape} mismatch")
+        if i > 0 and w.shape[1] != img.weights[i - 1].shape[0]:
+            raise ImageError(
+                f"{src}: layer {i} takes {w.shape[1]} inputs but layer {i - 1} "
+                f"gives {img.weights[i - 1].shape[0]}"
+            )
+        if w.shape[1] > fmt.MAX_FAN_IN:
+            raise ImageError(f"{src}: layer {i} fan-in {w.shape[1]} > {fmt.MAX_FAN_IN}")
+        _check_range(w, fmt.WEIGHT_BITS, f"{src}: w{i}")
+        _check_range(b, fmt.BIAS_BITS, f"{src}: b{i}")
+    if len(img.act_frac) != L + 1 or len(img.w_frac) != L:
+        raise ImageError(f"{src}: act_frac needs {L + 1} and w_frac {L} entries")
+    for i, s in enumerate(img.shifts):
+        if not 0 <= s <= 30:
+            raise ImageError(f"{src}: layer {i} requantisation shift {s} is outside [0, 30]")
+    if img.acc_bits != fmt.ACC_BITS:
+        raise ImageError(f"{src}: acc_bits {img.acc_bits} is not supported (need {fmt.ACC_BITS})")
+    n = int(np.asarray(img.lut).shape[0]) if np.asarray(img.lut).ndim == 1 else 0
+    if n < 4 or n & (n - 1) or n > 1 << 16:
+        raise ImageError(f"{src}: lut length {n} is not a power of two in [4, 65536]")
+    _check_range(img.lut, fmt.ACT_BITS, f"{src}: lut")
+    D = img.layer_sizes[0]
+    for name in ("input_scale", "input_offset"):
+        a = np.asarray(getattr(img, name), dtype=np.float64)
+        if a.shape != (D,) or not np.all(np.isfinite(a)):
+            raise ImageError(f"{src}: {name} must be {D} finite values")
+    if not np.all(np.asarray(img.input_scale) > 0):
+        raise ImageError(f"{src}: input_scale must be positive")
+    if not 0 <= img.action_limit <= fmt.INT16_MAX:
+        raise ImageError(f"{src}: action_limit {img.action_limit} outside int16")
+    for k in range(2):
+        if img.stop_sq[k] > img.slow_sq[k]:
+            raise ImageError(
+                f"{src}: stop_sq[{k}] {img.stop_sq[k]} > slow_sq[{k}] {img.slow_sq[k]}"
+            )
+    if not 0 <= img.slow_factor <= 1 << SLOW_FRAC:
+        raise ImageError(f"{src}: slow_factor {img.slow_factor} outside [0, 32768]")
+
+
+def _check_range(a: np.ndarray, bits: int, what: str) -> None:
+    a = np.asarray(a)
+    if not np.issubdtype(a.dtype, np.integer):
+        raise ImageError(f"{what}: dtype {a.dtype} is not an integer type")
+    lo, hi = fmt.int_range(bits)
+    if a.size and (int(a.min()) < lo or int(a.max()) > hi):
+        raise ImageError(f"{what}: values outside the {bits}-bit range")
+
+
+# -- constructors ----------------------------------------------------------
+def tanh_lut(lut_bits: int, z_frac: int, action_frac: int, action_max_rad: float) -> np.ndarray:
+    """Build the output table: scaled ``tanh`` at the centre of each index bin.
+
+    Index ``k`` covers the int16 pre-activations ``z`` whose top ``lut_bits``
+    bits (sign bit inverted) equal ``k``, i.e. ``z >> (16 - lut_bits) == k - 2**(lut_bits-1)``.
+
+    Parameters
+    ----------
+    lut_bits : int
+        Index width.
+    z_frac : int
+        Fraction bits of ``z``.
+    action_frac : int
+        Fraction bits of the table values (rad).
+    action_max_rad : float
+        Action bound, rad.
+
+    Returns
+    -------
+    ndarray (int16, (2**lut_bits,))
+    """
+    step = 1 << (fmt.ACT_BITS - lut_bits)
+    s = np.arange(1 << lut_bits, dtype=np.float64) - (1 << (lut_bits - 1))
+    z_mid = (s * step + (step - 1) / 2.0) / float(1 << z_frac)
+    vals = fmt.quantize_float(action_max_rad * np.tanh(z_mid), action_frac, fmt.ACT_BITS)
+    return vals.astype(np.int16)
+
+
+def _pick_frac(max_abs: float, bits: int, cap: int) -> int:
+    """Largest fraction-bit count (≤ cap) so that ``max_abs`` fits a signed ``bits`` word."""
+    hi = (1 << (bits - 1)) - 1
+    for frac in range(cap, -1, -1):
+        if max_abs * (1 << frac) <= hi:
+            return frac
+    raise ImageError(f"value magnitude {max_abs:g} does not fit {bits} bits")
+
+
+def _sq_threshold(distance_m: float, pos_frac: int) -> int:
+    if not np.isfinite(distance_m) or distance_m < 0:
+        raise ImageError(f"interlock distance {distance_m!r} must be finite and >= 0")
+    v = round(distance_m * (1 << pos_frac)) ** 2
+    return min(v, (1 << D2_BITS) - 1)
+
+
+def image_from_float(
+    weights: list[np.ndarray],
+    biases: list[np.ndarray],
+    obs_layout_version: int,
+    input_scale: np.ndarray | float = 4096.0,
+    input_offset: np.ndarray | float = 0.0,
+    *,
+    n_spheres: int = 10,
+    n_obstacles: int = 5,
+    stop_distance_m: float = 0.20,
+    slow_distance_m: float = 0.35,
+    pred_stop_distance_m: float = 0.0,
+    pred_slow_distance_m: float = 0.35,
+    slow_factor: float = 0.5,
+    pos_frac: int = 12,
+    hidden_frac: int | list[int] = 10,
+    z_frac: int = 12,
+    lut_bits: int = 12,
+    action_max_rad: float = 0.1,
+    action_frac: int = 15,
+    calibration_x: np.ndarray | None = None,
+    w_frac: list[int] | None = None,
+    description: str = "",
+) -> AcceleratorImage:
+    """Quantise a float MLP (ReLU hidden layers, ``action_max·tanh`` output) into an image.
+
+    Parameters
+    ----------
+    weights, biases : list of ndarray
+        Float ``Linear`` parameters, ``weights[l]`` of shape ``(D_out, D_in)``
+        (PyTorch layout). For an SB3 SAC actor: ``latent_pi`` Linear layers
+        then ``mu``.
+    obs_layout_version : int
+        Observation layout version (recorded, not interpreted).
+    input_scale, input_offset : float or ndarray (D,)
+        Observation scaling ``x_int = sat16(floor(x·scale + offset + 0.5))``.
+        The first layer is folded so that ``x_int / 2**act_frac[0]`` stands for
+        ``(x·scale + offset) / 2**act_frac[0]``; the input format has
+        ``act_frac[0] = 12`` fraction bits.
+    n_spheres, n_obstacles : int
+        Interlock sizes S and M.
+    stop_distance_m, slow_distance_m : float
+        Centre-to-centre thresholds for current obstacle positions, m. They
+        must already include the arm-sphere and obstacle radii (and margin).
+    pred_stop_distance_m, pred_slow_distance_m : float
+        The same for predicted positions (0 disables).
+    slow_factor : float
+        Action scale in "slow", in [0, 1].
+    pos_frac : int
+        Fraction bits of the int16 position format (12: ±8 m, 0.24 mm).
+    hidden_frac : int or list of int
+        Fraction bits of hidden activations; with ``calibration_x`` the
+        largest value that keeps the calibrated maxima in range is used.
+    z_frac : int
+        Fraction bits of the output pre-activation (12: ±8, past tanh saturation).
+    lut_bits : int
+        Output table index width (12: 4096 entries, 4 EBR).
+    action_max_rad, action_frac : float, int
+        Action bound and format.
+    calibration_x : ndarray (B, D), optional
+        Representative float observations for choosing ``hidden_frac``.
+    w_frac : list of int, optional
+        Weight fraction bits per layer; by default the largest that fits.
+    description : str
+        Stored in the image.
+
+    Returns
+    -------
+    AcceleratorImage
+    """
+    if len(weights) != len(biases) or not weights:
+        raise ImageError("image_from_float: need matching, non-empty weight and bias lists")
+    Ws = [np.asarray(w, dtype=np.float64) for w in weights]
+    bs = [np.asarray(b, dtype=np.float64).reshape(-1) for b in biases]
+    for i, (w, b) in enumerate(zip(Ws, bs, strict=True)):
+        if w.ndim != 2 or b.shape != (w.shape[0],) or not (np.all(np.isfinite(w))
+                                                           and np.all(np.isfinite(b))):
+            raise ImageError(f"image_from_float: layer {i} has bad shape or non-finite values")
+    L, D = len(Ws), Ws[0].shape[1]
+    scale = np.broadcast_to(np.asarray(input_scale, dtype=np.float64), (D,)).copy()
+    offset = np.broadcast_to(np.asarray(input_offset, dtype=np.float64), (D,)).copy()
+    f_in = 12
+    # fold the input scaling: x_eff = (x*scale + offset)/2^f_in
+    w0 = Ws[0] * (float(1 << f_in) / scale)[None, :]
+    b0 = bs[0] - w0 @ (offset / float(1 << f_in))
+    Ws, bs = [w0, *Ws[1:]], [b0, *bs[1:]]
+    if isinstance(hidden_frac, int):
+        hfrac = [hidden_frac] * (L - 1)
+    else:
+        hfrac = [int(v) for v in hidden_frac]
+    if calibration_x is not None and L > 1:
+        h = (np.asarray(calibration_x, dtype=np.float64) * scale + offset) / float(1 << f_in)
+        hfrac = []
+        for i in range(L - 1):
+            h = np.maximum(h @ Ws[i].T + bs[i], 0.0)
+            hfrac.append(_pick_frac(max(float(np.max(np.abs(h))), 1e-9) * 1.25, fmt.ACT_BITS, 13))
+    act_frac = [f_in, *hfrac, z_frac]
+    w_int, b_int, wfracs = [], [], []
+    for i in range(L):
+        if w_frac is not None:
+            wf = int(w_frac[i])
+            w_int.append(fmt.quantize_float(Ws[i], wf, fmt.WEIGHT_BITS).astype(np.int16))
+            b_q = fmt.quantize_float(bs[i], act_frac[i] + wf, fmt.BIAS_BITS)
+            b_int.append(b_q.astype(np.int32))
+            wfracs.append(wf)
+            continue
+        wf = _pick_frac(max(float(np.max(np.abs(Ws[i]))), 1e-12), fmt.WEIGHT_BITS, 15)
+        acc_frac = act_frac[i] + wf
+        while acc_frac - act_frac[i + 1] < 0 and wf < 15:
+            wf += 1  # keep the shift non-negative (weights tiny)
+            acc_frac = act_frac[i] + wf
+        bmax = float(np.max(np.abs(bs[i]))) if bs[i].size else 0.0
+        while bmax * (1 << acc_frac) > (1 << 31) - 1 and wf > 0:
+            wf -= 1
+            acc_frac = act_frac[i] + wf
+        wfracs.append(wf)
+        w_int.append(fmt.quantize_float(Ws[i], wf, fmt.WEIGHT_BITS).astype(np.int16))
+        b_int.append(fmt.quantize_float(bs[i], acc_frac, fmt.BIAS_BITS).astype(np.int32))
+    if not 0.0 <= slow_factor <= 1.0:
+        raise ImageError(f"image_from_float: slow_factor {slow_factor} outside [0, 1]")
+    img = AcceleratorImage(
+        obs_layout_version=int(obs_layout_version),
+        weights=w_int,
+        biases=b_int,
+        act_frac=act_frac,
+        w_frac=wfracs,
+        lut=tanh_lut(lut_bits, z_frac, action_frac, action_max_rad),
+        action_frac=action_frac,
+        action_max_rad=float(action_max_rad),
+        action_limit=round(action_max_rad * (1 << action_frac)),
+        input_scale=scale,
+        input_offset=offset,
+        n_spheres=int(n_spheres),
+        n_obstacles=int(n_obstacles),
+        pos_frac=int(pos_frac),
+        stop_sq=(_sq_threshold(stop_distance_m, pos_frac), _sq_threshold(pred_stop_distance_m,
+                                                                         pos_frac)),
+        slow_sq=(_sq_threshold(slow_distance_m, pos_frac), _sq_threshold(pred_slow_distance_m,
+                                                                         pos_frac)),
+        slow_factor=round(slow_factor * (1 << SLOW_FRAC)),
+        description=description,
+    )
+    validate(img, "image_from_float")
+    return img
+
+
+def random_float_actor(
+    sizes: tuple[int, ...], seed: int
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Seeded float weights of an MLP with the given layer sizes (PyTorch-like init).
+
+    Parameters
+    ----------
+    sizes : tuple of int
+        (D_0, ..., D_L).
+    seed : int
+        RNG seed.
+
+    Returns
+    -------
+    (weights, biases)
+    """
+    rng = np.random.default_rng(seed)
+    Ws, bs = [], []
+    for i in range(len(sizes) - 1):
+        bound = 1.0 / np.sqrt(sizes[i])
+        Ws.append(rng.uniform(-bound, bound, size=(sizes[i + 1], sizes[i])) * 2.0)
+        bs.append(rng.uniform(-bound, bound, size=(sizes[i + 1],)))
+    return Ws, bs
+
+
+def random_image(
+    obs_dim: int,
+    hidden: tuple[int, ...] | list[int],
+    seed: int,
+    n_spheres: int = 10,
+    n_obstacles: int = 5,
+    act_dim: int = 6,
+    obs_layout_version: int = 1,
+    **kwargs,
+) -> AcceleratorImage:
+    """A seeded random actor image, for tests and before training.
+
+    Parameters
+    ----------
+    obs_dim : int
+        Input size.
+    hidden : sequence of int
+        Hidden layer sizes.
+    seed : int
+        RNG seed (weights only; formats do not depend on it, so images of one
+        shape share formats and can be reloaded into one RTL build).
+    n_spheres, n_obstacles : int
+        Interlock sizes.
+    act_dim : int
+        Output size.
+    obs_layout_version : int
+        Recorded layout version.
+    **kwargs
+        Passed to :func:`image_from_float`.
+
+    Returns
+    -------
+    AcceleratorImage
+    """
+    sizes = (int(obs_dim), *(int(h) for h in hidden), int(act_dim))
+    Ws, bs = random_float_actor(sizes, seed)
+    kwargs.setdefault("w_frac", [14] * (len(sizes) - 1))
+    return image_from_float(
+        Ws, bs, obs_layout_version, n_spheres=n_spheres, n_obstacles=n_obstacles,
+        description=f"seeded random actor (seed {seed})", **kwargs,
+    )
