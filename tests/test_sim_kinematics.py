@@ -1,0 +1,111 @@
+"""The URDF in PyBullet agrees with the independent numpy DH kinematics."""
+
+import numpy as np
+import pybullet as pb
+import pytest
+from armreflex.sim import kinematics as kin
+from armreflex.sim import urdf
+
+
+@pytest.fixture(scope="module")
+def arm():
+    cid = pb.connect(pb.DIRECT)
+    body = pb.loadURDF(
+        str(urdf.UR5_URDF),
+        kin.BASE_POSITION_WORLD.tolist(),
+        useFixedBase=True,
+        flags=pb.URDF_USE_INERTIA_FROM_FILE,
+        physicsClientId=cid,
+    )
+    yield cid, body
+    pb.disconnect(cid)
+
+
+def _link_index(cid, body, name):
+    for i in range(pb.getNumJoints(body, physicsClientId=cid)):
+        if pb.getJointInfo(body, i, physicsClientId=cid)[12].decode() == name:
+            return i
+    raise KeyError(name)
+
+
+def _set(cid, body, q):
+    for j in range(6):
+        pb.resetJointState(body, j, float(q[j]), physicsClientId=cid)
+
+
+def test_committed_urdf_is_generated():
+    assert urdf.UR5_URDF.read_text() == urdf.ur5_urdf()
+    assert urdf.TABLE_URDF.read_text() == urdf.table_urdf()
+
+
+def test_urdf_limits_and_masses(arm):
+    cid, body = arm
+    for j in range(6):
+        info = pb.getJointInfo(body, j, physicsClientId=cid)
+        assert info[1].decode() == kin.JOINT_NAMES[j]
+        assert info[8] == pytest.approx(kin.JOINT_LOWER[j])
+        assert info[9] == pytest.approx(kin.JOINT_UPPER[j])
+        assert info[10] == pytest.approx(kin.EFFORT_LIMIT_NM[j])
+        assert info[11] == pytest.approx(np.pi)
+        assert pb.getDynamicsInfo(body, j, physicsClientId=cid)[0] == pytest.approx(
+            kin.LINK_MASS_KG[j]
+        )
+
+
+def test_flange_pose_matches_dh_1000_configs(arm):
+    cid, body = arm
+    flange = _link_index(cid, body, "flange")
+    rng = np.random.default_rng(2024)
+    worst_pos, worst_ang = 0.0, 0.0
+    for _ in range(1000):
+        q = rng.uniform(kin.JOINT_LOWER, kin.JOINT_UPPER)
+        _set(cid, body, q)
+        st = pb.getLinkState(body, flange, computeForwardKinematics=True, physicsClientId=cid)
+        pos = np.array(st[4])
+        R = np.array(pb.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+        T = kin.fk_dh(q)
+        worst_pos = max(worst_pos, float(np.linalg.norm(pos - kin.base_to_world(T[:3, 3]))))
+        c = (np.trace(R.T @ T[:3, :3]) - 1) / 2
+        worst_ang = max(worst_ang, float(np.arccos(np.clip(c, -1.0, 1.0))))
+    assert worst_pos < 1e-3
+    assert worst_ang < 0.01
+
+
+def test_spheres_follow_pybullet_links(arm):
+    cid, body = arm
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        q = rng.uniform(kin.JOINT_LOWER, kin.JOINT_UPPER)
+        _set(cid, body, q)
+        centres, _ = kin.arm_spheres(q)
+        for s, link in enumerate(kin.SPHERE_LINKS):
+            st = pb.getLinkState(
+                body, int(link), computeForwardKinematics=True, physicsClientId=cid
+            )
+            R = np.array(pb.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+            expect = np.array(st[4]) + R @ kin._SPHERE_LOCAL[s]
+            np.testing.assert_allclose(centres[s], expect, atol=1e-6)
+
+
+def test_spheres_contain_collision_capsules(arm):
+    """Every point of the URDF capsules is inside some arm sphere (they are conservative)."""
+    cid, body = arm
+    q = np.random.default_rng(3).uniform(-3, 3, 6)
+    _set(cid, body, q)
+    centres, radii = kin.arm_spheres(q)
+    F = kin.link_frames(q)
+    rng = np.random.default_rng(4)
+    for cap in kin.LINK_CAPSULES:
+        if cap.n_spheres == 0:
+            continue
+        p0, p1 = np.array(cap.p0), np.array(cap.p1)
+        # sample points on the capsule's cylinder surface
+        axis = (p1 - p0) / np.linalg.norm(p1 - p0)
+        perp = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+        perp /= np.linalg.norm(perp)
+        perp2 = np.cross(axis, perp)
+        for _ in range(200):
+            t, a = rng.random(), rng.uniform(0, 2 * np.pi)
+            local = p0 + t * (p1 - p0) + cap.radius * (np.cos(a) * perp + np.sin(a) * perp2)
+            world = F[cap.link, :3, :3] @ local + F[cap.link, :3, 3] + kin.BASE_POSITION_WORLD
+            assert np.min(np.linalg.norm(centres - world, axis=1) - radii) <= 1e-9
