@@ -1,0 +1,211 @@
+"""The MLP engine's static schedule: lane assignment, memory contents and latency.
+
+Every layer ``l`` (``D_in → D_out``) runs on N lanes, one 16×16 MAC per lane
+per cycle:
+
+* **row mode** (``D_out ≥ N``, and always for the first layer): ``P = ceil(D_out/N)``
+  passes of ``D_in`` issue cycles; in pass ``p`` lane ``j`` computes neuron
+  ``p·N + j``.
+* **split mode** (``D_out < N``, later layers): ``G = N // D_out`` lane groups
+  share the inputs, interleaved: group ``g`` takes inputs ``i ≡ g (mod G)``,
+  so one pass takes ``ceil(D_in/G)`` cycles, followed by ``G - 1`` cycles that
+  add the group accumulators into group 0. The sum is exact (40-bit, no
+  wrap), so the split gives the same bits as the row order.
+
+Each lane's weight memory holds its words in issue order, so its read address
+is one counter that steps with every issue. Padding words are 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from armreflex.hw_model import formats as fmt
+from armreflex.hw_model.image import AcceleratorImage
+
+PIPELINE_DEPTH = 3  # issue -> operand registers -> product register -> accumulator
+
+
+@dataclass(frozen=True)
+class LayerPlan:
+    """Schedule of one layer.
+
+    Parameters
+    ----------
+    d_in, d_out : int
+        Layer sizes.
+    groups : int
+        G (1 in row mode).
+    passes : int
+        P (1 in split mode).
+    issues : int
+        Issue cycles per pass.
+    weight_base : int
+        First weight word of this layer in every lane memory.
+    pass_base : int
+        First bias word of this layer.
+    shift : int
+        Requantisation shift.
+    """
+
+    d_in: int
+    d_out: int
+    groups: int
+    passes: int
+    issues: int
+    weight_base: int
+    pass_base: int
+    shift: int
+
+    @property
+    def drain(self) -> int:
+        """Cycles from the last issue to the cycle after write-back (2 + G)."""
+        return 2 + self.groups
+
+
+def plan(image: AcceleratorImage, lanes: int) -> list[LayerPlan]:
+    """Schedule every layer of ``image`` on ``lanes`` MAC lanes.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        The actor (sizes and shifts).
+    lanes : int
+        N ≥ 1.
+
+    Returns
+    -------
+    list of LayerPlan
+    """
+    if lanes < 1:
+        raise ValueError(f"lanes must be >= 1, got {lanes}")
+    sizes, shifts = image.layer_sizes, image.shifts
+    out, wbase, pbase = [], 0, 0
+    for i in range(image.n_layers):
+        d_in, d_out = sizes[i], sizes[i + 1]
+        if i > 0 and d_out < lanes and lanes // d_out >= 2:
+            g = lanes // d_out
+            p, c = 1, -(-d_in // g)
+        else:
+            g, p, c = 1, -(-d_out // lanes), d_in
+        out.append(LayerPlan(d_in, d_out, g, p, c, wbase, pbase, shifts[i]))
+        wbase += p * c
+        pbase += p
+    return out
+
+
+def weight_words(image: AcceleratorImage, lanes: int) -> np.ndarray:
+    """Weight memory contents, int64 array (lanes, words)."""
+    plans = plan(image, lanes)
+    total = sum(lp.passes * lp.issues for lp in plans)
+    mem = np.zeros((lanes, max(total, 1)), dtype=np.int64)
+    for lp, w in zip(plans, image.weights, strict=True):
+        w = w.astype(np.int64)
+        for j in range(lanes):
+            for p in range(lp.passes):
+                for k in range(lp.issues):
+                    addr = lp.weight_base + p * lp.issues + k
+                    if lp.groups == 1:
+                        n, i = p * lanes + j, k
+                    else:
+                        g, n = divmod(j, lp.d_out)
+                        i = k * lp.groups + g
+                        if g >= lp.groups:
+                            continue
+                    if n < lp.d_out and i < lp.d_in:
+                        mem[j, addr] = w[n, i]
+    return mem
+
+
+def bias_words(image: AcceleratorImage, lanes: int) -> np.ndarray:
+    """Accumulator start values, int64 array (lanes, passes): bias + rounding constant."""
+    plans = plan(image, lanes)
+    total = sum(lp.passes for lp in plans)
+    mem = np.zeros((lanes, max(total, 1)), dtype=np.int64)
+    for lp, b in zip(plans, image.biases, strict=True):
+        r = fmt.rounding_constant(lp.shift)
+        for j in range(lanes):
+            for p in range(lp.passes):
+                if lp.groups == 1:
+                    n = p * lanes + j
+                else:
+                    n = j if j < lp.d_out else lp.d_out  # only group 0 carries the bias
+                if n < lp.d_out:
+                    mem[j, lp.pass_base + p] = int(b[n]) + r
+    return mem
+
+
+def latency_cycles(image: AcceleratorImage, lanes: int) -> int:
+    """Cycles per decision without stalls, first observation word to last action word.
+
+    Both ends are counted: a stream fed every cycle and an always-ready sink
+    see exactly this many cycles (the engine's ``cycles`` register).
+    """
+    plans = plan(image, lanes)
+    issue = sum(lp.passes * lp.issues for lp in plans)
+    drains = sum(lp.drain for lp in plans[:-1])
+    last = plans[-1]
+    return issue + drains + 2 + last.groups + 2 + last.d_out
+
+
+def ideal_cycles(image: AcceleratorImage, lanes: int) -> float:
+    """Total MACs divided by lanes."""
+    return image.total_macs / lanes
+
+
+@dataclass(frozen=True)
+class ConfigMap:
+    """Address map of the configuration write port.
+
+    ``addr = region << (lane_bits + word_bits) | lane << word_bits | word``;
+    region 0 holds the weights, region 1 the accumulator start values.
+    """
+
+    lanes: int
+    lane_bits: int
+    word_bits: int
+
+    @property
+    def addr_bits(self) -> int:
+        """Width of the address."""
+        return 1 + self.lane_bits + self.word_bits
+
+    def address(self, region: int, lane: int, word: int) -> int:
+        """Address of one word."""
+        return (region << (self.lane_bits + self.word_bits)) | (lane << self.word_bits) | word
+
+
+def config_map(image: AcceleratorImage, lanes: int) -> ConfigMap:
+    """The write-port address map for ``image`` on ``lanes`` lanes."""
+    w = weight_words(image, lanes).shape[1]
+    b = bias_words(image, lanes).shape[1]
+    return ConfigMap(lanes, max(1, (lanes - 1).bit_length()), max(1, (max(w, b) - 1).bit_length()))
+
+
+def config_writes(image: AcceleratorImage, lanes: int) -> list[tuple[int, int]]:
+    """(address, value) pairs that load ``image`` through the write port."""
+    cmap = config_map(image, lanes)
+    out = []
+    for region, mem in ((0, weight_words(image, lanes)), (1, bias_words(image, lanes))):
+        for j in range(lanes):
+            for k in range(mem.shape[1]):
+                out.append((cmap.address(region, j, k), int(mem[j, k])))
+    return out
+
+
+def reload_compatible(a: AcceleratorImage, b: AcceleratorImage) -> bool:
+    """Whether ``b`` can be loaded through the write port into hardware built for ``a``.
+
+    Shapes, number formats, the LUT and the interlock parameters are
+    elaboration-time constants; only weights and biases are run-time data.
+    """
+    same = (
+        a.layer_sizes == b.layer_sizes
+        and a.shifts == b.shifts
+        and np.array_equal(a.lut, b.lut)
+        and a.action_limit == b.action_limit
+        and (a.n_spheres, a.n_obstacles, a.stop_sq, a.slow_sq, a.slow_factor)
+        == (b.n_spheres, b.n_obstacles, b.stop_sq, b.slow_sq, b.slow_factor)
+    )
+    return bool(same)
