@@ -1,0 +1,581 @@
+"""SB3 learners of the stack, built from one TOML config each.
+
+Every hyperparameter lives in the config (``training/configs/*.toml``)::
+
+    [run]     algo ("sac" | "ddpg" | "ppo"), env ("local" | "end_to_end" | "global"),
+              total_steps, seed, n_envs, checkpoint_every, torch_threads,
+              log_every, save_replay_buffer, name
+    [env]     the env's settings (LocalEnvConfig / GlobalEnvConfig)
+    [algo]    keyword arguments of the SB3 algorithm (learning_rate, gamma, …)
+    [policy]  network sizes: pi, qf (SAC/DDPG) or pi, vf (PPO), activation
+    [per]     SAC only: enabled, mode ("reward" | "td"), alpha, beta_start,
+              reward_eps, importance_weights (armreflex.training.per)
+    [noise]   DDPG only: sigma of the Gaussian action noise (unit action box)
+    [eval]    episodes (per scene), seed, scenes, time_limit_s
+
+:func:`train` runs one training with a tqdm progress bar, writes atomic
+checkpoints to ``<out>.ckpt/`` every ``checkpoint_every`` env steps (model,
+optionally the replay buffer, and a JSON state with the steps and the wall
+time so far), resumes from them with ``resume=True``, saves the final model
+(without replay buffer) to ``out``, evaluates it over seeded episodes and
+records everything in ``models/manifest.json`` (:func:`update_manifest`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import logging
+import math
+import os
+import time
+import tomllib
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+ALGOS = ("sac", "ddpg", "ppo")
+ENV_KINDS = ("local", "end_to_end", "global")
+_RUN_KEYS = {
+    "algo", "env", "total_steps", "seed", "n_envs", "checkpoint_every", "torch_threads",
+    "log_every", "save_replay_buffer", "name", "vec_env",
+}
+_SECTIONS = {"run", "env", "algo", "policy", "per", "noise", "eval"}
+MANIFEST_VERSION = 1
+
+
+class TrainConfigError(ValueError):
+    """A training config is unreadable or has a bad field (one-line message)."""
+
+
+# ---------------------------------------------------------------------------
+# config
+# ---------------------------------------------------------------------------
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """Read and check a training config.
+
+    Parameters
+    ----------
+    path : str or Path
+        TOML file.
+
+    Returns
+    -------
+    dict
+        The config with every section present (empty where absent) and
+        ``config["path"]`` set.
+
+    Raises
+    ------
+    TrainConfigError
+        Missing file, TOML syntax error, unknown section or key, bad value.
+    """
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            raw = tomllib.load(fh)
+    except FileNotFoundError:
+        raise TrainConfigError(f"{p}: no such config file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise TrainConfigError(f"{p}: invalid TOML: {exc}") from None
+    unknown = sorted(set(raw) - _SECTIONS)
+    if unknown:
+        raise TrainConfigError(f"{p}: unknown section(s) {unknown}; known: {sorted(_SECTIONS)}")
+    cfg = {s: dict(raw.get(s, {})) for s in _SECTIONS}
+    run = cfg["run"]
+    bad = sorted(set(run) - _RUN_KEYS)
+    if bad:
+        raise TrainConfigError(f"{p}: [run] unknown key(s) {bad}; known: {sorted(_RUN_KEYS)}")
+    if run.get("algo") not in ALGOS:
+        raise TrainConfigError(f"{p}: [run] algo={run.get('algo')!r}: expected one of {ALGOS}")
+    if run.get("env") not in ENV_KINDS:
+        raise TrainConfigError(f"{p}: [run] env={run.get('env')!r}: expected one of {ENV_KINDS}")
+    if (run["algo"] == "ppo") != (run["env"] == "global"):
+        raise TrainConfigError(f"{p}: [run] algo={run['algo']} cannot train env={run['env']}")
+    for key, default, low in (("total_steps", 10000, 1), ("seed", 0, 0), ("n_envs", 1, 1),
+                              ("checkpoint_every", 10000, 1), ("torch_threads", 1, 1),
+                              ("log_every", 2000, 1)):
+        value = run.setdefault(key, default)
+        if not isinstance(value, int) or isinstance(value, bool) or value < low:
+            raise TrainConfigError(f"{p}: [run] {key}={value!r}: must be an integer >= {low}")
+    run.setdefault("save_replay_buffer", True)
+    run.setdefault("name", p.stem)
+    run.setdefault("vec_env", "dummy")
+    if run["vec_env"] not in ("dummy", "subproc"):
+        raise TrainConfigError(f"{p}: [run] vec_env={run['vec_env']!r}: dummy or subproc")
+    try:
+        env_config(cfg)
+        if run["env"] != "global":
+            env_config(cfg, evaluation=True)
+    except ValueError as exc:
+        raise TrainConfigError(f"{p}: [env] {exc}") from None
+    cfg["path"] = str(p)
+    return cfg
+
+
+def env_config(cfg: dict[str, Any], evaluation: bool = False) -> Any:
+    """The env config object of a training config (evaluation: with [eval] overrides)."""
+    from armreflex.training.envs import GlobalEnvConfig, LocalEnvConfig
+
+    if cfg["run"]["env"] == "global":
+        return GlobalEnvConfig.from_mapping(cfg["env"])
+    values = dict(cfg["env"])
+    if evaluation:
+        values["time_limit_s"] = float(cfg["eval"].get("time_limit_s", 0.0))
+        if "scenes" in cfg["eval"]:
+            values["scenes"] = list(cfg["eval"]["scenes"])
+    return LocalEnvConfig.from_mapping(values)
+
+
+# ---------------------------------------------------------------------------
+# envs and models
+# ---------------------------------------------------------------------------
+
+
+def make_env(cfg: dict[str, Any], evaluation: bool = False) -> Any:
+    """One (unwrapped-by-Monitor) env of the config's kind."""
+    from armreflex.training.envs import EndToEndEnv, GlobalPlanEnv, LocalAvoidEnv
+
+    kind = cfg["run"]["env"]
+    ecfg = env_config(cfg, evaluation)
+    if kind == "global":
+        return GlobalPlanEnv(ecfg)
+    return (LocalAvoidEnv if kind == "local" else EndToEndEnv)(ecfg)
+
+
+def make_vec_env(cfg: dict[str, Any], seed: int) -> Any:
+    """The training VecEnv: ``n_envs`` Monitor-wrapped envs seeded ``seed + i``."""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    def factory() -> Any:
+        return Monitor(make_env(cfg), info_keywords=("is_success",))
+
+    n = cfg["run"]["n_envs"]
+    cls = SubprocVecEnv if cfg["run"]["vec_env"] == "subproc" and n > 1 else DummyVecEnv
+    venv = cls([factory] * n)
+    venv.seed(seed)
+    return venv
+
+
+def _activation(name: str) -> Any:
+    import torch.nn as nn
+
+    table = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
+    if name not in table:
+        raise TrainConfigError(f"[policy] activation={name!r}: expected one of {sorted(table)}")
+    return table[name]
+
+
+def _algo_class(algo: str, per_enabled: bool) -> type:
+    from stable_baselines3 import DDPG, PPO, SAC
+
+    if algo == "sac":
+        if per_enabled:
+            from armreflex.training.per import PERSAC
+
+            return PERSAC
+        return SAC
+    return {"ddpg": DDPG, "ppo": PPO}[algo]
+
+
+def build_model(cfg: dict[str, Any], env: Any, seed: int) -> Any:
+    """Build the SB3 model of a config on ``env``.
+
+    Parameters
+    ----------
+    cfg : dict
+        From :func:`load_config`.
+    env : VecEnv
+    seed : int
+
+    Returns
+    -------
+    stable_baselines3 BaseAlgorithm
+    """
+    algo = cfg["run"]["algo"]
+    pol = dict(cfg["policy"])
+    kwargs = dict(cfg["algo"])
+    policy_kwargs: dict[str, Any] = {"activation_fn": _activation(pol.get("activation", "relu"))}
+    if algo == "ppo":
+        policy_kwargs["net_arch"] = {"pi": list(pol.get("pi", [64, 64])),
+                                     "vf": list(pol.get("vf", [64, 64]))}
+    else:
+        policy_kwargs["net_arch"] = {"pi": list(pol.get("pi", [96, 96])),
+                                     "qf": list(pol.get("qf", [256, 256]))}
+    per = dict(cfg["per"])
+    per_enabled = algo == "sac" and bool(per.pop("enabled", False))
+    if per_enabled:
+        kwargs["replay_buffer_kwargs"] = per
+    if algo == "ddpg":
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        sigma = float(cfg["noise"].get("sigma", 0.1))
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(6), np.full(6, sigma))
+    cls = _algo_class(algo, per_enabled)
+    try:
+        return cls("MlpPolicy", env, seed=seed, policy_kwargs=policy_kwargs, verbose=0, **kwargs)
+    except TypeError as exc:
+        raise TrainConfigError(f"{cfg['path']}: [algo] {exc}") from None
+
+
+# ---------------------------------------------------------------------------
+# atomic files
+# ---------------------------------------------------------------------------
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def save_model_atomic(model: Any, path: Path) -> None:
+    """``model.save`` to a temporary file, then ``os.replace`` (no replay buffer)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.zip")
+    model.save(tmp)
+    os.replace(tmp, path)
+
+
+def _save_buffer_atomic(model: Any, path: Path) -> None:
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.pkl")
+    model.save_replay_buffer(tmp)
+    os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Any:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def update_manifest(manifest_path: str | Path, name: str, entry: dict[str, Any]) -> None:
+    """Set ``models[name] = entry`` in the manifest, atomically and under a file lock."""
+    path = Path(manifest_path)
+    with _locked(path):
+        data: dict[str, Any] = {"manifest_version": MANIFEST_VERSION, "models": {}}
+        if path.is_file():
+            with contextlib.suppress(json.JSONDecodeError):
+                data = json.loads(path.read_text())
+        data.setdefault("models", {})[name] = entry
+        data["manifest_version"] = MANIFEST_VERSION
+        _atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+# ---------------------------------------------------------------------------
+# callbacks
+# ---------------------------------------------------------------------------
+
+
+def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, total: int, state: dict[str, Any],
+               progress: bool) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class TrainCallback(BaseCallback):
+        """Progress bar, learning-curve log (CSV) and atomic checkpoints."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.outcomes: deque[tuple[bool, bool]] = deque(maxlen=100)
+            self.returns: deque[float] = deque(maxlen=100)
+            self.bar = None
+            self.t0 = time.monotonic()
+            self.last_ckpt = 0
+            self.last_log = 0
+            self.curve = ckpt_dir / "curve.csv"
+
+        def _on_training_start(self) -> None:
+            self.last_ckpt = self.last_log = self.num_timesteps
+            if progress:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=total, initial=self.num_timesteps, unit="step",
+                                desc=cfg["run"]["name"], dynamic_ncols=True)
+            if not self.curve.exists():
+                _atomic_write_text(self.curve, "steps,wall_s,episodes,success_rate,"
+                                               "collision_rate,mean_return\n")
+
+        def _wall(self) -> float:
+            return state["wall_s"] + time.monotonic() - self.t0
+
+        def _on_step(self) -> bool:
+            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
+                if done:
+                    self.outcomes.append((bool(info.get("is_success", False)),
+                                          bool(info.get("collision", False))))
+                    if "episode" in info:
+                        self.returns.append(float(info["episode"]["r"]))
+                    state["episodes"] = state.get("episodes", 0) + 1
+            n = self.model.n_envs
+            if self.bar is not None:
+                self.bar.update(n)
+            if self.num_timesteps - self.last_log >= cfg["run"]["log_every"]:
+                self.last_log = self.num_timesteps
+                self._log_row()
+            if self.num_timesteps - self.last_ckpt >= cfg["run"]["checkpoint_every"]:
+                self.last_ckpt = self.num_timesteps
+                self.checkpoint()
+            return True
+
+        def _rates(self) -> tuple[float, float, float]:
+            if not self.outcomes:
+                return math.nan, math.nan, math.nan
+            arr = np.array(self.outcomes, dtype=float)
+            ret = float(np.mean(self.returns)) if self.returns else math.nan
+            return float(arr[:, 0].mean()), float(arr[:, 1].mean()), ret
+
+        def _log_row(self) -> None:
+            sr, cr, ret = self._rates()
+            with self.curve.open("a") as fh:
+                fh.write(f"{self.num_timesteps},{self._wall():.1f},{state.get('episodes', 0)},"
+                         f"{sr:.3f},{cr:.3f},{ret:.3f}\n")
+            if self.bar is not None:
+                self.bar.set_postfix(success=f"{sr:.2f}", collision=f"{cr:.2f}")
+            log.info("%s: %d steps, success %.2f, collision %.2f, return %.2f",
+                     cfg["run"]["name"], self.num_timesteps, sr, cr, ret)
+
+        def checkpoint(self) -> None:
+            save_model_atomic(self.model, ckpt_dir / "model.zip")
+            if cfg["run"]["save_replay_buffer"] and hasattr(self.model, "replay_buffer"):
+                _save_buffer_atomic(self.model, ckpt_dir / "replay_buffer.pkl")
+            snap = {**state, "steps": int(self.num_timesteps), "wall_s": round(self._wall(), 1)}
+            _atomic_write_text(ckpt_dir / "state.json", json.dumps(snap, indent=2) + "\n")
+
+        def _on_training_end(self) -> None:
+            if self.bar is not None:
+                self.bar.close()
+
+    return TrainCallback()
+
+
+# ---------------------------------------------------------------------------
+# evaluation
+# ---------------------------------------------------------------------------
+
+
+def evaluate_local(model: Any, cfg: dict[str, Any], episodes: int, seed: int) -> dict[str, Any]:
+    """Seeded evaluation of a local / end-to-end policy, per scene (deterministic actor).
+
+    Episode ``i`` of scene ``s`` uses world seed ``seed + i`` on every scene,
+    so every method sees the same episodes. Metrics come from
+    ``armreflex.sim.metrics`` (the world's episode recorder) where available.
+    """
+    env = make_env(cfg, evaluation=True)
+    results: dict[str, Any] = {}
+    try:
+        for scene in env.config.scenes:
+            records = []
+            for i in range(episodes):
+                obs, _ = env.reset(seed=seed + i, options={"scene": scene,
+                                                           "episode_seed": seed + i})
+                done, info, steps, path_m, min_clear = False, {}, 0, 0.0, math.inf
+                ee_prev = np.asarray(env.world.ee_pos, dtype=np.float64)
+                while not done:
+                    action, _ = model.predict(obs, deterministic=True)
+                    obs, _, term, trunc, info = env.step(action)
+                    done = term or trunc
+                    steps += 1
+                    ee = np.asarray(env.world.ee_pos, dtype=np.float64)
+                    path_m += float(np.linalg.norm(ee - ee_prev))
+                    ee_prev = ee
+                    min_clear = min(min_clear, float(info["clearance_m"]))
+                records.append(_episode_record(env, info, steps, path_m, min_clear))
+            results[scene] = _aggregate(records)
+    finally:
+        env.close()
+    return results
+
+
+def _episode_record(env: Any, info: dict[str, Any], steps: int, path_m: float,
+                    min_clear: float) -> Any:
+    recorder = getattr(env.world, "metrics", None)
+    finish = getattr(recorder, "finish", None) or getattr(recorder, "result", None)
+    if callable(finish):
+        try:
+            return finish(success=bool(info["is_success"]), collision=bool(info["collision"]))
+        except TypeError:
+            with contextlib.suppress(Exception):
+                return finish()
+    return {"success": bool(info["is_success"]), "collision": bool(info["collision"]),
+            "steps": steps, "path_length_m": path_m,
+            "min_clearance_m": min_clear if math.isfinite(min_clear) else None}
+
+
+def _aggregate(records: list[Any]) -> dict[str, Any]:
+    if records and not isinstance(records[0], dict):
+        from armreflex.sim.metrics import aggregate
+
+        return dict(aggregate(records))
+    n = len(records)
+    succ = [r for r in records if r["success"]]
+    out = {
+        "episodes": n,
+        "success_rate": sum(r["success"] for r in records) / n,
+        "collision_rate": sum(r["collision"] for r in records) / n,
+        "mean_steps": float(np.mean([r["steps"] for r in records])),
+        "mean_path_length_m_success": (float(np.mean([r["path_length_m"] for r in succ]))
+                                       if succ else None),
+    }
+    clear = [r["min_clearance_m"] for r in records if r["min_clearance_m"] is not None]
+    out["mean_min_clearance_m"] = float(np.mean(clear)) if clear else None
+    return out
+
+
+def evaluate_global(model: Any, cfg: dict[str, Any], episodes: int, seed: int) -> dict[str, Any]:
+    """Seeded evaluation of the global policy: goal reached, moves vs the BFS optimum."""
+    env = make_env(cfg, evaluation=True)
+    succ, ratio, blocked = 0, [], 0
+    for i in range(episodes):
+        obs, info = env.reset(seed=seed + i)
+        optimum = info["geodesic_cells"]
+        done, moves = False, 0
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, term, trunc, step_info = env.step(int(action))
+            done = term or trunc
+            moves += 1
+            blocked += bool(step_info["blocked"])
+        if term:
+            succ += 1
+            ratio.append(moves / max(optimum, 1.0))
+    return {"all": {"episodes": episodes, "success_rate": succ / episodes,
+                    "mean_moves_over_optimum": float(np.mean(ratio)) if ratio else None,
+                    "blocked_moves_per_episode": blocked / episodes}}
+
+
+# ---------------------------------------------------------------------------
+# training
+# ---------------------------------------------------------------------------
+
+
+def _load_for_resume(cfg: dict[str, Any], ckpt_dir: Path, env: Any) -> Any:
+    cls = _algo_class(cfg["run"]["algo"], bool(cfg["per"].get("enabled", False)))
+    model = cls.load(ckpt_dir / "model.zip", env=env)
+    buf = ckpt_dir / "replay_buffer.pkl"
+    if hasattr(model, "replay_buffer") and buf.is_file():
+        model.load_replay_buffer(buf)
+    return model
+
+
+def train(
+    config_path: str | Path,
+    seed: int | None = None,
+    steps: int | None = None,
+    out_path: str | Path | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    manifest_path: str | Path | None = None,
+    eval_episodes: int | None = None,
+) -> dict[str, Any]:
+    """Train, checkpoint, evaluate and record one model.
+
+    Parameters
+    ----------
+    config_path : str or Path
+        Training config (TOML).
+    seed : int, optional
+        Overrides ``[run] seed``.
+    steps : int, optional
+        Overrides ``[run] total_steps`` (total env steps, including resumed ones).
+    out_path : str or Path, optional
+        Final model (default ``models/<name>.zip``).
+    resume : bool
+        Continue from ``<out>.ckpt/`` when a checkpoint is there.
+    progress : bool
+        Show a tqdm progress bar.
+    manifest_path : str or Path, optional
+        Manifest to update (default ``<out dir>/manifest.json``; ``""`` = none).
+    eval_episodes : int, optional
+        Overrides ``[eval] episodes``.
+
+    Returns
+    -------
+    dict
+        The manifest entry written.
+    """
+    import torch
+
+    cfg = load_config(config_path)
+    run = cfg["run"]
+    seed = run["seed"] if seed is None else int(seed)
+    total = run["total_steps"] if steps is None else int(steps)
+    if total < 1:
+        raise TrainConfigError(f"--steps {total}: must be >= 1")
+    out = Path(out_path) if out_path else Path("models") / f"{run['name']}.zip"
+    ckpt_dir = out.with_name(out.stem + ".ckpt")
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(run["torch_threads"])
+
+    env = make_vec_env(cfg, seed)
+    state: dict[str, Any] = {"steps": 0, "wall_s": 0.0, "episodes": 0, "seed": seed}
+    if resume and (ckpt_dir / "model.zip").is_file():
+        model = _load_for_resume(cfg, ckpt_dir, env)
+        with contextlib.suppress(FileNotFoundError, json.JSONDecodeError):
+            state.update(json.loads((ckpt_dir / "state.json").read_text()))
+        log.info("resuming %s from %d steps", run["name"], model.num_timesteps)
+    else:
+        model = build_model(cfg, env, seed)
+    callback = _callbacks(cfg, ckpt_dir, total, state, progress)
+    remaining = total - int(model.num_timesteps)
+    t0 = time.monotonic()
+    if remaining > 0:
+        model.learn(remaining, callback=callback, reset_num_timesteps=False)
+    wall_s = callback._wall() if remaining > 0 else float(state["wall_s"])
+    if remaining > 0:
+        callback.checkpoint()
+    save_model_atomic(model, out)
+    env.close()
+    train_wall = time.monotonic() - t0
+
+    ev = dict(cfg["eval"])
+    n_eval = int(ev.get("episodes", 50) if eval_episodes is None else eval_episodes)
+    eval_seed = int(ev.get("seed", 100000))
+    t1 = time.monotonic()
+    if n_eval > 0:
+        fn = evaluate_global if run["env"] == "global" else evaluate_local
+        evaluation = fn(model, cfg, n_eval, eval_seed)
+    else:
+        evaluation = {}
+    entry = {
+        "file": out.name,
+        "algo": run["algo"],
+        "env": run["env"],
+        "config_file": cfg["path"],
+        "config": {k: v for k, v in cfg.items() if k != "path"},
+        "steps": int(model.num_timesteps),
+        "seed": seed,
+        "train_wall_s": round(wall_s, 1),
+        "this_session_wall_s": round(train_wall, 1),
+        "eval_wall_s": round(time.monotonic() - t1, 1),
+        "eval_episodes_per_scene": n_eval,
+        "eval_seed": eval_seed,
+        "evaluation": evaluation,
+        "trained_at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "obs_layout_version": _obs_layout_version(run["env"]),
+    }
+    if manifest_path != "":
+        mpath = Path(manifest_path) if manifest_path else out.parent / "manifest.json"
+        update_manifest(mpath, out.stem, entry)
+    return entry
+
+
+def _obs_layout_version(env_kind: str) -> int | None:
+    if env_kind == "global":
+        return None
+    from armreflex.sw.observation import OBS_LAYOUT_VERSION
+
+    return OBS_LAYOUT_VERSION
