@@ -1,0 +1,585 @@
+"""Training and evaluation of the LSTM obstacle predictor (``armreflex.sw.predictor``).
+
+Data. Trajectories of every motion model (``armreflex.sim.motion.sample_trajectories``:
+``linear_bounce``, ``turning``, ``stop_and_go``, ``conveyor``), sampled every
+0.1 s. A training example is a window of H + 5 consecutive positions drawn
+uniformly from all trajectories: H of history, 5 of future. Two
+augmentations: a random rotation about the vertical axis (the motion models
+are isotropic in the horizontal plane, the workspace is not), and, with
+probability ``startup_pad_prob``, the start-up padding of
+:class:`~armreflex.sw.predictor.ObstacleTracker` (the first samples replaced
+by a repeated one, as if the obstacle had just been seen).
+
+Loss: the paper's eq. 7, the mean squared position error over the five
+horizon steps, ``mean_k ‖p̂_{t+k} − p^gt_{t+k}‖²`` (m²).
+
+Seeds. The training trajectories of kind ``k`` (index in ``MOTION_KINDS``)
+use ``seed * 16 + k``. The held-out set uses fixed seeds
+``EVAL_SEED_BASE + k`` (2·10⁹ + k), disjoint from every training seed with
+``0 ≤ seed < 10⁸``, so the report compares every run on the same data.
+
+Metrics, per motion model, over the held-out windows (stride
+``eval_stride`` samples):
+
+* ADE — average displacement error, m: mean over windows and the 5 steps of
+  ``‖p̂_{t+k} − p_{t+k}‖``;
+* FDE — final displacement error at +0.5 s, m;
+* relative error, % (our definition of the paper's "trajectory error of
+  4.2 %"): ``100 · Σ FDE / Σ L``, where L is the ground-truth path length
+  over the 0.5 s horizon (sum of the five step lengths). A ratio of sums,
+  so stopped windows (L ≈ 0) do not blow it up.
+
+Checkpoints are written atomically every ``checkpoint_every`` steps
+(model, optimiser and RNG states, step, wall time) to
+``<checkpoint_dir>/lstm_seed<seed>.ckpt``; ``resume=True`` continues from
+it bit-for-bit. The final model goes to ``out_path`` as
+``{"config", "state_dict"}`` (``torch.load(weights_only=True)``), its
+manifest beside it.
+
+Command line (the ``armreflex train lstm`` CLI wraps :func:`train_lstm`)::
+
+    python -m armreflex.training.lstm --config training/configs/lstm.toml \\
+        --seed 0 --out models/lstm.pt --report-dir reports [--resume]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import sys
+import time
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from armreflex.sim.motion import MOTION_KINDS, sample_trajectories
+from armreflex.sw.predictor import (
+    HORIZON_STEPS,
+    PREDICTION_DT_S,
+    ConstantVelocityPredictor,
+    LSTMConfig,
+    LSTMNet,
+    LSTMPredictor,
+    Predictor,
+)
+
+log = logging.getLogger(__name__)
+
+EVAL_SEED_BASE = 2_000_000_000
+MAX_SEED = 10**8
+DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "lstm.toml"
+
+
+class LSTMTrainError(ValueError):
+    """Bad LSTM training config, seed or checkpoint."""
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Trajectory data for training and the held-out evaluation."""
+
+    kinds: tuple[str, ...] = MOTION_KINDS
+    n_train_per_kind: int = 150
+    train_duration_s: float = 30.0
+    n_eval_per_kind: int = 100
+    eval_duration_s: float = 20.0
+    eval_stride: int = 5
+    speed_mps: tuple[float, float] = (0.1, 0.5)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation settings."""
+
+    steps: int = 6000
+    batch_size: int = 256
+    lr: float = 3e-3
+    lr_min: float = 1e-4
+    grad_clip: float = 1.0
+    startup_pad_prob: float = 0.1
+    yaw_augment: bool = True
+    checkpoint_every: int = 500
+    log_every: int = 500
+    checkpoint_dir: str = "out/checkpoints"
+    threads: int = 1
+    loss: str = "mse"
+
+
+@dataclass(frozen=True)
+class LSTMTrainConfig:
+    """The whole ``lstm.toml``: ``[model]``, ``[data]``, ``[train]`` tables."""
+
+    model: LSTMConfig = field(default_factory=LSTMConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict."""
+        d = asdict(self)
+        d["data"]["kinds"] = list(d["data"]["kinds"])
+        d["data"]["speed_mps"] = list(d["data"]["speed_mps"])
+        return d
+
+
+def _table(cls: type, values: dict[str, Any], where: str) -> Any:
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise LSTMTrainError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+    out = {}
+    for key, value in values.items():
+        default = getattr(cls(), key)
+        if isinstance(default, tuple):
+            value = tuple(value)
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise LSTMTrainError(f"{where}.{key}={value!r}: expected true/false")
+        elif isinstance(default, (int, float)) and not isinstance(value, (int, float)):
+            raise LSTMTrainError(f"{where}.{key}={value!r}: expected a number")
+        elif isinstance(default, int) and not isinstance(default, bool):
+            if float(value) != int(value):
+                raise LSTMTrainError(f"{where}.{key}={value!r}: expected an integer")
+            value = int(value)
+        out[key] = value
+    try:
+        return cls(**out)
+    except ValueError as exc:
+        raise LSTMTrainError(f"{where}: {exc}") from exc
+
+
+def load_config(path: str | Path | None = None) -> LSTMTrainConfig:
+    """Read an LSTM training config (TOML).
+
+    Raises
+    ------
+    LSTMTrainError
+        On a missing file, bad TOML, an unknown key or a bad value; the
+        message names the file and the field.
+    """
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise LSTMTrainError(f"{path}: config file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise LSTMTrainError(f"{path}: invalid TOML ({exc})") from None
+    unknown = sorted(set(raw) - {"model", "data", "train"})
+    if unknown:
+        raise LSTMTrainError(f"{path}: unknown table(s) {unknown}; known: model, data, train")
+    cfg = LSTMTrainConfig(
+        model=_table(LSTMConfig, raw.get("model", {}), f"{path} [model]"),
+        data=_table(DataConfig, raw.get("data", {}), f"{path} [data]"),
+        train=_table(TrainConfig, raw.get("train", {}), f"{path} [train]"),
+    )
+    bad = [k for k in cfg.data.kinds if k not in MOTION_KINDS]
+    if bad:
+        raise LSTMTrainError(f"{path} [data].kinds: unknown {bad}; known {list(MOTION_KINDS)}")
+    t = cfg.train
+    if t.steps < 0 or t.batch_size < 1 or t.checkpoint_every < 1 or t.threads < 1:
+        raise LSTMTrainError(f"{path} [train]: steps>=0, batch_size, checkpoint_every, threads>=1")
+    if t.loss not in ("mse", "l2"):
+        raise LSTMTrainError(f"{path} [train].loss={t.loss!r}: expected 'mse' or 'l2'")
+    if not 0.0 <= t.startup_pad_prob <= 1.0:
+        raise LSTMTrainError(f"{path} [train].startup_pad_prob={t.startup_pad_prob}: not in [0, 1]")
+    if abs(cfg.model.dt_s - PREDICTION_DT_S) > 1e-12 or cfg.model.horizon_steps != HORIZON_STEPS:
+        raise LSTMTrainError(f"{path} [model]: dt_s must be 0.1 and horizon_steps 5 (the contract)")
+    return cfg
+
+
+# -- data ---------------------------------------------------------------------
+def _kind_index(kind: str) -> int:
+    return MOTION_KINDS.index(kind)
+
+
+def training_trajectories(cfg: LSTMTrainConfig, seed: int) -> np.ndarray:
+    """(n_kinds · n_train_per_kind, T, 3) training trajectories for ``seed``."""
+    d = cfg.data
+    return np.concatenate([
+        sample_trajectories(k, d.n_train_per_kind, d.train_duration_s, cfg.model.dt_s,
+                            seed * 16 + _kind_index(k), speed_mps=d.speed_mps)
+        for k in d.kinds
+    ])
+
+
+def heldout_windows(
+    kind: str, n: int, duration_s: float, stride: int, history_len: int,
+    speed_mps: tuple[float, float] = (0.1, 0.5),
+) -> np.ndarray:
+    """Held-out evaluation windows (W, H + 5, 3) of one motion model (fixed seeds)."""
+    traj = sample_trajectories(kind, n, duration_s, PREDICTION_DT_S,
+                               EVAL_SEED_BASE + _kind_index(kind), speed_mps=speed_mps)
+    return make_windows(traj, history_len + HORIZON_STEPS, stride)
+
+
+def make_windows(traj: np.ndarray, length: int, stride: int) -> np.ndarray:
+    """All windows of ``length`` samples every ``stride`` samples, (W, length, 3)."""
+    T = traj.shape[1]
+    starts = np.arange(0, T - length + 1, stride)
+    idx = starts[:, None] + np.arange(length)[None, :]
+    return traj[:, idx].reshape(-1, length, 3)
+
+
+def _batch(traj: np.ndarray, cfg: LSTMTrainConfig, rng: np.random.Generator) -> np.ndarray:
+    H, K, B = cfg.model.history_len, HORIZON_STEPS, cfg.train.batch_size
+    n, T, _ = traj.shape
+    ti = rng.integers(0, n, B)
+    si = rng.integers(0, T - H - K + 1, B)
+    w = traj[ti[:, None], si[:, None] + np.arange(H + K)[None, :]]
+    w = w - w[:, H - 1 : H]  # translation invariance: origin at "now"
+    if cfg.train.yaw_augment:
+        a = rng.uniform(-math.pi, math.pi, B)
+        c, s = np.cos(a), np.sin(a)
+        x, y = w[..., 0].copy(), w[..., 1].copy()
+        w[..., 0] = c[:, None] * x - s[:, None] * y
+        w[..., 1] = s[:, None] * x + c[:, None] * y
+    pad = rng.random(B) < cfg.train.startup_pad_prob
+    if pad.any():
+        m = rng.integers(1, H - 1, B)  # samples 0..m-1 replaced by sample m
+        for b in np.flatnonzero(pad):
+            w[b, : m[b]] = w[b, m[b]]
+    return w
+
+
+# -- metrics ------------------------------------------------------------------
+def displacement_metrics(
+    pred: np.ndarray, future: np.ndarray, last: np.ndarray
+) -> dict[str, float]:
+    """ADE, FDE (m) and relative error (%) of predictions (see the module docstring).
+
+    Parameters
+    ----------
+    pred, future : ndarray, shape (W, 5, 3)
+        Predicted and true future positions, m.
+    last : ndarray, shape (W, 3)
+        Last observed positions, m.
+    """
+    err = np.linalg.norm(pred - future, axis=2)
+    steps = np.diff(np.concatenate((last[:, None], future), axis=1), axis=1)
+    travelled = np.linalg.norm(steps, axis=2).sum(axis=1)
+    return {
+        "ade_m": float(err.mean()),
+        "fde_m": float(err[:, -1].mean()),
+        "rel_error_pct": float(100.0 * err[:, -1].sum() / max(travelled.sum(), 1e-12)),
+        "n_windows": len(pred),
+    }
+
+
+def evaluate_predictor(predictor: Predictor, windows: np.ndarray, history_len: int) -> dict:
+    """Metrics of one predictor on windows (W, H + 5, 3) whose first ``history_len`` are history."""
+    hist = windows[:, :history_len]
+    future = windows[:, history_len : history_len + HORIZON_STEPS]
+    return displacement_metrics(predictor.predict(hist), future, hist[:, -1])
+
+
+def evaluate_heldout(lstm: LSTMPredictor, data: DataConfig) -> dict[str, dict[str, dict]]:
+    """``{kind: {"lstm": metrics, "cv": metrics}}`` on the held-out set."""
+    cv = ConstantVelocityPredictor()
+    out: dict[str, dict[str, dict]] = {}
+    for kind in data.kinds:
+        w = heldout_windows(kind, data.n_eval_per_kind, data.eval_duration_s, data.eval_stride,
+                            lstm.history_len, data.speed_mps)
+        out[kind] = {
+            "lstm": evaluate_predictor(lstm, w, lstm.history_len),
+            "cv": evaluate_predictor(cv, w, lstm.history_len),
+        }
+    return out
+
+
+# -- files --------------------------------------------------------------------
+def _atomic_write_bytes(path: Path, write: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def atomic_torch_save(obj: Any, path: Path) -> None:
+    """``torch.save`` to a temporary file, then ``os.replace``."""
+    _atomic_write_bytes(path, lambda p: torch.save(obj, p))
+
+
+def atomic_write_text(text: str, path: Path) -> None:
+    """Write text to a temporary file, then ``os.replace``."""
+    _atomic_write_bytes(path, lambda p: p.write_text(text))
+
+
+def checkpoint_path(cfg: LSTMTrainConfig, seed: int) -> Path:
+    """Where the periodic checkpoint of a run lives."""
+    return Path(cfg.train.checkpoint_dir) / f"lstm_seed{seed}.ckpt"
+
+
+def position_loss(p_hat: torch.Tensor, p_true: torch.Tensor, kind: str) -> torch.Tensor:
+    """Eq. 7 over the horizon: ``"mse"`` mean ‖·‖² (m²) or ``"l2"`` mean ‖·‖ (m)."""
+    sq = ((p_hat - p_true) ** 2).sum(dim=2)
+    if kind == "mse":
+        return sq.mean()
+    return torch.sqrt(sq + 1e-10).mean()
+
+
+def _lr(cfg: TrainConfig, step: int) -> float:
+    if cfg.steps <= 1:
+        return cfg.lr
+    f = step / (cfg.steps - 1)
+    return cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1.0 + math.cos(math.pi * f))
+
+
+# -- training -----------------------------------------------------------------
+def train_lstm(
+    config_path: str | Path | None,
+    seed: int,
+    out_path: str | Path,
+    resume: bool = False,
+    progress: bool = False,
+    *,
+    manifest_path: str | Path | None = None,
+    report_dir: str | Path | None = None,
+    max_steps_this_run: int | None = None,
+) -> dict[str, Any]:
+    """Train the LSTM predictor, evaluate it on held-out data, save model and manifest.
+
+    Parameters
+    ----------
+    config_path : path or None
+        TOML config (None: ``training/configs/lstm.toml``).
+    seed : int
+        Training seed, ``0 ≤ seed < 10⁸`` (data, initialisation, batches).
+    out_path : path
+        Model file to write (``{"config", "state_dict"}``).
+    resume : bool
+        Continue from this seed's checkpoint if there is one.
+    progress : bool
+        Show a tqdm progress bar.
+    manifest_path : path, optional
+        Manifest JSON (default: ``<out stem>_manifest.json`` beside the model).
+    report_dir : path, optional
+        If given, also write ``prediction.json`` and ``prediction.md`` there.
+    max_steps_this_run : int, optional
+        Stop after this many optimiser steps in this call (time slicing, and
+        the tests' stand-in for an interruption): the checkpoint is written
+        and ``{"complete": False, "step": ...}`` is returned; a later call
+        with ``resume=True`` continues.
+
+    Returns
+    -------
+    dict
+        The manifest (``"complete": True``): config, seed, steps, wall time,
+        final loss and the held-out evaluation per motion model.
+    """
+    if not 0 <= int(seed) < MAX_SEED:
+        raise LSTMTrainError(f"lstm seed={seed}: must be in [0, {MAX_SEED})")
+    cfg = load_config(config_path)
+    out_path = Path(out_path)
+    manifest_path = (Path(manifest_path) if manifest_path is not None
+                     else out_path.with_name(f"{out_path.stem}_manifest.json"))
+    torch.set_num_threads(cfg.train.threads)
+    ckpt = checkpoint_path(cfg, seed)
+
+    torch.manual_seed(seed)
+    net = LSTMNet(cfg.model)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.train.lr)
+    rng = np.random.default_rng(seed)
+    step, wall_before, losses = 0, 0.0, []
+    if resume and ckpt.is_file():
+        state = torch.load(ckpt, map_location="cpu", weights_only=True)
+        if state.get("config") != cfg.as_dict() or state.get("seed") != seed:
+            raise LSTMTrainError(f"{ckpt}: checkpoint was made with another config or seed")
+        net.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        rng.bit_generator.state = state["numpy_rng"]
+        torch.set_rng_state(state["torch_rng"])
+        step, wall_before, losses = state["step"], state["wall_s"], list(state["losses"])
+        log.info("resumed %s at step %d", ckpt, step)
+    elif resume:
+        log.warning("no checkpoint at %s; training from scratch", ckpt)
+
+    t_data = time.perf_counter()
+    traj = training_trajectories(cfg, seed)
+    log.info("training data %s in %.1f s", traj.shape, time.perf_counter() - t_data)
+    H = cfg.model.history_len
+    t0 = time.perf_counter()
+
+    def save_checkpoint() -> None:
+        atomic_torch_save({
+            "config": cfg.as_dict(), "seed": seed, "step": step,
+            "wall_s": wall_before + time.perf_counter() - t0,
+            "model": net.state_dict(), "optimizer": opt.state_dict(),
+            "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+            "losses": losses,
+        }, ckpt)
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.train.steps, initial=step, desc="lstm", unit="step")
+    net.train()
+    running = []
+    start_step = step
+    budget = cfg.train.steps if max_steps_this_run is None else max_steps_this_run
+    while step < cfg.train.steps and step - start_step < budget:
+        for g in opt.param_groups:
+            g["lr"] = _lr(cfg.train, step)
+        w = torch.from_numpy(_batch(traj, cfg, rng).astype(np.float32))
+        _, p_hat = net(w[:, :H])
+        loss = position_loss(p_hat, w[:, H:], cfg.train.loss)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.train.grad_clip)
+        opt.step()
+        step += 1
+        running.append(loss.item())
+        if step % cfg.train.log_every == 0 or step == cfg.train.steps:
+            losses.append([step, float(np.mean(running))])
+            log.info("step %d loss (%s) %.3e", step, cfg.train.loss, losses[-1][1])
+            running = []
+        if step % cfg.train.checkpoint_every == 0:
+            save_checkpoint()
+        if bar is not None:
+            bar.update(1)
+            if step % 50 == 0:
+                bar.set_postfix(loss=f"{loss.item():.2e}")
+    if bar is not None:
+        bar.close()
+    wall_s = wall_before + time.perf_counter() - t0
+    save_checkpoint()
+    if step < cfg.train.steps:
+        log.info("stopped at step %d of %d; checkpoint %s", step, cfg.train.steps, ckpt)
+        return {"complete": False, "step": step, "checkpoint": str(ckpt)}
+
+    net.eval()
+    atomic_torch_save({"config": asdict(cfg.model), "state_dict": net.state_dict()}, out_path)
+    predictor = LSTMPredictor.load(out_path)
+    t_eval = time.perf_counter()
+    evaluation = evaluate_heldout(predictor, cfg.data)
+    manifest = {
+        "complete": True,
+        "model": "lstm_predictor",
+        "file": out_path.name,
+        "file_bytes": out_path.stat().st_size,
+        "n_parameters": int(sum(p.numel() for p in net.parameters())),
+        "config": cfg.as_dict(),
+        "seed": int(seed),
+        "steps": int(step),
+        "wall_time_s": round(wall_s, 1),
+        "threads": cfg.train.threads,
+        "loss": cfg.train.loss,
+        "final_loss": losses[-1][1] if losses else None,
+        "loss_curve": losses,
+        "eval_seeds": {k: EVAL_SEED_BASE + _kind_index(k) for k in cfg.data.kinds},
+        "evaluation": evaluation,
+    }
+    log.info("held-out evaluation in %.1f s", time.perf_counter() - t_eval)
+    atomic_write_text(json.dumps(manifest, indent=2) + "\n", manifest_path)
+    if report_dir is not None:
+        write_prediction_report(manifest, Path(report_dir))
+    return manifest
+
+
+def inference_timing(predictor: Predictor, n_obstacles: int = 5, calls: int = 2000) -> float:
+    """Median wall time of one ``predict`` call on ``n_obstacles`` histories, ms."""
+    rng = np.random.default_rng(0)
+    h = np.cumsum(rng.normal(scale=0.02, size=(n_obstacles, predictor.history_len, 3)), axis=1)
+    for _ in range(50):
+        predictor.predict(h)
+    times = []
+    for _ in range(calls):
+        t = time.perf_counter()
+        predictor.predict(h)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times) * 1e3)
+
+
+def write_prediction_report(manifest: dict[str, Any], report_dir: Path) -> None:
+    """Write ``prediction.json`` and ``prediction.md`` (LSTM vs constant velocity), atomically."""
+    ev = manifest["evaluation"]
+    timing = manifest.get("inference_ms_5_obstacles")
+    data = {
+        "metric_definitions": {
+            "ade_m": "mean over windows and the 5 horizon steps of the position error, m",
+            "fde_m": "mean position error at +0.5 s, m",
+            "rel_error_pct": "100 * sum(FDE) / sum(ground-truth path length over the 0.5 s "
+                             "horizon), over all held-out windows",
+        },
+        "seed": manifest["seed"], "steps": manifest["steps"],
+        "wall_time_s": manifest["wall_time_s"], "eval_seeds": manifest["eval_seeds"],
+        "inference_ms_5_obstacles": timing, "evaluation": ev,
+    }
+    atomic_write_text(json.dumps(data, indent=2) + "\n", report_dir / "prediction.json")
+    lines = [
+        "# Obstacle prediction: LSTM vs constant velocity",
+        "",
+        f"LSTM (64 hidden units, history {manifest['config']['model']['history_len']} × 0.1 s, "
+        f"horizon 5 × 0.1 s), seed {manifest['seed']}, {manifest['steps']} steps, "
+        f"{manifest['wall_time_s']} s on {manifest['threads']} CPU thread(s). Held-out "
+        "trajectories: fixed seeds disjoint from the training seeds "
+        "(`armreflex.training.lstm`).",
+        "",
+        "ADE: mean position error over the 5 horizon steps. FDE: error at +0.5 s. "
+        "Relative error: 100 · ΣFDE / Σ(true path length over the 0.5 s horizon) — our "
+        "reading of the paper's \"trajectory error 4.2 %\".",
+        "",
+        "| motion model | windows | ADE LSTM (m) | ADE CV (m) | FDE LSTM (m) | FDE CV (m) "
+        "| rel. err LSTM (%) | rel. err CV (%) | FDE LSTM/CV |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for kind, r in ev.items():
+        lo, cv = r["lstm"], r["cv"]
+        lines.append(
+            f"| {kind} | {lo['n_windows']} | {lo['ade_m']:.4f} | {cv['ade_m']:.4f} "
+            f"| {lo['fde_m']:.4f} | {cv['fde_m']:.4f} | {lo['rel_error_pct']:.1f} "
+            f"| {cv['rel_error_pct']:.1f} | {lo['fde_m'] / max(cv['fde_m'], 1e-12):.2f} |"
+        )
+    if timing is not None:
+        lines += ["", f"Inference: {timing['lstm']:.3f} ms per call for 5 obstacles (LSTM), "
+                  f"{timing['cv']:.3f} ms (CV); median of {timing['calls']} calls, "
+                  "torch.set_num_threads(1), this machine's CPU."]
+    lines += ["", "Reproduce: `python -m armreflex.training.lstm --config "
+              "training/configs/lstm.toml --seed "
+              f"{manifest['seed']} --out models/lstm.pt --report-dir reports`", ""]
+    atomic_write_text("\n".join(lines), report_dir / "prediction.md")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m armreflex.training.lstm``: train, evaluate, write model, manifest, report."""
+    ap = argparse.ArgumentParser(prog="python -m armreflex.training.lstm", description=__doc__
+                                 .splitlines()[0])
+    ap.add_argument("--config", default=str(DEFAULT_CONFIG))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="models/lstm.pt")
+    ap.add_argument("--report-dir", default="reports")
+    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    try:
+        manifest = train_lstm(args.config, args.seed, args.out, args.resume,
+                              not args.no_progress, report_dir=None)
+        lstm = LSTMPredictor.load(args.out)
+        manifest["inference_ms_5_obstacles"] = {
+            "lstm": inference_timing(lstm), "cv": inference_timing(ConstantVelocityPredictor()),
+            "calls": 2000,
+        }
+        out = Path(args.out)
+        atomic_write_text(json.dumps(manifest, indent=2) + "\n",
+                          out.with_name(f"{out.stem}_manifest.json"))
+        write_prediction_report(manifest, Path(args.report_dir))
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for kind, r in manifest["evaluation"].items():
+        print(f"{kind:14s} FDE lstm {r['lstm']['fde_m']:.4f} m  cv {r['cv']['fde_m']:.4f} m")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
