@@ -197,7 +197,7 @@ def encode(
             )
         else:
             pad = [0.0, 0.0, PAD_DISTANCE_M * REL_SCALE]
-            block = np.array(pad + [0.0, 0.0, 0.0] + pad + [0.0])
+            block = np.array([*pad, 0.0, 0.0, 0.0, *pad, 0.0])
         obs[row] = block
     obs[FIELDS["clearance"].slice] = float(clearance_m) * CLEARANCE_SCALE
     obs[FIELDS["fuzzy_weights"].slice] = np.asarray(fuzzy_weights, dtype=np.float64)

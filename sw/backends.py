@@ -1,0 +1,287 @@
+"""Accelerator backends: one interface for the local layer's decision logic.
+
+A backend takes the encoded observation (:mod:`armreflex.sw.observation`) and
+the interlock inputs (arm-sphere centres and the current and predicted
+obstacle centres) and returns a :class:`Decision`: the gated joint step Δq
+plus the interlock status, and the cycle count where the backend has one.
+
+* ``float``: the float actor (torch) and the image's interlock, gated in float.
+* ``fixed``: :mod:`armreflex.hw_model`, the normative integer model (default).
+* ``rtl``: the exported Verilog under Icarus via cocotb (:mod:`armreflex.sw.rtl_backend`).
+
+``fixed`` and ``rtl`` agree bit for bit. Every backend applies the interlock,
+and :class:`Watchdog` holds the arm when a backend is late, raises or returns
+a non-finite step.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+from armreflex.hw_model import interlock as hwi
+from armreflex.hw_model import mlp as hwm
+from armreflex.hw_model.image import SLOW_FRAC, STATUS_OK, STATUS_STOP, AcceleratorImage
+from armreflex.sw.policy_io import MLPPolicy
+
+logger = logging.getLogger(__name__)
+
+STATUS_NAMES = {0: "ok", 1: "slow", 2: "stop"}
+
+
+@dataclass(frozen=True)
+class SafetyInput:
+    """What the interlock compares, in metres, world frame.
+
+    Attributes
+    ----------
+    spheres_m : ndarray, shape (S, 3)
+        Arm collision-sphere centres.
+    obstacles_m : ndarray, shape (2, M, 3)
+        Obstacle centres: ``[0]`` current, ``[1]`` predicted at the horizon.
+    valid : ndarray of bool, shape (2, M)
+        Which obstacle rows are real.
+    """
+
+    spheres_m: np.ndarray
+    obstacles_m: np.ndarray
+    valid: np.ndarray
+
+    @staticmethod
+    def build(
+        spheres_m: np.ndarray, current_m: np.ndarray, predicted_m: np.ndarray, n_slots: int
+    ) -> SafetyInput:
+        """Pack the ``n_slots`` obstacles nearest to the arm, padding with invalid rows."""
+        cur = np.asarray(current_m, dtype=np.float64).reshape(-1, 3)
+        pred = np.asarray(predicted_m, dtype=np.float64).reshape(-1, 3)
+        obstacles = np.zeros((2, n_slots, 3))
+        valid = np.zeros((2, n_slots), dtype=bool)
+        if len(cur):
+            d = np.min(np.linalg.norm(cur[:, None, :] - spheres_m[None], axis=-1), axis=1)
+            order = np.argsort(d, kind="stable")[:n_slots]
+            obstacles[0, : len(order)] = cur[order]
+            obstacles[1, : len(order)] = pred[order]
+            valid[:, : len(order)] = True
+        return SafetyInput(np.asarray(spheres_m, dtype=np.float64), obstacles, valid)
+
+
+@dataclass
+class Decision:
+    """One local-layer decision.
+
+    Attributes
+    ----------
+    dq_rad : ndarray, shape (6,)
+        Joint step to apply, after the interlock gate (and the watchdog).
+    status : int
+        Interlock status: 0 ok, 1 slow, 2 stop.
+    actor_dq_rad : ndarray, shape (6,)
+        The actor's step before gating.
+    cycles : int or None
+        Accelerator cycles for this decision (rtl backend), else None.
+    held : bool
+        True when the watchdog replaced the decision by a hold.
+    reason : str
+        Why it was held ("late", "error: …", "non-finite"), else "".
+    """
+
+    dq_rad: np.ndarray
+    status: int
+    actor_dq_rad: np.ndarray
+    cycles: int | None = None
+    held: bool = False
+    reason: str = ""
+    raw_int: np.ndarray | None = field(default=None, repr=False)
+
+
+class Backend(ABC):
+    """The decision interface shared by every backend.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        The quantised actor and interlock thresholds. The float backend uses
+        the thresholds only.
+    """
+
+    name = "abstract"
+
+    def __init__(self, image: AcceleratorImage) -> None:
+        self.image = image
+
+    @abstractmethod
+    def decide(self, obs: np.ndarray, safety: SafetyInput) -> Decision:
+        """Return the gated decision for one encoded observation."""
+
+    def close(self) -> None:  # noqa: B027 - optional hook, most backends hold nothing
+        """Release resources (simulator processes, threads)."""
+
+    def _interlock_status(self, safety: SafetyInput) -> int:
+        img = self.image
+        s = hwi.quantize_positions(img, safety.spheres_m)[None]
+        o = hwi.quantize_positions(img, safety.obstacles_m)[None]
+        status, _ = hwi.interlock(img, s, o, safety.valid[None])
+        return int(status[0])
+
+
+class FixedBackend(Backend):
+    """The bit-exact integer model (:mod:`armreflex.hw_model`)."""
+
+    name = "fixed"
+
+    def decide(self, obs: np.ndarray, safety: SafetyInput) -> Decision:
+        """Quantise, run the integer MLP, the interlock and the gate."""
+        img = self.image
+        x = hwm.quantize_input(img, np.asarray(obs, dtype=np.float64)[None])
+        y = hwm.forward_int(img, x)
+        status = self._interlock_status(safety)
+        gated = hwi.gate(img, y, np.array([status]))
+        return Decision(
+            dq_rad=hwm.dequantize_action(img, gated)[0],
+            status=status,
+            actor_dq_rad=hwm.dequantize_action(img, y)[0],
+            raw_int=gated[0],
+        )
+
+
+class FloatBackend(Backend):
+    """The float actor in torch, with the same interlock applied in float.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        Interlock thresholds and slow factor.
+    actor : MLPPolicy
+        The float actor (``tanh`` head scaled to ±0.1 rad).
+    """
+
+    name = "float"
+
+    def __init__(self, image: AcceleratorImage, actor: MLPPolicy) -> None:
+        super().__init__(image)
+        if actor.obs_dim != image.obs_dim:
+            raise ValueError(f"float actor takes {actor.obs_dim} inputs, image {image.obs_dim}")
+        self.actor = actor
+
+    def decide(self, obs: np.ndarray, safety: SafetyInput) -> Decision:
+        """Run the float actor and gate it with the interlock status."""
+        dq = np.asarray(self.actor(np.asarray(obs, dtype=np.float32)), dtype=np.float64)
+        status = self._interlock_status(safety)
+        if status == STATUS_STOP:
+            gated = np.zeros(6)
+        elif status == STATUS_OK:
+            gated = dq
+        else:
+            gated = dq * (self.image.slow_factor / float(1 << SLOW_FRAC))
+        return Decision(dq_rad=gated, status=status, actor_dq_rad=dq)
+
+
+def make_backend(name: str, image: AcceleratorImage, actor: MLPPolicy | None = None) -> Backend:
+    """Build a backend by name (``float``, ``fixed`` or ``rtl``)."""
+    if name == "fixed":
+        return FixedBackend(image)
+    if name == "float":
+        if actor is None:
+            raise ValueError("the float backend needs the float actor file")
+        return FloatBackend(image, actor)
+    if name == "rtl":
+        from armreflex.sw.rtl_backend import RTLBackend
+
+        return RTLBackend(image)
+    raise ValueError(f"unknown backend {name!r}; choose float, fixed or rtl")
+
+
+@dataclass
+class WatchdogStats:
+    """Counts of decisions the watchdog replaced by a hold."""
+
+    decisions: int = 0
+    late: int = 0
+    errors: int = 0
+    non_finite: int = 0
+
+    @property
+    def held(self) -> int:
+        """Total held decisions."""
+        return self.late + self.errors + self.non_finite
+
+
+class Watchdog:
+    """Deadline and fault guard around a backend: when in doubt, hold the arm.
+
+    The backend runs on one worker thread. A decision that is not back within
+    ``deadline_s`` is replaced by a hold (Δq = 0, status stop); while a late
+    call is still running, later decisions hold at once rather than queue.
+    An exception or a non-finite Δq is also replaced by a hold. The interlock
+    status of a good decision passes through unchanged.
+
+    Parameters
+    ----------
+    backend : Backend
+        The guarded backend.
+    deadline_s : float
+        Per-decision deadline, s (by default the decision period).
+    """
+
+    def __init__(self, backend: Backend, deadline_s: float) -> None:
+        if not deadline_s > 0:
+            raise ValueError(f"deadline_s must be positive, got {deadline_s}")
+        self.backend = backend
+        self.deadline_s = float(deadline_s)
+        self.stats = WatchdogStats()
+        self._jobs: queue.Queue = queue.Queue()
+        self._busy = threading.Event()
+        self._thread = threading.Thread(target=self._worker, name="watchdog", daemon=True)
+        self._thread.start()
+
+    def _worker(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            obs, safety, box, done = job
+            try:
+                box.append(self.backend.decide(obs, safety))
+            except Exception as exc:  # any backend fault becomes a hold
+                box.append(exc)
+            finally:
+                self._busy.clear()
+                done.set()
+
+    def _hold(self, reason: str) -> Decision:
+        logger.warning("watchdog: holding the arm (%s)", reason)
+        return Decision(np.zeros(6), STATUS_STOP, np.zeros(6), held=True, reason=reason)
+
+    def decide(self, obs: np.ndarray, safety: SafetyInput) -> Decision:
+        """Return the backend's decision, or a hold if it is late or faulty."""
+        self.stats.decisions += 1
+        if self._busy.is_set():
+            self.stats.late += 1
+            return self._hold("late (previous decision still running)")
+        box: list = []
+        done = threading.Event()
+        self._busy.set()
+        t0 = time.perf_counter()
+        self._jobs.put((obs, safety, box, done))
+        if not done.wait(self.deadline_s):
+            self.stats.late += 1
+            return self._hold(f"late (> {self.deadline_s * 1e3:.1f} ms)")
+        result = box[0]
+        if isinstance(result, Exception):
+            self.stats.errors += 1
+            return self._hold(f"error: {type(result).__name__}: {result}")
+        if not np.all(np.isfinite(result.dq_rad)):
+            self.stats.non_finite += 1
+            return self._hold("non-finite action")
+        logger.debug("decision in %.3f ms", (time.perf_counter() - t0) * 1e3)
+        return result
+
+    def close(self) -> None:
+        """Stop the worker thread (it exits after any running call) and close the backend."""
+        self._jobs.put(None)
+        self.backend.close()

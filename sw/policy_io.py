@@ -1,0 +1,150 @@
+"""Trained policies as plain weight files the host can run without SB3.
+
+Training (``armreflex.training``) exports each policy network it ships to an
+``.npz`` holding ``W0, b0, W1, b1, …`` (PyTorch ``(out, in)`` layout) and a
+JSON header, loaded with ``allow_pickle=False``. The host side (this module)
+runs them with torch: ReLU hidden layers, then an output head:
+
+* ``"tanh"`` — continuous actions ``scale · tanh(z)`` (SAC and DDPG actors);
+* ``"argmax"`` — a discrete action ``argmax z`` (the PPO global policy).
+
+This keeps ``armreflex demo`` and ``armreflex eval`` free of the SB3 training
+code, and it is the single definition of the float actor used by the float
+backend and the quantiser.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+POLICY_FORMAT_VERSION = 1
+HEADS = ("tanh", "argmax", "linear")
+
+
+class PolicyFileError(ValueError):
+    """A policy file is missing, malformed or of the wrong version."""
+
+
+@dataclass
+class MLPPolicy:
+    """A float MLP policy.
+
+    Attributes
+    ----------
+    weights, biases : list of ndarray
+        Layer parameters, ``weights[l]`` shaped ``(D_out, D_in)``.
+    head : {"tanh", "argmax", "linear"}
+        Output head.
+    action_scale : float
+        Multiplier of the ``tanh`` head (rad for joint steps).
+    meta : dict
+        Free-form metadata (observation layout version, source model, …).
+    """
+
+    weights: list[np.ndarray]
+    biases: list[np.ndarray]
+    head: str = "tanh"
+    action_scale: float = 1.0
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.head not in HEADS:
+            raise PolicyFileError(f"policy head {self.head!r} is not one of {HEADS}")
+        self._layers = [
+            (torch.as_tensor(w, dtype=torch.float32), torch.as_tensor(b, dtype=torch.float32))
+            for w, b in zip(self.weights, self.biases, strict=True)
+        ]
+
+    @property
+    def obs_dim(self) -> int:
+        """Input size."""
+        return int(self.weights[0].shape[1])
+
+    @property
+    def act_dim(self) -> int:
+        """Output size (number of logits for the argmax head)."""
+        return int(self.weights[-1].shape[0])
+
+    def logits(self, obs: np.ndarray) -> np.ndarray:
+        """Pre-head output ``z`` for a batch ``(B, D)`` or a single ``(D,)`` observation."""
+        with torch.no_grad():
+            x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+            for i, (w, b) in enumerate(self._layers):
+                x = torch.nn.functional.linear(x, w, b)
+                if i < len(self._layers) - 1:
+                    x = torch.relu(x)
+            return x.numpy()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Apply the head: scaled tanh action, argmax index, or raw output."""
+        z = self.logits(obs)
+        if self.head == "tanh":
+            return self.action_scale * np.tanh(z.astype(np.float64))
+        if self.head == "argmax":
+            return np.argmax(z, axis=-1)
+        return z
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the policy atomically as ``.npz`` with a JSON header."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        header = {
+            "format_version": POLICY_FORMAT_VERSION,
+            "head": self.head,
+            "action_scale": self.action_scale,
+            "n_layers": len(self.weights),
+            "meta": self.meta,
+        }
+        arrays = {"header": np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)}
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            arrays[f"W{i}"] = np.asarray(w, dtype=np.float32)
+            arrays[f"b{i}"] = np.asarray(b, dtype=np.float32)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
+        os.close(fd)
+        try:
+            np.savez(tmp, **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @staticmethod
+    def load(path: str | os.PathLike) -> MLPPolicy:
+        """Load a policy written by :meth:`save`; raises :class:`PolicyFileError`."""
+        path = Path(path)
+        if not path.is_file():
+            raise PolicyFileError(f"{path}: no such policy file (train it or check the path)")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                header = json.loads(bytes(z["header"]).decode())
+                n = int(header["n_layers"])
+                weights = [np.array(z[f"W{i}"]) for i in range(n)]
+                biases = [np.array(z[f"b{i}"]) for i in range(n)]
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            raise PolicyFileError(f"{path}: not a policy file ({exc})") from None
+        if header.get("format_version") != POLICY_FORMAT_VERSION:
+            raise PolicyFileError(
+                f"{path}: format_version {header.get('format_version')} "
+                f"!= {POLICY_FORMAT_VERSION}"
+            )
+        for i in range(1, n):
+            if weights[i].shape[1] != weights[i - 1].shape[0]:
+                raise PolicyFileError(f"{path}: W{i} shape {weights[i].shape} does not chain")
+        for i in range(n):
+            if biases[i].shape != (weights[i].shape[0],):
+                raise PolicyFileError(f"{path}: b{i} shape {biases[i].shape} mismatches W{i}")
+            if not (np.all(np.isfinite(weights[i])) and np.all(np.isfinite(biases[i]))):
+                raise PolicyFileError(f"{path}: layer {i} holds NaN or Inf")
+        return MLPPolicy(
+            weights, biases, header["head"], float(header["action_scale"]), header.get("meta", {})
+        )

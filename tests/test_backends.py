@@ -1,0 +1,153 @@
+"""Backends share one interface, apply the interlock, and the watchdog holds on faults."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+from armreflex.hw_model import interlock as hwi
+from armreflex.hw_model import mlp as hwm
+from armreflex.hw_model.image import random_float_actor
+from armreflex.sim import kinematics
+from armreflex.sw.backends import (
+    Backend,
+    Decision,
+    FixedBackend,
+    FloatBackend,
+    SafetyInput,
+    Watchdog,
+    make_backend,
+)
+from armreflex.sw.observation import OBS_DIM
+from armreflex.sw.policy_io import MLPPolicy
+
+SIZES = (OBS_DIM, 16, 16, 6)
+
+
+@pytest.fixture(scope="module")
+def actor_and_image():
+    weights, biases = random_float_actor(SIZES, seed=3)
+    from armreflex.hw_model.image import image_from_float
+
+    image = image_from_float(
+        weights, biases, obs_layout_version=1, n_spheres=kinematics.N_SPHERES, n_obstacles=5
+    )
+    return MLPPolicy(weights, biases, head="tanh", action_scale=0.1), image
+
+
+def _far_safety(image) -> SafetyInput:
+    spheres, _ = kinematics.arm_spheres(kinematics.HOME_Q)
+    far = spheres[:1] + np.array([[3.0, 3.0, 3.0]])
+    return SafetyInput.build(spheres, far, far, image.n_obstacles)
+
+
+def _near_safety(image) -> SafetyInput:
+    spheres, _ = kinematics.arm_spheres(kinematics.HOME_Q)
+    return SafetyInput.build(spheres, spheres[3:4], spheres[3:4], image.n_obstacles)
+
+
+def test_fixed_backend_is_the_hw_model_pipeline(actor_and_image):
+    _, image = actor_and_image
+    rng = np.random.default_rng(0)
+    backend = FixedBackend(image)
+    safety = _far_safety(image)
+    for _ in range(20):
+        obs = rng.uniform(-2, 2, OBS_DIM).astype(np.float32)
+        d = backend.decide(obs, safety)
+        y = hwm.forward_int(image, hwm.quantize_input(image, obs[None].astype(np.float64)))
+        np.testing.assert_array_equal(d.raw_int, y[0])
+        assert d.status == hwi.STATUS_OK
+
+
+def test_float_and_fixed_agree_within_quantisation(actor_and_image):
+    actor, image = actor_and_image
+    rng = np.random.default_rng(1)
+    fixed, flt = FixedBackend(image), FloatBackend(image, actor)
+    safety = _far_safety(image)
+    errs = []
+    for _ in range(50):
+        obs = rng.uniform(-1, 1, OBS_DIM).astype(np.float32)
+        diff = fixed.decide(obs, safety).dq_rad - flt.decide(obs, safety).dq_rad
+        errs.append(np.max(np.abs(diff)))
+    # documented tolerance of the fixed-point actor: a few LSBs of tanh's LUT, well under 1 mrad
+    assert max(errs) < 2e-3
+
+
+@pytest.mark.parametrize("name", ["fixed", "float"])
+def test_interlock_stops_every_backend(actor_and_image, name):
+    actor, image = actor_and_image
+    backend = make_backend(name, image, actor)
+    obs = np.full(OBS_DIM, 0.5, dtype=np.float32)
+    d = backend.decide(obs, _near_safety(image))
+    assert d.status == hwi.STATUS_STOP
+    np.testing.assert_array_equal(d.dq_rad, np.zeros(6))
+    assert np.any(d.actor_dq_rad != 0)
+
+
+def test_unknown_backend_is_refused(actor_and_image):
+    _, image = actor_and_image
+    with pytest.raises(ValueError, match="unknown backend"):
+        make_backend("gpu", image)
+
+
+class _Faulty(Backend):
+    name = "faulty"
+
+    def __init__(self, image, mode: str) -> None:
+        super().__init__(image)
+        self.mode = mode
+        self.release = threading.Event()
+
+    def decide(self, obs, safety) -> Decision:
+        if self.mode == "stall":
+            self.release.wait(5.0)
+        if self.mode == "raise":
+            raise RuntimeError("bus error")
+        dq = np.full(6, np.nan if self.mode == "nan" else 0.05)
+        return Decision(dq, 0, dq)
+
+
+@pytest.mark.parametrize(
+    ("mode", "counter"), [("stall", "late"), ("raise", "errors"), ("nan", "non_finite")]
+)
+def test_watchdog_holds_on_fault(actor_and_image, mode, counter):
+    _, image = actor_and_image
+    inner = _Faulty(image, mode)
+    dog = Watchdog(inner, deadline_s=0.05)
+    safety = _far_safety(image)
+    obs = np.zeros(OBS_DIM, dtype=np.float32)
+    d = dog.decide(obs, safety)
+    assert d.held and d.status == hwi.STATUS_STOP
+    np.testing.assert_array_equal(d.dq_rad, np.zeros(6))
+    assert getattr(dog.stats, counter) == 1
+    if mode == "stall":
+        # the stalled call is still running: the next decision holds at once
+        assert dog.decide(obs, safety).held
+        assert dog.stats.late == 2
+        inner.release.set()
+    dog.close()
+
+
+def test_watchdog_passes_good_decisions(actor_and_image):
+    _, image = actor_and_image
+    dog = Watchdog(_Faulty(image, "ok"), deadline_s=1.0)
+    d = dog.decide(np.zeros(OBS_DIM, dtype=np.float32), _far_safety(image))
+    assert not d.held
+    np.testing.assert_array_equal(d.dq_rad, np.full(6, 0.05))
+    assert dog.stats.held == 0
+    dog.close()
+
+
+def test_policy_file_round_trip(tmp_path, actor_and_image):
+    actor, _ = actor_and_image
+    path = actor.save(tmp_path / "actor.npz")
+    back = MLPPolicy.load(path)
+    obs = np.linspace(-1, 1, OBS_DIM, dtype=np.float32)
+    np.testing.assert_array_equal(actor(obs), back(obs))
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(path.read_bytes()[:100])
+    from armreflex.sw.policy_io import PolicyFileError
+
+    with pytest.raises(PolicyFileError, match=r"bad\.npz"):
+        MLPPolicy.load(bad)
