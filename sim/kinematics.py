@@ -108,12 +108,12 @@ class Capsule:
 
 LINK_CAPSULES: tuple[Capsule, ...] = (
     # shoulder housing along joint 2's axis (−y of link frame 1)
-    Capsule(0, (0.0, 0.0, DH_D[0]), (0.0, -0.12, DH_D[0]), 0.065, 1),
-    # upper arm along x of link frame 2, offset along joint axis
+    Capsule(0, (0.0, 0.0, DH_D[0]), (0.0, -0.07, DH_D[0]), 0.065, 1),
+    # upper arm along x of link frame 2, offset along the joint axis; its
+    # cap and the forearm's close the elbow (their axes are 0.12 m apart)
     Capsule(1, (0.0, 0.0, _SHOULDER_OFFSET), (DH_A[1], 0.0, _SHOULDER_OFFSET), 0.06, 4),
-    # elbow housing, then the forearm tube
-    Capsule(2, (0.0, 0.0, 0.12), (0.0, 0.0, _FOREARM_OFFSET), 0.055, 0),
-    Capsule(2, (-0.06, 0.0, _FOREARM_OFFSET), (DH_A[2], 0.0, _FOREARM_OFFSET), 0.045, 3),
+    # forearm tube
+    Capsule(2, (0.0, 0.0, _FOREARM_OFFSET), (DH_A[2], 0.0, _FOREARM_OFFSET), 0.05, 4),
     # wrist 1 housing along joint 4's axis
     Capsule(3, (0.0, 0.0, 0.035), (0.0, 0.0, DH_D[3]), 0.045, 1),
     # wrist 2 housing along joint 5's axis
@@ -237,17 +237,15 @@ def position_jacobian(q: np.ndarray) -> np.ndarray:
 def _sphere_layout() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     links, local, radii = [], [], []
     for cap in LINK_CAPSULES:
-        if cap.n_spheres == 0:
-            continue
         p0, p1 = np.array(cap.p0), np.array(cap.p1)
         n = cap.n_spheres
         length = float(np.linalg.norm(p1 - p0))
-        # n spheres centred on equal sub-segments; each covers its piece of
-        # the capsule: r_s = sqrt(r^2 + (length / 2n)^2) (conservative).
-        half = length / (2 * n)
-        r_s = math.sqrt(cap.radius**2 + half**2)
-        for k in range(n):
-            t = (k + 0.5) / n
+        if n == 1:  # one sphere at the middle containing the whole capsule
+            ts, r_s = [0.5], length / 2 + cap.radius
+        else:  # n spheres from end to end, spacing h: r_s = sqrt(r^2 + (h/2)^2)
+            ts = [k / (n - 1) for k in range(n)]
+            r_s = math.sqrt(cap.radius**2 + (length / (2 * (n - 1))) ** 2)
+        for t in ts:
             links.append(cap.link)
             local.append(p0 + t * (p1 - p0))
             radii.append(r_s)
@@ -261,12 +259,12 @@ N_SPHERES: int = len(SPHERE_RADII_M)
 def arm_spheres(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Collision-sphere model of the moving arm, world frame.
 
-    Each capsule of :data:`LINK_CAPSULES` with ``n_spheres > 0`` is covered by
-    that many spheres centred on equal pieces of its segment, each of radius
-    ``sqrt(r² + (piece/2)²)`` so that the spheres contain the capsule's
-    cylinder. The fixed base is not included (it never moves and scenes keep
-    obstacles away from it). The elbow housing capsule is covered by the
-    neighbouring upper-arm and forearm spheres.
+    Each capsule of :data:`LINK_CAPSULES` is covered by ``n_spheres``
+    spheres: one at its middle of radius ``length/2 + r``, or ``n`` spread
+    from end to end (spacing ``h``) of radius ``sqrt(r² + (h/2)²)``. Either
+    way the spheres contain the capsule, so a sphere distance is a lower
+    bound of the URDF's collision distance. The fixed base is not included
+    (it never moves and scenes keep obstacles away from it).
 
     Parameters
     ----------

@@ -185,10 +185,14 @@ class _Boxed(MotionModel):
             if x > hi[i]:
                 x = 2 * hi[i] - x
                 v[i] = -abs(v[i])
+                if x < lo[i]:
+                    x = lo[i]
             elif x < lo[i]:
                 x = 2 * lo[i] - x
                 v[i] = abs(v[i])
-            p[i] = min(max(x, lo[i]), hi[i])
+                if x > hi[i]:
+                    x = hi[i]
+            p[i] = x
 
 
 class LinearBounce(_Boxed):

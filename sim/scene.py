@@ -63,6 +63,16 @@ TABLE_MARGIN_M = 0.02
 
 _PLACE_TRIES = 20
 
+
+def _table_checked_spheres() -> np.ndarray:
+    """Spheres whose height depends on the joints (those on the shoulder axis never move)."""
+    z0 = kin.arm_spheres(np.zeros(6))[0][:, 2]
+    z1 = kin.arm_spheres(np.array([0.0, 1.0, 1.0, 1.0, 0.0, 0.0]))[0][:, 2]
+    return np.abs(z1 - z0) > 1e-6
+
+
+_TABLE_CHECKED = _table_checked_spheres()
+
 _TOP_KEYS = {
     "name",
     "description",
@@ -512,7 +522,8 @@ def arm_clearance_estimate(
         Minimum surface distance from the arm spheres to any obstacle, m
         (``inf`` with no obstacles; a lower bound of the true clearance).
     table_m : float
-        Lowest sphere bottom above the table, shoulder excluded, m.
+        Lowest sphere bottom above the table, m (spheres on the shoulder axis,
+        whose height never changes, excluded).
     """
     centres, radii = kin.arm_spheres(q)
     best = math.inf
@@ -521,8 +532,7 @@ def arm_clearance_estimate(
     if len(dyn_pos):
         d = np.linalg.norm(centres[:, None, :] - dyn_pos[None, :, :], axis=2)
         best = min(best, float(np.min(d - radii[:, None] - dyn_r[None, :])))
-    moving = kin.SPHERE_LINKS > 0
-    table = float(np.min(centres[moving, 2] - radii[moving])) - kin.TABLE_TOP_Z
+    table = float(np.min(centres[_TABLE_CHECKED, 2] - radii[_TABLE_CHECKED])) - kin.TABLE_TOP_Z
     return best, table
 
 

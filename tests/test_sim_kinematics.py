@@ -87,25 +87,19 @@ def test_spheres_follow_pybullet_links(arm):
             np.testing.assert_allclose(centres[s], expect, atol=1e-6)
 
 
-def test_spheres_contain_collision_capsules(arm):
-    """Every point of the URDF capsules is inside some arm sphere (they are conservative)."""
-    cid, body = arm
-    q = np.random.default_rng(3).uniform(-3, 3, 6)
-    _set(cid, body, q)
-    centres, radii = kin.arm_spheres(q)
-    F = kin.link_frames(q)
+def test_spheres_contain_collision_capsules():
+    """Every point of every URDF capsule lies inside some arm sphere (conservative model)."""
     rng = np.random.default_rng(4)
-    for cap in kin.LINK_CAPSULES:
-        if cap.n_spheres == 0:
-            continue
-        p0, p1 = np.array(cap.p0), np.array(cap.p1)
-        # sample points on the capsule's cylinder surface
-        axis = (p1 - p0) / np.linalg.norm(p1 - p0)
-        perp = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
-        perp /= np.linalg.norm(perp)
-        perp2 = np.cross(axis, perp)
-        for _ in range(200):
-            t, a = rng.random(), rng.uniform(0, 2 * np.pi)
-            local = p0 + t * (p1 - p0) + cap.radius * (np.cos(a) * perp + np.sin(a) * perp2)
-            world = F[cap.link, :3, :3] @ local + F[cap.link, :3, 3] + kin.BASE_POSITION_WORLD
-            assert np.min(np.linalg.norm(centres - world, axis=1) - radii) <= 1e-9
+    for _ in range(5):
+        q = rng.uniform(-3, 3, 6)
+        centres, radii = kin.arm_spheres(q)
+        F = kin.link_frames(q)
+        for cap in kin.LINK_CAPSULES:
+            p0, p1 = np.array(cap.p0), np.array(cap.p1)
+            u = rng.normal(size=(400, 3))
+            u /= np.linalg.norm(u, axis=1, keepdims=True)
+            t = rng.random((400, 1))
+            local = p0 + t * (p1 - p0) + cap.radius * u  # on the capsule's surface
+            world = local @ F[cap.link, :3, :3].T + F[cap.link, :3, 3] + kin.BASE_POSITION_WORLD
+            gap = np.linalg.norm(world[:, None] - centres[None], axis=2) - radii[None]
+            assert np.all(gap.min(axis=1) <= 1e-9)

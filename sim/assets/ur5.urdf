@@ -34,13 +34,13 @@
       <inertia ixx="0.0102674959" ixy="0" ixz="0" iyy="0.0102674959" iyz="0" izz="0.00666"/>
     </inertial>
     <visual>
-      <origin xyz="0 -0.06 0.089159" rpy="0 1.57079633 -1.57079633"/>
-      <geometry><capsule radius="0.065" length="0.12"/></geometry>
+      <origin xyz="0 -0.035 0.089159" rpy="0 1.57079633 -1.57079633"/>
+      <geometry><capsule radius="0.065" length="0.07"/></geometry>
       <material name="grey"/>
     </visual>
     <collision>
-      <origin xyz="0 -0.06 0.089159" rpy="0 1.57079633 -1.57079633"/>
-      <geometry><capsule radius="0.065" length="0.12"/></geometry>
+      <origin xyz="0 -0.035 0.089159" rpy="0 1.57079633 -1.57079633"/>
+      <geometry><capsule radius="0.065" length="0.07"/></geometry>
     </collision>
   </link>
   <joint name="shoulder_lift_joint" type="revolute">
@@ -82,22 +82,13 @@
       <inertia ixx="0.004194" ixy="0" ixz="0" iyy="0.0506386464" iyz="0" izz="0.0506386464"/>
     </inertial>
     <visual>
-      <origin xyz="0 0 0.068075" rpy="0 3.14159265 0"/>
-      <geometry><capsule radius="0.055" length="0.10385"/></geometry>
+      <origin xyz="-0.196125 0 0.01615" rpy="0 1.57079633 3.14159265"/>
+      <geometry><capsule radius="0.05" length="0.39225"/></geometry>
       <material name="grey"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.068075" rpy="0 3.14159265 0"/>
-      <geometry><capsule radius="0.055" length="0.10385"/></geometry>
-    </collision>
-    <visual>
-      <origin xyz="-0.226125 0 0.01615" rpy="0 1.57079633 3.14159265"/>
-      <geometry><capsule radius="0.045" length="0.33225"/></geometry>
-      <material name="grey"/>
-    </visual>
-    <collision>
-      <origin xyz="-0.226125 0 0.01615" rpy="0 1.57079633 3.14159265"/>
-      <geometry><capsule radius="0.045" length="0.33225"/></geometry>
+      <origin xyz="-0.196125 0 0.01615" rpy="0 1.57079633 3.14159265"/>
+      <geometry><capsule radius="0.05" length="0.39225"/></geometry>
     </collision>
   </link>
   <joint name="wrist_1_joint" type="revolute">

@@ -1,0 +1,818 @@
+"""The UR5 world in PyBullet: reset, step, state, clearance, contacts, occupancy.
+
+One :class:`World` owns one PyBullet ``DIRECT`` client. ``reset(scene, seed)``
+rebuilds the simulation from scratch (``resetSimulation``), so an episode is
+a pure function of ``(scene, seed, actions)``.
+
+Rates and the Δq bound
+----------------------
+A decision applies a joint step Δq clipped to ±``max_dq_rad`` (0.1 rad) and
+lasts ``decision_period_s`` (0.04 s) = ``round(physics_hz · decision_period_s)``
+physics steps at ``physics_hz`` (200 Hz, 8 steps). 0.1 rad per 0.04 s is
+2.5 rad/s, under the UR5's π rad/s joint limit, so the bound is physical; the
+paper's 10 ms decision period would need 10 rad/s.
+
+Two stepping modes
+------------------
+Dynamic (``kinematic=False``, default)
+    Each joint is position-controlled towards ``q + Δq`` with the UR5's
+    velocity limit (``maxVelocity`` = π rad/s) and effort limits
+    (150/150/150/28/28/28 N·m), gravity on, ``stepSimulation`` at
+    ``physics_hz``. After every physics step the moving obstacles advance
+    by their motion models, the joint states are read, the mechanical work
+    ``Σ|τ·q̇|·dt`` is integrated from ``getJointState()[3]`` (the motor torque
+    in POSITION_CONTROL) and contacts are checked.
+Kinematic (``kinematic=True``, the training fast path)
+    No ``stepSimulation``: the joints are set to ``q + Δq`` with
+    ``resetJointStatesMultiDof`` (velocity Δq / decision_period_s), the
+    motion models advance by the same physics sub-steps, the obstacle bodies
+    are moved once, and ``performCollisionDetection`` refreshes contacts.
+    Contacts are therefore checked at decision instants only. Energy is an
+    **estimate**: per decision, ``τ = calculateInverseDynamics(q, q̇, q̈)``
+    (gravity included, ``q̈`` the decision-rate velocity difference) and
+    ``Σ|τ·q̇|·decision_period_s`` is fed to the recorder as one sample.
+
+Obstacles
+---------
+Index order everywhere is the scene's static obstacles, then the active
+moving ones. ``obstacle_radii`` gives a moving sphere's radius and a static
+obstacle's bounding-sphere radius (conservative; :meth:`World.clearance`
+uses the exact shapes).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pybullet as pb
+from armreflex.sim import kinematics as kin
+from armreflex.sim.metrics import EpisodeMetrics, EpisodeRecorder
+from armreflex.sim.motion import MotionModel
+from armreflex.sim.scene import Scene, Task, load, sample_task
+from armreflex.sim.urdf import TABLE_URDF, UR5_URDF
+
+log = logging.getLogger(__name__)
+
+ARM_JOINTS = list(range(6))
+FLANGE_LINK = 6
+CLEARANCE_QUERY_M = 2.0
+"""``getClosestPoints`` search distance, m: beyond it an obstacle reports this value."""
+_CONTACT_TOL_M = 1e-4
+_STATIC_RGBA = (0.55, 0.55, 0.6, 1.0)
+_DYNAMIC_RGBA = (0.9, 0.3, 0.2, 1.0)
+
+
+class WorldConfigError(ValueError):
+    """An invalid :class:`WorldConfig` field (named in the message)."""
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Settings of the world (rates, limits, mode).
+
+    Parameters
+    ----------
+    physics_hz : float
+        Physics rate, Hz.
+    decision_period_s : float
+        Time per decision, s; must be a whole number of physics steps.
+    max_dq_rad : float
+        Per-decision joint step bound, rad.
+    kinematic : bool
+        Use the kinematic fast path (see the module docstring).
+    time_limit_s : float
+        Episode time limit, s (a scene's ``time_limit_s`` overrides it).
+    goal_tolerance_m : float
+        Success radius around the goal, m.
+    stop_on_collision : bool
+        A collision terminates the episode.
+    kinematic_energy : bool
+        Estimate energy by inverse dynamics in kinematic mode (costs ~10 %).
+    position_gain : float
+        PyBullet POSITION_CONTROL ``positionGain`` (dynamic mode). Each
+        physics step's set-point is interpolated along the decision's ramp
+        with ``targetVelocity`` = Δq / decision_period_s; a gain of 0.05
+        tracks it to ~1e-5 rad while keeping the motor torque free of the
+        step-to-step chatter that a stiff gain adds to ``Σ|τ·q̇|``
+        (at 0.5 the work of a smooth 4 s motion triples).
+    """
+
+    physics_hz: float = 200.0
+    decision_period_s: float = 0.04
+    max_dq_rad: float = 0.1
+    kinematic: bool = False
+    time_limit_s: float = 20.0
+    goal_tolerance_m: float = 0.02
+    stop_on_collision: bool = True
+    kinematic_energy: bool = True
+    position_gain: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in (
+            "physics_hz",
+            "decision_period_s",
+            "max_dq_rad",
+            "time_limit_s",
+            "goal_tolerance_m",
+        ):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise WorldConfigError(
+                    f"WorldConfig.{name}: must be a finite number > 0, got {v!r}"
+                )
+        n = self.physics_hz * self.decision_period_s
+        if abs(n - round(n)) > 1e-6 or round(n) < 1:
+            raise WorldConfigError(
+                f"WorldConfig.decision_period_s: {self.decision_period_s} s is not a whole number "
+                f"of physics steps at {self.physics_hz} Hz"
+            )
+
+    @property
+    def physics_steps_per_decision(self) -> int:
+        """``round(physics_hz * decision_period_s)``."""
+        return round(self.physics_hz * self.decision_period_s)
+
+    @property
+    def physics_dt_s(self) -> float:
+        """Physics step, s."""
+        return 1.0 / self.physics_hz
+
+
+@dataclass(frozen=True)
+class Clearance:
+    """Arm–obstacle distances at one instant (the table is not an obstacle).
+
+    Parameters
+    ----------
+    min_m : float
+        Minimum over obstacles, m (``inf`` with no obstacles; negative when penetrating).
+    per_link_m : dict
+        Link name → minimum distance of that link to any obstacle, m.
+    per_obstacle_m : ndarray, shape (N,)
+        Minimum distance of each obstacle to the arm, m (capped at ``CLEARANCE_QUERY_M``).
+    arm_points : ndarray, shape (N, 3)
+        Closest point on the arm to each obstacle, m, world frame.
+    obstacle_points : ndarray, shape (N, 3)
+        Closest point on each obstacle to the arm, m. ``obstacle_points − arm_points``
+        is the observation's ``rel``.
+    """
+
+    min_m: float
+    per_link_m: dict[str, float]
+    per_obstacle_m: np.ndarray
+    arm_points: np.ndarray
+    obstacle_points: np.ndarray
+
+
+@dataclass(frozen=True)
+class Contact:
+    """One penetrating contact of the arm.
+
+    Parameters
+    ----------
+    kind : str
+        ``"obstacle"``, ``"table"`` or ``"self"``.
+    link : str
+        Arm link name.
+    other : str
+        ``"table"``, ``"obstacle <i>"`` or the other arm link's name.
+    distance_m : float
+        Signed distance (negative: penetration), m.
+    position : ndarray, shape (3,)
+        Contact point on the arm, m.
+    """
+
+    kind: str
+    link: str
+    other: str
+    distance_m: float
+    position: np.ndarray
+
+
+@dataclass(frozen=True)
+class OccupancyGrid:
+    """Voxel grid of the static obstacles and the table.
+
+    Cell ``(i, j, k)`` spans ``origin + [i, j, k] * resolution_m`` to
+    ``+ resolution_m``; it is occupied when a static obstacle or the table
+    intersects it (tested conservatively: the shape is within half a cell
+    diagonal of the cell centre).
+
+    Parameters
+    ----------
+    occupied : ndarray of bool, shape (nx, ny, nz)
+    reachable_mask : ndarray of bool, shape (nx, ny, nz)
+        Cells whose centre the flange can plausibly reach: within
+        ``reach_m`` of the shoulder, at least ``column_m`` from the base
+        axis horizontally, above the table.
+    origin : ndarray, shape (3,)
+        Lower corner of cell (0, 0, 0), m, world frame.
+    resolution_m : float
+        Cell edge, m.
+    """
+
+    occupied: np.ndarray
+    reachable_mask: np.ndarray
+    origin: np.ndarray
+    resolution_m: float
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Grid shape (nx, ny, nz)."""
+        return self.occupied.shape
+
+    def index_of(self, p: np.ndarray) -> tuple[int, int, int]:
+        """Cell index containing world point ``p`` (clipped to the grid)."""
+        idx = np.floor((np.asarray(p) - self.origin) / self.resolution_m).astype(int)
+        idx = np.clip(idx, 0, np.array(self.shape) - 1)
+        return int(idx[0]), int(idx[1]), int(idx[2])
+
+    def centre_of(self, idx: tuple[int, int, int] | np.ndarray) -> np.ndarray:
+        """World position of a cell centre (works on (…, 3) index arrays)."""
+        return self.origin + (np.asarray(idx, dtype=np.float64) + 0.5) * self.resolution_m
+
+
+@dataclass
+class _Episode:
+    scene: Scene
+    task: Task
+    seed: int
+    time_limit_s: float
+    obstacle_ids: list[int] = field(default_factory=list)
+    radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    dynamic_mask: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    static_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+
+class World:
+    """A PyBullet UR5 world (see the module docstring).
+
+    Parameters
+    ----------
+    config : WorldConfig, optional
+        Settings (default: ``WorldConfig()``).
+    """
+
+    def __init__(self, config: WorldConfig | None = None) -> None:
+        self.config = config or WorldConfig()
+        self._cid = pb.connect(pb.DIRECT)
+        self._ep: _Episode | None = None
+        self.metrics = EpisodeRecorder(self.config.decision_period_s, self.config.goal_tolerance_m)
+        self._occ_cache: dict[tuple, OccupancyGrid] = {}
+
+    # --- lifecycle -------------------------------------------------------------
+
+    def close(self) -> None:
+        """Disconnect the PyBullet client (idempotent)."""
+        if self._cid is not None and self._cid >= 0:
+            try:
+                pb.disconnect(self._cid)
+            except pb.error:
+                pass
+            self._cid = -1
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    @property
+    def client_id(self) -> int:
+        """The PyBullet client id (for rendering)."""
+        return self._cid
+
+    @property
+    def arm_id(self) -> int:
+        """Body id of the UR5."""
+        return self._arm
+
+    def reset(self, scene: Scene | str | Path, seed: int) -> None:
+        """Start an episode: rebuild the simulation and sample start and goal.
+
+        Parameters
+        ----------
+        scene : Scene, str or Path
+            A scene or a scene name/path for :func:`~armreflex.sim.scene.load_scene`.
+        seed : int
+            Episode seed (start, goal, active obstacles, motion parameters).
+
+        Raises
+        ------
+        SceneError
+            Unknown/invalid scene, or no valid start/goal could be sampled.
+        """
+        sc = load(scene)
+        rng = np.random.default_rng(int(seed))
+        task = sample_task(sc, rng)
+        tl = sc.time_limit_s if sc.time_limit_s is not None else self.config.time_limit_s
+        ep = _Episode(sc, task, int(seed), float(tl))
+        c = self._cid
+        pb.resetSimulation(physicsClientId=c)
+        pb.setGravity(0, 0, -9.81, physicsClientId=c)
+        pb.setTimeStep(self.config.physics_dt_s, physicsClientId=c)
+        pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=c)
+        self._table = pb.loadURDF(str(TABLE_URDF), useFixedBase=True, physicsClientId=c)
+        flags = (
+            pb.URDF_USE_INERTIA_FROM_FILE
+            | pb.URDF_USE_SELF_COLLISION
+            | pb.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
+        )
+        self._arm = pb.loadURDF(
+            str(UR5_URDF),
+            kin.BASE_POSITION_WORLD.tolist(),
+            useFixedBase=True,
+            flags=flags,
+            physicsClientId=c,
+        )
+        self._link_names = {-1: "base_link"}
+        for i in range(pb.getNumJoints(self._arm, physicsClientId=c)):
+            self._link_names[i] = pb.getJointInfo(self._arm, i, physicsClientId=c)[12].decode()
+
+        self._collision_links = [
+            self._link_names[i]
+            for i in self._link_names
+            if pb.getCollisionShapeData(self._arm, i, physicsClientId=c)
+        ]
+        ids, radii, static_pos = [], [], []
+        for o in sc.static:
+            if o.shape == "box":
+                col = pb.createCollisionShape(
+                    pb.GEOM_BOX, halfExtents=o.half_extents_m.tolist(), physicsClientId=c
+                )
+                vis = pb.createVisualShape(
+                    pb.GEOM_BOX,
+                    halfExtents=o.half_extents_m.tolist(),
+                    rgbaColor=_STATIC_RGBA,
+                    physicsClientId=c,
+                )
+                radius = float(np.linalg.norm(o.half_extents_m))
+            else:
+                col = pb.createCollisionShape(
+                    pb.GEOM_CYLINDER, radius=o.radius_m, height=o.height_m, physicsClientId=c
+                )
+                vis = pb.createVisualShape(
+                    pb.GEOM_CYLINDER,
+                    radius=o.radius_m,
+                    length=o.height_m,
+                    rgbaColor=_STATIC_RGBA,
+                    physicsClientId=c,
+                )
+                radius = math.hypot(o.radius_m, o.height_m / 2)
+            orn = pb.getQuaternionFromEuler([0.0, 0.0, o.yaw_rad])
+            ids.append(
+                pb.createMultiBody(0.0, col, vis, o.position.tolist(), orn, physicsClientId=c)
+            )
+            radii.append(radius)
+            static_pos.append(o.position)
+        for i, m in zip(task.dynamic_index, task.motions, strict=True):
+            r = sc.dynamic[i].radius_m
+            col = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=c)
+            vis = pb.createVisualShape(
+                pb.GEOM_SPHERE, radius=r, rgbaColor=_DYNAMIC_RGBA, physicsClientId=c
+            )
+            ids.append(pb.createMultiBody(0.0, col, vis, m.position_tuple, physicsClientId=c))
+            radii.append(r)
+        ep.obstacle_ids = ids
+        ep.radii = np.array(radii, dtype=np.float64)
+        ep.dynamic_mask = np.array([False] * len(sc.static) + [True] * len(task.motions))
+        ep.static_pos = np.array(static_pos).reshape(-1, 3)
+        self._ep = ep
+        self._motions: list[MotionModel] = list(task.motions)
+        self._dyn_ids = ids[len(sc.static) :]
+        self._obs_index = {b: k for k, b in enumerate(ids)}
+
+        self._q = task.start_q.copy()
+        self._qd = np.zeros(6)
+        self._time_s = 0.0
+        self._collision_kind = ""
+        self._decisions = 0
+        pb.resetJointStatesMultiDof(
+            self._arm, ARM_JOINTS, [[v] for v in self._q], [[0.0]] * 6, physicsClientId=c
+        )
+        if not self.config.kinematic:
+            for j in ARM_JOINTS:
+                pb.setJointMotorControl2(
+                    self._arm,
+                    j,
+                    pb.POSITION_CONTROL,
+                    targetPosition=float(self._q[j]),
+                    force=float(kin.EFFORT_LIMIT_NM[j]),
+                    maxVelocity=float(kin.VELOCITY_LIMIT_RADPS[j]),
+                    physicsClientId=c,
+                )
+        pb.performCollisionDetection(physicsClientId=c)
+        self._clear: Clearance | None = None
+        self._check_collision()
+        self.metrics.reset(self.ee_pos, self._q, self.clearance().min_m)
+        log.debug("reset %s seed=%d: %d obstacles", sc.name, seed, len(ids))
+
+    # --- stepping --------------------------------------------------------------
+
+    def _require(self) -> _Episode:
+        if self._ep is None:
+            raise RuntimeError("World.reset(scene, seed) must be called before use")
+        return self._ep
+
+    def step(self, dq: np.ndarray, latency_s: float | None = None) -> None:
+        """Apply one decision's joint step.
+
+        Parameters
+        ----------
+        dq : array_like, shape (6,)
+            Joint step, rad; clipped to ±``max_dq_rad``. The target is also
+            clipped to the joint limits.
+        latency_s : float, optional
+            The planner's compute time for this decision, s (for the metrics).
+
+        Raises
+        ------
+        ValueError
+            ``dq`` has the wrong shape or holds NaN/Inf.
+        """
+        self._require()
+        a = np.asarray(dq, dtype=np.float64)
+        if a.shape != (6,):
+            raise ValueError(f"World.step: dq must have shape (6,), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            bad = next(float(v) for v in a if not math.isfinite(v))
+            raise ValueError(f"World.step: dq must be finite, got {bad} in {a.tolist()}")
+        cfg = self.config
+        a = np.clip(a, -cfg.max_dq_rad, cfg.max_dq_rad)
+        target = np.clip(self._q + a, kin.JOINT_LOWER, kin.JOINT_UPPER)
+        if cfg.kinematic:
+            self._step_kinematic(target)
+        else:
+            self._step_dynamic(target)
+        self._time_s = (self._decisions + 1) * cfg.decision_period_s
+        self._decisions += 1
+        self._clear = None
+        self.metrics.on_decision(self.ee_pos, self._q, self._qd, self.clearance().min_m, latency_s)
+
+    def _move_obstacles(self, dt: float) -> None:
+        for m, b in zip(self._motions, self._dyn_ids, strict=True):
+            m.step(dt)
+            pb.resetBasePositionAndOrientation(
+                b, m.position_tuple, (0, 0, 0, 1), physicsClientId=self._cid
+            )
+
+    def _step_kinematic(self, target: np.ndarray) -> None:
+        cfg, c = self.config, self._cid
+        period = cfg.decision_period_s
+        qd = (target - self._q) / period
+        if cfg.kinematic_energy:
+            qdd = (qd - self._qd) / period
+            tau = np.array(
+                pb.calculateInverseDynamics(
+                    self._arm, self._q.tolist(), qd.tolist(), qdd.tolist(), physicsClientId=c
+                )
+            )
+            self.metrics.on_physics_step(tau, qd, period)
+        self._q, self._qd = target, qd
+        pb.resetJointStatesMultiDof(
+            self._arm, ARM_JOINTS, [[v] for v in target], [[v] for v in qd], physicsClientId=c
+        )
+        dt = cfg.physics_dt_s
+        for _ in range(cfg.physics_steps_per_decision):
+            for m in self._motions:
+                m.step(dt)
+        for m, b in zip(self._motions, self._dyn_ids, strict=True):
+            pb.resetBasePositionAndOrientation(b, m.position_tuple, (0, 0, 0, 1), physicsClientId=c)
+        pb.performCollisionDetection(physicsClientId=c)
+        self._check_collision()
+
+    def _step_dynamic(self, target: np.ndarray) -> None:
+        cfg, c, arm = self.config, self._cid, self._arm
+        n = cfg.physics_steps_per_decision
+        q0 = self._q
+        step = (target - q0) / n
+        vel = step / cfg.physics_dt_s
+        dt = cfg.physics_dt_s
+        for k in range(n):
+            # Interpolated set-point (like a servo controller's trajectory
+            # interpolation): the joint tracks a constant-velocity ramp instead
+            # of jumping at each decision and braking before the next.
+            sp = q0 + step * (k + 1)
+            for j in ARM_JOINTS:
+                pb.setJointMotorControl2(
+                    arm,
+                    j,
+                    pb.POSITION_CONTROL,
+                    targetPosition=float(sp[j]),
+                    targetVelocity=float(vel[j]),
+                    force=float(kin.EFFORT_LIMIT_NM[j]),
+                    positionGain=cfg.position_gain,
+                    velocityGain=1.0,
+                    maxVelocity=float(kin.VELOCITY_LIMIT_RADPS[j]),
+                    physicsClientId=c,
+                )
+            self._move_obstacles(dt)
+            pb.stepSimulation(physicsClientId=c)
+            states = pb.getJointStates(arm, ARM_JOINTS, physicsClientId=c)
+            q = np.array([s[0] for s in states])
+            qd = np.array([s[1] for s in states])
+            tau = np.array([s[3] for s in states])
+            self.metrics.on_physics_step(tau, qd, dt)
+            self._q, self._qd = q, qd
+            self._check_collision()
+
+    # --- collision ----------------------------------------------------------------
+
+    def contacts(self) -> list[Contact]:
+        """Penetrating contacts of the arm, as of the last step or reset.
+
+        Returns
+        -------
+        list of Contact
+            With obstacles, the table (the base link, which rests on it,
+            excluded) and between non-adjacent arm links.
+        """
+        self._require()
+        out = []
+        names = self._link_names
+        for p in pb.getContactPoints(bodyA=self._arm, physicsClientId=self._cid):
+            dist = p[8]
+            if dist > -_CONTACT_TOL_M:
+                continue
+            b, la, lb = p[2], p[3], p[4]
+            if b == self._table:
+                if la == -1:
+                    continue
+                kind, other = "table", "table"
+            elif b == self._arm:
+                kind, other = "self", names.get(lb, str(lb))
+            elif b in self._obs_index:
+                kind, other = "obstacle", f"obstacle {self._obs_index[b]}"
+            else:
+                continue
+            out.append(Contact(kind, names.get(la, str(la)), other, float(dist), np.array(p[5])))
+        return out
+
+    def in_collision(self) -> bool:
+        """Whether the arm penetrates an obstacle, the table or itself now."""
+        return bool(self.contacts())
+
+    def _check_collision(self) -> None:
+        for ct in self.contacts():
+            if not self._collision_kind:
+                self._collision_kind = ct.kind
+            self.metrics.on_collision(ct.kind)
+            break
+
+    @property
+    def collided(self) -> bool:
+        """A collision happened during this episode."""
+        return bool(self._collision_kind)
+
+    @property
+    def collision_kind(self) -> str:
+        """Kind of the episode's first collision, ``""`` if none."""
+        return self._collision_kind
+
+    # --- clearance -------------------------------------------------------------------
+
+    def clearance(self) -> Clearance:
+        """Arm–obstacle distances now, without a physics step (cached per decision).
+
+        Returns
+        -------
+        Clearance
+        """
+        ep = self._require()
+        if self._clear is not None:
+            return self._clear
+        n = len(ep.obstacle_ids)
+        per_obs = np.full(n, CLEARANCE_QUERY_M)
+        arm_pts = np.zeros((n, 3))
+        obs_pts = np.zeros((n, 3))
+        per_link = dict.fromkeys(self._collision_links, CLEARANCE_QUERY_M)
+        names = self._link_names
+        for k, b in enumerate(ep.obstacle_ids):
+            pts = pb.getClosestPoints(self._arm, b, CLEARANCE_QUERY_M, physicsClientId=self._cid)
+            best = CLEARANCE_QUERY_M
+            for p in pts:
+                d = p[8]
+                name = names[p[3]]
+                if d < per_link[name]:
+                    per_link[name] = d
+                if d < best:
+                    best = d
+                    arm_pts[k] = p[5]
+                    obs_pts[k] = p[6]
+            per_obs[k] = best
+            if not pts:  # beyond the query distance: fall back to the centres
+                arm_pts[k] = self.ee_pos
+                obs_pts[k] = self._obstacle_position(k)
+        self._clear = Clearance(
+            float(per_obs.min()) if n else math.inf, per_link, per_obs, arm_pts, obs_pts
+        )
+        return self._clear
+
+    def _obstacle_position(self, k: int) -> np.ndarray:
+        ep = self._require()
+        ns = len(ep.static_pos)
+        return ep.static_pos[k] if k < ns else self._motions[k - ns].position
+
+    # --- state -------------------------------------------------------------------
+
+    @property
+    def scene(self) -> Scene:
+        """The current scene."""
+        return self._require().scene
+
+    @property
+    def seed(self) -> int:
+        """The current episode's seed."""
+        return self._require().seed
+
+    @property
+    def q(self) -> np.ndarray:
+        """Joint angles, rad, shape (6,)."""
+        return self._q.copy()
+
+    @property
+    def qd(self) -> np.ndarray:
+        """Joint velocities, rad/s, shape (6,) (kinematic mode: Δq / decision period)."""
+        return self._qd.copy()
+
+    @property
+    def ee_pos(self) -> np.ndarray:
+        """Flange position, m, world frame, shape (3,)."""
+        st = pb.getLinkState(
+            self._arm, FLANGE_LINK, computeForwardKinematics=True, physicsClientId=self._cid
+        )
+        return np.array(st[4])
+
+    @property
+    def ee_quat(self) -> np.ndarray:
+        """Flange orientation, quaternion (x, y, z, w), world frame."""
+        st = pb.getLinkState(
+            self._arm, FLANGE_LINK, computeForwardKinematics=True, physicsClientId=self._cid
+        )
+        return np.array(st[5])
+
+    @property
+    def start_q(self) -> np.ndarray:
+        """The episode's start configuration, rad."""
+        return self._require().task.start_q.copy()
+
+    @property
+    def goal_pos(self) -> np.ndarray:
+        """Goal EE position, m, world frame."""
+        return self._require().task.goal_pos.copy()
+
+    @property
+    def goal_q(self) -> np.ndarray:
+        """One IK solution at the goal (a witness that it is reachable), rad."""
+        return self._require().task.goal_q.copy()
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time since reset, s."""
+        return self._time_s
+
+    @property
+    def n_decisions(self) -> int:
+        """Decisions taken since reset."""
+        return self._decisions
+
+    @property
+    def time_limit_s(self) -> float:
+        """This episode's time limit, s."""
+        return self._require().time_limit_s
+
+    @property
+    def n_obstacles(self) -> int:
+        """Number of obstacles (static + active moving)."""
+        return len(self._require().obstacle_ids)
+
+    @property
+    def obstacle_positions(self) -> np.ndarray:
+        """Obstacle centres, m, shape (N, 3): static first, then moving."""
+        ep = self._require()
+        dyn = np.array([m.position_tuple for m in self._motions]).reshape(-1, 3)
+        return np.vstack([ep.static_pos, dyn])
+
+    @property
+    def obstacle_velocities(self) -> np.ndarray:
+        """Obstacle velocities, m/s, shape (N, 3) (zero for static ones)."""
+        ep = self._require()
+        dyn = np.array([m.velocity for m in self._motions]).reshape(-1, 3)
+        return np.vstack([np.zeros_like(ep.static_pos), dyn])
+
+    @property
+    def obstacle_radii(self) -> np.ndarray:
+        """Sphere radius (moving) or bounding-sphere radius (static), m, shape (N,)."""
+        return self._require().radii.copy()
+
+    @property
+    def dynamic_mask(self) -> np.ndarray:
+        """True for moving obstacles, shape (N,)."""
+        return self._require().dynamic_mask.copy()
+
+    def jacobian(self) -> np.ndarray:
+        """Position Jacobian of the flange at the current q, m/rad, shape (3, 6)."""
+        return kin.position_jacobian(self._q)
+
+    def arm_spheres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Collision spheres of the arm at the current q (see :func:`kinematics.arm_spheres`)."""
+        return kin.arm_spheres(self._q)
+
+    def goal_distance_m(self) -> float:
+        """EE–goal distance, m."""
+        return float(np.linalg.norm(self.ee_pos - self.goal_pos))
+
+    def reached_goal(self) -> bool:
+        """EE within ``goal_tolerance_m`` of the goal."""
+        return self.goal_distance_m() <= self.config.goal_tolerance_m
+
+    @property
+    def terminated(self) -> bool:
+        """Goal reached, or a collision (when ``stop_on_collision``)."""
+        return self.reached_goal() or (self.config.stop_on_collision and self.collided)
+
+    @property
+    def truncated(self) -> bool:
+        """Time limit reached without termination."""
+        return not self.terminated and self._time_s >= self.time_limit_s - 1e-9
+
+    @property
+    def done(self) -> bool:
+        """``terminated or truncated``."""
+        return self.terminated or self.truncated
+
+    def episode_metrics(self) -> EpisodeMetrics:
+        """The running episode's metrics so far (final once :attr:`done`)."""
+        reached = self.reached_goal() and self._time_s <= self.time_limit_s + 1e-9
+        return self.metrics.finish(reached, self._time_s, self.goal_distance_m())
+
+    # --- static map ------------------------------------------------------------------
+
+    def static_occupancy(
+        self,
+        resolution_m: float = 0.05,
+        bounds: np.ndarray | None = None,
+        *,
+        reach_m: float = 0.9,
+        column_m: float = 0.15,
+    ) -> OccupancyGrid:
+        """Voxel grid of the static obstacles and the table (cached per scene).
+
+        Parameters
+        ----------
+        resolution_m : float
+            Cell edge, m.
+        bounds : ndarray, shape (2, 3), optional
+            Grid box, m (default ``[[-0.2, -0.8, 0.0], [1.0, 0.8, 0.9]]``).
+        reach_m : float
+            Reach radius around the shoulder for ``reachable_mask``, m.
+        column_m : float
+            Horizontal keep-out radius around the base axis, m.
+
+        Returns
+        -------
+        OccupancyGrid
+        """
+        ep = self._require()
+        if not (isinstance(resolution_m, int | float) and resolution_m > 0):
+            raise ValueError(f"static_occupancy: resolution_m must be > 0, got {resolution_m!r}")
+        b = np.array(
+            [[-0.2, -0.8, 0.0], [1.0, 0.8, 0.9]] if bounds is None else bounds, dtype=np.float64
+        )
+        if b.shape != (2, 3) or np.any(b[1] <= b[0]):
+            raise ValueError(f"static_occupancy: bad bounds {b.tolist()}")
+        key = (id(ep.scene), float(resolution_m), b.tobytes(), reach_m, column_m)
+        if key in self._occ_cache:
+            return self._occ_cache[key]
+        shape = tuple(np.maximum(np.ceil((b[1] - b[0]) / resolution_m).astype(int), 1))
+        idx = np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), -1)
+        centres = (b[0] + (idx + 0.5) * resolution_m).reshape(-1, 3)
+        half_diag = resolution_m * math.sqrt(3) / 2
+        occ = centres[:, 2] - resolution_m / 2 <= kin.TABLE_TOP_Z + 1e-9
+        for o in ep.scene.static:
+            occ |= o.distance(centres) <= half_diag
+        shoulder = kin.BASE_POSITION_WORLD + np.array([0.0, 0.0, kin.DH_D[0]])
+        reach = np.linalg.norm(centres - shoulder, axis=1) <= reach_m
+        reach &= (
+            np.hypot(
+                centres[:, 0] - kin.BASE_POSITION_WORLD[0],
+                centres[:, 1] - kin.BASE_POSITION_WORLD[1],
+            )
+            >= column_m
+        )
+        reach &= centres[:, 2] > kin.TABLE_TOP_Z
+        grid = OccupancyGrid(
+            occ.reshape(shape), reach.reshape(shape), b[0].copy(), float(resolution_m)
+        )
+        self._occ_cache = {key: grid}
+        return grid
