@@ -221,6 +221,11 @@ class OccupancyGrid:
     resolution_m: float
 
     @property
+    def origin_m(self) -> np.ndarray:
+        """Alias of :attr:`origin` (lower corner of cell (0, 0, 0), m)."""
+        return self.origin
+
+    @property
     def shape(self) -> tuple[int, int, int]:
         """Grid shape (nx, ny, nz)."""
         return self.occupied.shape
@@ -383,6 +388,11 @@ class World:
             )
             ids.append(pb.createMultiBody(0.0, col, vis, m.position_tuple, physicsClientId=c))
             radii.append(r)
+        goal_vis = pb.createVisualShape(
+            pb.GEOM_SPHERE, radius=0.02, rgbaColor=(0.1, 0.8, 0.2, 0.8), physicsClientId=c
+        )
+        # visual-only goal marker: no collision shape, so no contacts or clearance
+        pb.createMultiBody(0.0, -1, goal_vis, task.goal_pos.tolist(), physicsClientId=c)
         ep.obstacle_ids = ids
         ep.radii = np.array(radii, dtype=np.float64)
         ep.dynamic_mask = np.array([False] * len(sc.static) + [True] * len(task.motions))
@@ -755,6 +765,12 @@ class World:
         """The running episode's metrics so far (final once :attr:`done`)."""
         reached = self.reached_goal() and self._time_s <= self.time_limit_s + 1e-9
         return self.metrics.finish(reached, self._time_s, self.goal_distance_m())
+
+    def render_frame(self, width: int = 320, height: int = 240) -> np.ndarray:
+        """RGB image (height, width, 3) uint8 of the current state (see :mod:`.render`)."""
+        from armreflex.sim.render import render_frame
+
+        return render_frame(self, width, height)
 
     # --- static map ------------------------------------------------------------------
 
