@@ -456,6 +456,34 @@ def list_scenes() -> list[str]:
     return sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
 
 
+def resolve_scene_path(name_or_path: str | Path) -> Path:
+    """The file a scene name or path refers to.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A bundled scene's name, or a path (anything ending in ``.toml``,
+        containing a ``/`` or naming an existing file).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    SceneError
+        An unknown bundled-scene name.
+    """
+    s = str(name_or_path)
+    p = Path(s)
+    if p.suffix == ".toml" or "/" in s or p.exists():
+        return p
+    path = SCENES_DIR / f"{s}.toml"
+    if not path.exists():
+        raise SceneError(s, "name", f"unknown scene (known: {', '.join(list_scenes())})")
+    return path
+
+
 def load_scene(name_or_path: str | Path) -> Scene:
     """Load a bundled scene by name, or a scene TOML file by path.
 
@@ -474,14 +502,7 @@ def load_scene(name_or_path: str | Path) -> Scene:
     SceneError
         Unknown name, missing or unreadable file, malformed TOML or invalid content.
     """
-    s = str(name_or_path)
-    p = Path(s)
-    if p.suffix == ".toml" or p.exists() or "/" in s:
-        path = p
-    else:
-        path = SCENES_DIR / f"{s}.toml"
-        if not path.exists():
-            raise SceneError(s, "name", f"unknown scene (known: {', '.join(list_scenes())})")
+    path = resolve_scene_path(name_or_path)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as e:

@@ -2,7 +2,9 @@
 
 One :class:`World` owns one PyBullet ``DIRECT`` client. ``reset(scene, seed)``
 rebuilds the simulation from scratch (``resetSimulation``), so an episode is
-a pure function of ``(scene, seed, actions)``.
+a pure function of ``(scene, seed, actions)``. In kinematic mode, where the
+engine is never stepped and keeps no history, a reset on the same scene with
+the same scene only moves the existing bodies (several times cheaper).
 
 Rates and the Δq bound
 ----------------------
@@ -52,7 +54,7 @@ import pybullet as pb
 from armreflex.sim import kinematics as kin
 from armreflex.sim.metrics import EpisodeMetrics, EpisodeRecorder
 from armreflex.sim.motion import MotionModel
-from armreflex.sim.scene import Scene, Task, load, sample_task
+from armreflex.sim.scene import Scene, Task, load_scene, resolve_scene_path, sample_task
 from armreflex.sim.urdf import TABLE_URDF, UR5_URDF
 
 log = logging.getLogger(__name__)
@@ -62,6 +64,7 @@ FLANGE_LINK = 6
 CLEARANCE_QUERY_M = 2.0
 """``getClosestPoints`` search distance, m: beyond it an obstacle reports this value."""
 _CONTACT_TOL_M = 1e-4
+_PARK = (0.0, 0.0, -20.0)  # where inactive moving obstacles wait, m
 _STATIC_RGBA = (0.55, 0.55, 0.6, 1.0)
 _DYNAMIC_RGBA = (0.9, 0.3, 0.2, 1.0)
 
@@ -268,6 +271,7 @@ class World:
         self._ep: _Episode | None = None
         self.metrics = EpisodeRecorder(self.config.decision_period_s, self.config.goal_tolerance_m)
         self._occ_cache: dict[tuple, OccupancyGrid] = {}
+        self._scenes: dict[str, tuple[float, Scene]] = {}
 
     # --- lifecycle -------------------------------------------------------------
 
@@ -317,11 +321,67 @@ class World:
         SceneError
             Unknown/invalid scene, or no valid start/goal could be sampled.
         """
-        sc = load(scene)
+        sc = self._load_scene(scene)
         rng = np.random.default_rng(int(seed))
         task = sample_task(sc, rng)
         tl = sc.time_limit_s if sc.time_limit_s is not None else self.config.time_limit_s
         ep = _Episode(sc, task, int(seed), float(tl))
+        prev = self._ep
+        # Kinematic mode never steps the physics, so the engine keeps no
+        # history: on the same scene the bodies are re-used, only moved.
+        reuse = self.config.kinematic and prev is not None and prev.scene is sc
+        c = self._cid
+        if not reuse:
+            self._build(ep)
+        self._activate(ep)
+        self._ep = ep
+        self._motions: list[MotionModel] = list(task.motions)
+
+        self._q = task.start_q.copy()
+        self._qd = np.zeros(6)
+        self._time_s = 0.0
+        self._collision_kind = ""
+        self._decisions = 0
+        pb.resetJointStatesMultiDof(
+            self._arm, ARM_JOINTS, [[v] for v in self._q], [[0.0]] * 6, physicsClientId=c
+        )
+        if not self.config.kinematic:
+            for j in ARM_JOINTS:
+                pb.setJointMotorControl2(
+                    self._arm,
+                    j,
+                    pb.POSITION_CONTROL,
+                    targetPosition=float(self._q[j]),
+                    force=float(kin.EFFORT_LIMIT_NM[j]),
+                    maxVelocity=float(kin.VELOCITY_LIMIT_RADPS[j]),
+                    physicsClientId=c,
+                )
+        pb.performCollisionDetection(physicsClientId=c)
+        self._clear: Clearance | None = None
+        self._check_collision()
+        self.metrics.reset(self.ee_pos, self._q, self.clearance().min_m)
+        log.debug("reset %s seed=%d: %d obstacles", sc.name, seed, len(ep.obstacle_ids))
+
+    def _load_scene(self, scene: Scene | str | Path) -> Scene:
+        """Load a scene, cached by resolved path and file modification time."""
+        if isinstance(scene, Scene):
+            return scene
+        path = resolve_scene_path(scene)
+        try:
+            mtime = path.stat().st_mtime
+        except OSError:
+            mtime = None
+        hit = self._scenes.get(str(path))
+        if mtime is not None and hit is not None and hit[0] == mtime:
+            return hit[1]
+        sc = load_scene(path)
+        if mtime is not None:
+            self._scenes[str(path)] = (mtime, sc)
+        return sc
+
+    def _build(self, ep: _Episode) -> None:
+        """Rebuild the whole simulation for ``ep`` (``resetSimulation``)."""
+        sc, task = ep.scene, ep.task
         c = self._cid
         pb.resetSimulation(physicsClientId=c)
         pb.setGravity(0, 0, -9.81, physicsClientId=c)
@@ -380,52 +440,47 @@ class World:
             )
             radii.append(radius)
             static_pos.append(o.position)
-        for i, m in zip(task.dynamic_index, task.motions, strict=True):
-            r = sc.dynamic[i].radius_m
-            col = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=c)
+        # one body per listed moving obstacle; inactive ones are parked far below
+        # the table (beyond every query distance) so a reset can re-use them
+        self._pool = []
+        for d in sc.dynamic:
+            col = pb.createCollisionShape(pb.GEOM_SPHERE, radius=d.radius_m, physicsClientId=c)
             vis = pb.createVisualShape(
-                pb.GEOM_SPHERE, radius=r, rgbaColor=_DYNAMIC_RGBA, physicsClientId=c
+                pb.GEOM_SPHERE, radius=d.radius_m, rgbaColor=_DYNAMIC_RGBA, physicsClientId=c
             )
-            ids.append(pb.createMultiBody(0.0, col, vis, m.position_tuple, physicsClientId=c))
-            radii.append(r)
+            self._pool.append(pb.createMultiBody(0.0, col, vis, _PARK, physicsClientId=c))
         goal_vis = pb.createVisualShape(
             pb.GEOM_SPHERE, radius=0.02, rgbaColor=(0.1, 0.8, 0.2, 0.8), physicsClientId=c
         )
         # visual-only goal marker: no collision shape, so no contacts or clearance
-        pb.createMultiBody(0.0, -1, goal_vis, task.goal_pos.tolist(), physicsClientId=c)
+        self._goal_marker = pb.createMultiBody(
+            0.0, -1, goal_vis, task.goal_pos.tolist(), physicsClientId=c
+        )
+        self._static_ids = ids
+        self._static_radii = radii
+        self._static_pos = np.array(static_pos).reshape(-1, 3)
+
+    def _activate(self, ep: _Episode) -> None:
+        """Place the episode's active moving obstacles, park the others, move the goal."""
+        sc, task, c = ep.scene, ep.task, self._cid
+        active = {int(i): m for i, m in zip(task.dynamic_index, task.motions, strict=True)}
+        dyn_ids = []
+        for i, body in enumerate(self._pool):
+            pos = active[i].position_tuple if i in active else _PARK
+            pb.resetBasePositionAndOrientation(body, pos, (0, 0, 0, 1), physicsClientId=c)
+            if i in active:
+                dyn_ids.append(body)
+        pb.resetBasePositionAndOrientation(
+            self._goal_marker, task.goal_pos.tolist(), (0, 0, 0, 1), physicsClientId=c
+        )
+        ids = self._static_ids + dyn_ids
+        radii = self._static_radii + [sc.dynamic[int(i)].radius_m for i in task.dynamic_index]
         ep.obstacle_ids = ids
         ep.radii = np.array(radii, dtype=np.float64)
         ep.dynamic_mask = np.array([False] * len(sc.static) + [True] * len(task.motions))
-        ep.static_pos = np.array(static_pos).reshape(-1, 3)
-        self._ep = ep
-        self._motions: list[MotionModel] = list(task.motions)
-        self._dyn_ids = ids[len(sc.static) :]
+        ep.static_pos = self._static_pos
+        self._dyn_ids = dyn_ids
         self._obs_index = {b: k for k, b in enumerate(ids)}
-
-        self._q = task.start_q.copy()
-        self._qd = np.zeros(6)
-        self._time_s = 0.0
-        self._collision_kind = ""
-        self._decisions = 0
-        pb.resetJointStatesMultiDof(
-            self._arm, ARM_JOINTS, [[v] for v in self._q], [[0.0]] * 6, physicsClientId=c
-        )
-        if not self.config.kinematic:
-            for j in ARM_JOINTS:
-                pb.setJointMotorControl2(
-                    self._arm,
-                    j,
-                    pb.POSITION_CONTROL,
-                    targetPosition=float(self._q[j]),
-                    force=float(kin.EFFORT_LIMIT_NM[j]),
-                    maxVelocity=float(kin.VELOCITY_LIMIT_RADPS[j]),
-                    physicsClientId=c,
-                )
-        pb.performCollisionDetection(physicsClientId=c)
-        self._clear: Clearance | None = None
-        self._check_collision()
-        self.metrics.reset(self.ee_pos, self._q, self.clearance().min_m)
-        log.debug("reset %s seed=%d: %d obstacles", sc.name, seed, len(ids))
 
     # --- stepping --------------------------------------------------------------
 

@@ -41,11 +41,13 @@ def _rollout(world, scene, seed, n=30):
     rng = np.random.default_rng(99)
     traj = [world.obstacle_positions]
     qs = [world.q]
+    clear = [world.clearance().per_obstacle_m]
     for _ in range(n):
         world.step(rng.uniform(-0.05, 0.05, 6))
         traj.append(world.obstacle_positions)
         qs.append(world.q)
-    return world.start_q, world.goal_pos, np.array(traj), np.array(qs)
+        clear.append(world.clearance().per_obstacle_m)
+    return world.start_q, world.goal_pos, np.array(traj), np.array(qs), np.array(clear)
 
 
 @pytest.mark.parametrize("kinematic", [True, False])
@@ -172,11 +174,18 @@ def test_table_and_self_collision_detected(empty):
             break
     assert w.collision_kind == "table"
     w.reset(empty, 0)
-    for _ in range(40):  # fold the elbow onto the upper arm
-        w.step(np.array([0.0, 0.0, 0.1 * np.sign(w.q[2] or 1.0), 0.0, 0.0, 0.0]))
-        if w.collided:
-            break
-    assert w.collided
+    folded = np.array([-2.7, -0.6, 3.0, 0.9, -1.6, -0.4])  # elbow folded, wrist on the arm
+    for _ in range(80):
+        w.step(folded - w.q)
+    np.testing.assert_allclose(w.q, folded, atol=1e-9)
+    kinds = {ct.kind for ct in w.contacts()}
+    assert kinds == {"self"}
+    pairs = {(ct.link, ct.other) for ct in w.contacts()}
+    assert ("upper_arm_link", "wrist_1_link") in pairs
+    # adjacent links touch at every joint but are never reported
+    names = ("base_link", *kin.LINK_NAMES)
+    adjacent = {(names[i], names[i + 1]) for i in range(6)}
+    assert not pairs & (adjacent | {(b, a) for a, b in adjacent})
     w.close()
 
 
