@@ -1,4 +1,4 @@
-"""armreflex.sim: the UR5 world (imports numpy and pybullet only; rendering lazily matplotlib/Pillow).
+"""armreflex.sim: the UR5 world (numpy and pybullet; rendering imports matplotlib lazily).
 
 Modules
 -------
