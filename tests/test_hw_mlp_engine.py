@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from amaranth.sim import Simulator
-
 from armreflex.hw_model import mlp
 from armreflex.hw_model.image import random_image
 from armreflex.rtl import schedule as sch

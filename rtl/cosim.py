@@ -1,0 +1,180 @@
+"""Run the exported Verilog on Icarus through cocotb and compare with hw_model.
+
+One Icarus build per (image, lanes) configuration is cached under
+``build_root``; a run feeds a whole vector set through one simulation. The
+testbench is :mod:`armreflex.rtl.cosim_bench`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from armreflex.hw_model.image import AcceleratorImage
+from armreflex.rtl import schedule as sch
+from armreflex.rtl import vectors as vecs
+from armreflex.rtl.export import TOP_NAME, verilog_text
+from armreflex.rtl.top import accelerator_latency
+
+log = logging.getLogger(__name__)
+DEFAULT_BUILD_ROOT = Path("build") / "cosim"
+
+
+class CosimError(RuntimeError):
+    """The simulator could not be built or run."""
+
+
+@dataclass
+class CosimResult:
+    """Outputs of one co-simulation and their comparison with hw_model.
+
+    Parameters
+    ----------
+    compared : int
+        Decisions compared.
+    mismatched : int
+        Decisions with any differing action word, status or min_d2.
+    cycles : ndarray
+        ``cycles`` register after every decision.
+    latency : int
+        The top's ``latency`` property.
+    got, want : dict of ndarray
+        DUT outputs and hw_model outputs.
+    """
+
+    compared: int
+    mismatched: int
+    cycles: np.ndarray
+    latency: int
+    got: dict = field(repr=False)
+    want: dict = field(repr=False)
+
+
+def _config_key(image: AcceleratorImage, lanes: int) -> str:
+    h = hashlib.sha256(f"{image.sha256()}|{lanes}".encode())
+    src = Path(__file__).parent
+    for name in ("mlp.py", "interlock.py", "top.py", "schedule.py", "export.py"):
+        h.update((src / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def build(image: AcceleratorImage, lanes: int, build_root: Path = DEFAULT_BUILD_ROOT) -> Path:
+    """Export Verilog and compile it with Icarus once per configuration.
+
+    Returns
+    -------
+    Path
+        The build directory.
+    """
+    from cocotb_tools.runner import get_runner
+
+    if shutil.which("iverilog") is None:
+        raise CosimError("Icarus Verilog (iverilog) is not installed: apt-get install iverilog")
+    bdir = Path(build_root) / f"{TOP_NAME}_{lanes}_{_config_key(image, lanes)}"
+    vfile = bdir / f"{TOP_NAME}.v"
+    if not (bdir / "sim.vvp").exists():
+        bdir.mkdir(parents=True, exist_ok=True)
+        vfile.write_text(verilog_text(image, lanes, for_icarus=True))
+        runner = get_runner("icarus")
+        runner.build(sources=[vfile], hdl_toplevel=TOP_NAME, build_dir=bdir,
+                     timescale=("1ns", "1ps"), always=True, log_file=bdir / "build.log")
+    return bdir
+
+
+def run(
+    image: AcceleratorImage,
+    lanes: int,
+    vec: dict[str, np.ndarray],
+    *,
+    seed: int = 0,
+    backpressure: bool = True,
+    resets: int = 0,
+    reload_image: AcceleratorImage | None = None,
+    reload_at: int | None = None,
+    build_root: Path = DEFAULT_BUILD_ROOT,
+) -> CosimResult:
+    """Co-simulate a vector set and compare every output with hw_model.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        Built into the memories.
+    lanes : int
+        MAC lanes.
+    vec : dict of ndarray
+        From :func:`armreflex.rtl.vectors.random_vectors` (or recorded).
+    seed : int
+        Testbench RNG seed (backpressure, reset points).
+    backpressure : bool
+        Random valid/ready gaps on all three streams.
+    resets : int
+        Number of decisions interrupted by a reset at a random cycle (then re-run).
+    reload_image : AcceleratorImage, optional
+        Loaded through the write port before decision ``reload_at``; later
+        decisions are checked against it.
+    reload_at : int, optional
+        Decision index of the reload.
+    build_root : Path
+        Cache of Icarus builds.
+
+    Returns
+    -------
+    CosimResult
+    """
+    from cocotb_tools.runner import get_runner
+
+    n = len(vec["obs"])
+    want = vecs.expected(image, vec)
+    extra: dict[str, np.ndarray] = {}
+    if reload_image is not None:
+        if not sch.reload_compatible(image, reload_image):
+            raise ValueError("reload image differs in shapes, formats, LUT or interlock")
+        at = n // 2 if reload_at is None else reload_at
+        w2 = vecs.expected(reload_image, vec)
+        for k in want:
+            want[k][at:] = w2[k][at:]
+        cw = np.array(sch.config_writes(reload_image, lanes), dtype=np.int64).reshape(-1, 2)
+        extra = {"reload_at": np.array(at), "cfg_writes": cw}
+    bdir = build(image, lanes, build_root)
+    latency = accelerator_latency(image, lanes)
+    rng = np.random.default_rng(seed)
+    reset_at = np.sort(rng.choice(n, size=min(resets, n), replace=False)) if resets else []
+    geo = np.array([vecs.geometry_words(image, vec["spheres"][b], vec["obstacles"][b],
+                                     vec["valid"][b]) for b in range(n)], dtype=np.int64)
+    with tempfile.TemporaryDirectory(dir=bdir) as td:
+        inp, outp = Path(td) / "in.npz", Path(td) / "out.npz"
+        np.savez(inp, obs=vec["obs"], geo=geo, reset_at=np.asarray(reset_at, dtype=np.int64),
+                 **extra)
+        meta = {"seed": int(seed), "backpressure": bool(backpressure),
+                "act_dim": image.act_dim, "latency": int(latency)}
+        env = {"ARMREFLEX_COSIM_IN": str(inp), "ARMREFLEX_COSIM_OUT": str(outp),
+               "ARMREFLEX_COSIM_META": json.dumps(meta)}
+        runner = get_runner("icarus")
+        runner.test(test_module="armreflex.rtl.cosim_bench", hdl_toplevel=TOP_NAME,
+                    hdl_toplevel_lang="verilog",
+                    build_dir=bdir, test_dir=td, extra_env=env, timescale=("1ns", "1ps"),
+                    log_file=Path(td) / "sim.log")
+        if not outp.exists():
+            tail = (Path(td) / "sim.log").read_text(errors="replace")[-2000:]
+            raise CosimError(f"co-simulation produced no results; log tail:\n{tail}")
+        with np.load(outp, allow_pickle=False) as z:
+            got = {k: z[k] for k in z.files}
+    bad = np.any(got["action"] != want["action"], axis=1)
+    bad |= got["status"] != want["status"]
+    bad |= got["min_d2"] != want["min_d2"]
+    return CosimResult(n, int(bad.sum()), got["cycles"], int(latency), got, want)
+
+
+def clean(build_root: Path = DEFAULT_BUILD_ROOT) -> None:
+    """Remove cached builds."""
+    if Path(build_root).exists():
+        shutil.rmtree(build_root)
+
+
+__all__ = ["CosimError", "CosimResult", "build", "clean", "run"]

@@ -1,0 +1,72 @@
+"""cocotb co-simulation of the exported accelerator on Icarus, bit exact against hw_model.
+
+One Icarus build per configuration, one simulation run per test with many
+vectors. Vector counts: 6,000 + 4,000 on small shapes, 200 on the shipped
+69-96-96-6 actor.
+"""
+
+from __future__ import annotations
+
+import glob
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from armreflex.hw_model.image import random_image
+from armreflex.rtl import cosim, vectors
+
+pytestmark = pytest.mark.skipif(shutil.which("iverilog") is None, reason="iverilog not installed")
+BUILD = Path(__file__).resolve().parents[2] / "build" / "cosim"
+VECTOR_DIR = Path(__file__).parent / "vectors"
+
+
+def _check(res: cosim.CosimResult) -> None:
+    for key in ("action", "status", "min_d2"):
+        np.testing.assert_array_equal(res.got[key], res.want[key], err_msg=key)
+    assert res.mismatched == 0
+
+
+def test_small_backpressure_reset_reload():
+    """6,000 vectors, random stalls on all streams, 25 mid-decision resets, a weight reload."""
+    kw = dict(n_spheres=2, n_obstacles=2, act_dim=2, lut_bits=8, stop_distance_m=0.6,
+              slow_distance_m=1.0, pred_stop_distance_m=0.4, pred_slow_distance_m=0.9)
+    img = random_image(7, (9, 5), seed=11, **kw)
+    img2 = random_image(7, (9, 5), seed=12, **kw)
+    vec = vectors.random_vectors(img, 6000, seed=1)
+    res = cosim.run(img, 4, vec, seed=2, backpressure=True, resets=25, reload_image=img2,
+                    reload_at=3000, build_root=BUILD)
+    assert res.compared == 6000
+    assert set(np.unique(res.want["status"]).tolist()) == {0, 1, 2}
+    _check(res)
+
+
+def test_small_no_stall_latency():
+    """4,000 vectors without stalls: the cycle register equals the latency property."""
+    img = random_image(5, (6,), seed=21, n_spheres=1, n_obstacles=1, act_dim=3, lut_bits=6,
+                       stop_distance_m=0.8, slow_distance_m=1.2)
+    vec = vectors.random_vectors(img, 4000, seed=3)
+    res = cosim.run(img, 2, vec, backpressure=False, build_root=BUILD)
+    _check(res)
+    assert set(res.cycles.tolist()) == {res.latency}
+
+
+def test_shipped_shape():
+    """200 vectors on the shipped 69-96-96-6 actor, 16 lanes, with stalls and one reset."""
+    img = random_image(69, (96, 96), seed=0)
+    vec = vectors.random_vectors(img, 200, seed=4)
+    res = cosim.run(img, 16, vec, seed=5, backpressure=True, resets=1, build_root=BUILD)
+    assert res.compared == 200
+    _check(res)
+
+
+@pytest.mark.skipif(not glob.glob(str(VECTOR_DIR / "*.npz")),
+                    reason="no recorded episode vectors in tests/rtl/vectors/")
+def test_recorded_episode_vectors():
+    """Vectors recorded from sim episodes (float observations and geometry in metres)."""
+    for path in sorted(VECTOR_DIR.glob("*.npz")):
+        d, s, m = vectors.recorded_shapes(path)
+        img = random_image(d, (96, 96), seed=0, n_spheres=s, n_obstacles=m)
+        vec = vectors.load_recorded(path, img)
+        res = cosim.run(img, 16, vec, backpressure=True, build_root=BUILD)
+        _check(res)
