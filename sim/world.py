@@ -44,6 +44,7 @@ uses the exact shapes).
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from dataclasses import dataclass, field
@@ -456,6 +457,15 @@ class World:
         self._goal_marker = pb.createMultiBody(
             0.0, -1, goal_vis, task.goal_pos.tolist(), physicsClientId=c
         )
+        for belt in sc.belts:  # visual-only conveyor strips (the parts are the obstacles)
+            for a, b in itertools.pairwise(belt):
+                d = b - a
+                half = [float(np.linalg.norm(d[:2])) / 2 + 0.06, 0.06, 0.004]
+                vis = pb.createVisualShape(
+                    pb.GEOM_BOX, halfExtents=half, rgbaColor=(0.3, 0.3, 0.3, 1), physicsClientId=c
+                )
+                orn = pb.getQuaternionFromEuler([0.0, 0.0, math.atan2(d[1], d[0])])
+                pb.createMultiBody(0.0, -1, vis, ((a + b) / 2).tolist(), orn, physicsClientId=c)
         self._static_ids = ids
         self._static_radii = radii
         self._static_pos = np.array(static_pos).reshape(-1, 3)
