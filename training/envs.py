@@ -740,8 +740,8 @@ class GlobalEnvConfig:
     reach_min_m: float = 0.25
     reach_max_m: float = 0.8
     min_start_goal_cells: int = 3
-    grid_shape: tuple[int, ...] = (18, 18, 10)
-    grid_origin_m: tuple[float, ...] = (-0.85, -0.85, 0.05)
+    grid_shape: tuple[int, ...] = (12, 16, 9)
+    grid_origin_m: tuple[float, ...] = (-0.15, -0.75, 0.05)
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.random_map_fraction <= 1.0):
@@ -776,8 +776,9 @@ class GlobalEnvConfig:
 
 def random_grid(rng: np.random.Generator, shape: tuple[int, ...], origin_m: np.ndarray,
                 resolution_m: float, n_boxes: tuple[int, int] = (2, 7)) -> GridMap:
-    """A random map of axis-aligned boxes (1–4 cells a side) on a floor-free grid."""
+    """A random map of axis-aligned boxes (1–4 cells a side); the bottom layer is the table."""
     occ = np.zeros(shape, dtype=bool)
+    occ[:, :, 0] = True
     for _ in range(int(rng.integers(n_boxes[0], n_boxes[1] + 1))):
         size = rng.integers(1, 5, size=3)
         lo = rng.integers(0, np.maximum(np.array(shape) - size, 1))

@@ -4,7 +4,9 @@ Every hyperparameter lives in the config (``training/configs/*.toml``)::
 
     [run]     algo ("sac" | "ddpg" | "ppo"), env ("local" | "end_to_end" | "global"),
               total_steps, seed, n_envs, checkpoint_every, torch_threads,
-              log_every, save_replay_buffer, name
+              log_every, save_replay_buffer, name, milestones (step counts at
+              which a copy of the model is kept, e.g. for equal-budget
+              ablation comparisons), note (free text for the manifest)
     [env]     the env's settings (LocalEnvConfig / GlobalEnvConfig)
     [algo]    keyword arguments of the SB3 algorithm (learning_rate, gamma, …)
     [policy]  network sizes: pi, qf (SAC/DDPG) or pi, vf (PPO), activation
@@ -12,6 +14,8 @@ Every hyperparameter lives in the config (``training/configs/*.toml``)::
               reward_eps, importance_weights (armreflex.training.per)
     [noise]   DDPG only: sigma of the Gaussian action noise (unit action box)
     [eval]    episodes (per scene), seed, scenes, time_limit_s
+    [warmstart]  SAC/DDPG on the local envs only: prefill_steps, noise_sigma,
+              bc_steps, bc_lr, bc_batch, init_std, critic_steps (see :func:`warm_start`)
 
 :func:`train` runs one training with a tqdm progress bar, writes atomic
 checkpoints to ``<out>.ckpt/`` every ``checkpoint_every`` env steps (model,
@@ -43,9 +47,9 @@ ALGOS = ("sac", "ddpg", "ppo")
 ENV_KINDS = ("local", "end_to_end", "global")
 _RUN_KEYS = {
     "algo", "env", "total_steps", "seed", "n_envs", "checkpoint_every", "torch_threads",
-    "log_every", "save_replay_buffer", "name", "vec_env",
+    "log_every", "save_replay_buffer", "name", "vec_env", "milestones", "note",
 }
-_SECTIONS = {"run", "env", "algo", "policy", "per", "noise", "eval"}
+_SECTIONS = {"run", "env", "algo", "policy", "per", "noise", "eval", "warmstart"}
 MANIFEST_VERSION = 1
 
 
@@ -297,6 +301,7 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, total: int, state: dict[str,
             self.last_ckpt = 0
             self.last_log = 0
             self.curve = ckpt_dir / "curve.csv"
+            self.milestones = [int(m) for m in cfg["run"].get("milestones", [])]
 
         def _on_training_start(self) -> None:
             self.last_ckpt = self.last_log = self.num_timesteps
@@ -326,6 +331,9 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, total: int, state: dict[str,
             if self.num_timesteps - self.last_log >= cfg["run"]["log_every"]:
                 self.last_log = self.num_timesteps
                 self._log_row()
+            for m in self.milestones:
+                if self.num_timesteps >= m and not (ckpt_dir / f"model_{m}.zip").exists():
+                    save_model_atomic(self.model, ckpt_dir / f"model_{m}.zip")
             if self.num_timesteps - self.last_ckpt >= cfg["run"]["checkpoint_every"]:
                 self.last_ckpt = self.num_timesteps
                 self.checkpoint()
@@ -462,6 +470,111 @@ def evaluate_global(model: Any, cfg: dict[str, Any], episodes: int, seed: int) -
 # ---------------------------------------------------------------------------
 
 
+def _hint_actions(obs: np.ndarray) -> np.ndarray:
+    from armreflex.sw.observation import FIELDS
+
+    return np.asarray(obs, dtype=np.float64)[:, FIELDS["dq_hint"].slice]
+
+
+def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int) -> dict[str, Any]:
+    """Seed the replay buffer with hint-following episodes and clone the hint into the actor.
+
+    Off-policy RL from scratch spends its first tens of thousands of steps
+    flailing: a random Δq almost never brings the flange within 2 cm of a
+    goal, so there is no success to learn from. The observation already
+    carries ``dq_hint`` (the damped-least-squares step toward the waypoint,
+    ``armreflex.sw.observation``), a competent but obstacle-blind
+    controller. The warm start, applied identically to every local-layer
+    model (SAC, its ablations, DDPG):
+
+    1. runs ``prefill_steps`` env steps with ``clip(hint + N(0, noise_sigma²))``
+       and stores them in the replay buffer (counted in the model's steps);
+    2. fits the actor's mean action to the hint on those observations
+       (``bc_steps`` Adam steps, MSE; for SAC its log-std to ``init_std``);
+    3. fits the critics for ``critic_steps`` updates with the actor reset
+       to the cloned one afterwards.
+
+    SAC then learns where to deviate from the hint (near obstacles). The
+    policy is free to ignore the hint at any time; it is a starting point,
+    not an action prior.
+
+    Returns
+    -------
+    dict
+        What was done (for the manifest).
+    """
+    import torch as th
+
+    ws = dict(cfg["warmstart"])
+    n_steps = int(ws.get("prefill_steps", 0))
+    if n_steps <= 0:
+        return {}
+    sigma = float(ws.get("noise_sigma", 0.3))
+    rng = np.random.default_rng(seed + 7919)
+    obs = env.reset()
+    buffer = model.replay_buffer
+    done_steps, outcomes = 0, []
+    while done_steps < n_steps:
+        act = np.clip(_hint_actions(obs) + rng.normal(0.0, sigma, (env.num_envs, 6)), -1, 1)
+        act = act.astype(np.float32)
+        new_obs, rew, dones, infos = env.step(act)
+        next_obs = new_obs.copy()
+        for i, d in enumerate(dones):
+            if d:
+                next_obs[i] = infos[i]["terminal_observation"]
+                outcomes.append(bool(infos[i].get("is_success", False)))
+        buffer.add(obs, next_obs, act, rew, dones, infos)
+        obs = new_obs
+        done_steps += env.num_envs
+    model.num_timesteps += done_steps
+    model._last_obs = None  # learn() resets the env
+
+    # behaviour cloning of the hint
+    n = buffer.buffer_size if buffer.full else buffer.pos
+    all_obs = th.as_tensor(buffer.observations[:n].reshape(-1, buffer.obs_shape[0]),
+                           dtype=th.float32)
+    target = th.as_tensor(np.clip(_hint_actions(all_obs.numpy()), -0.98, 0.98),
+                          dtype=th.float32)
+    actor = model.actor
+    opt = th.optim.Adam(actor.parameters(), lr=float(ws.get("bc_lr", 1e-3)))
+    log_std0 = math.log(float(ws.get("init_std", 0.15)))
+    gen = th.Generator().manual_seed(seed)
+    bc_loss = math.nan
+    for _ in range(int(ws.get("bc_steps", 2000))):
+        idx = th.randint(0, len(all_obs), (int(ws.get("bc_batch", 256)),), generator=gen)
+        o = all_obs[idx]
+        if cfg["run"]["algo"] == "sac":
+            mean, log_std, _ = actor.get_action_dist_params(o)
+            loss = th.mean((th.tanh(mean) - target[idx]) ** 2)
+            loss = loss + 0.1 * th.mean((log_std - log_std0) ** 2)
+        else:
+            loss = th.mean((actor(o) - target[idx]) ** 2)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        bc_loss = float(loss.detach())
+    if hasattr(model, "actor_target"):
+        model.actor_target.load_state_dict(actor.state_dict())
+
+    critic_steps = int(ws.get("critic_steps", 0))
+    if critic_steps > 0:
+        import copy
+
+        saved = copy.deepcopy(actor.state_dict())
+        saved_opt = copy.deepcopy(actor.optimizer.state_dict())
+        model._setup_learn(1, callback=None, reset_num_timesteps=False)
+        model.train(gradient_steps=critic_steps, batch_size=model.batch_size)
+        actor.load_state_dict(saved)
+        actor.optimizer.load_state_dict(saved_opt)
+        if hasattr(model, "actor_target"):
+            model.actor_target.load_state_dict(saved)
+    info = {"prefill_steps": done_steps, "noise_sigma": sigma,
+            "prefill_success_rate": float(np.mean(outcomes)) if outcomes else None,
+            "bc_final_loss": bc_loss, "critic_steps": critic_steps}
+    log.info("warm start: %s", info)
+    return info
+
+
 def _load_for_resume(cfg: dict[str, Any], ckpt_dir: Path, env: Any) -> Any:
     cls = _algo_class(cfg["run"]["algo"], bool(cfg["per"].get("enabled", False)))
     model = cls.load(ckpt_dir / "model.zip", env=env)
@@ -529,6 +642,8 @@ def train(
         log.info("resuming %s from %d steps", run["name"], model.num_timesteps)
     else:
         model = build_model(cfg, env, seed)
+        if cfg["run"]["algo"] in ("sac", "ddpg") and cfg["warmstart"]:
+            state["warm_start"] = warm_start(model, env, cfg, seed)
     callback = _callbacks(cfg, ckpt_dir, total, state, progress)
     remaining = total - int(model.num_timesteps)
     t0 = time.monotonic()
@@ -539,6 +654,12 @@ def train(
         callback.checkpoint()
     save_model_atomic(model, out)
     env.close()
+    policy_file = out.with_suffix(".npz")
+    action_scale = 1.0 if run["env"] == "global" else float(cfg["env"].get("max_dq_rad", 0.1))
+    export_policy(model, run["algo"], policy_file, action_scale,
+                  {"source": out.name, "algo": run["algo"], "env": run["env"],
+                   "obs_layout_version": _obs_layout_version(run["env"]),
+                   "crop": cfg["env"].get("crop", 5) if run["env"] == "global" else None})
     train_wall = time.monotonic() - t0
 
     ev = dict(cfg["eval"])
@@ -552,6 +673,7 @@ def train(
         evaluation = {}
     entry = {
         "file": out.name,
+        "policy_file": policy_file.name,
         "algo": run["algo"],
         "env": run["env"],
         "config_file": cfg["path"],
@@ -564,6 +686,9 @@ def train(
         "eval_episodes_per_scene": n_eval,
         "eval_seed": eval_seed,
         "evaluation": evaluation,
+        "warm_start": state.get("warm_start", {}),
+        "note": run.get("note", ""),
+        "learning_curve": str(ckpt_dir / "curve.csv"),
         "trained_at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "obs_layout_version": _obs_layout_version(run["env"]),
     }
@@ -571,6 +696,45 @@ def train(
         mpath = Path(manifest_path) if manifest_path else out.parent / "manifest.json"
         update_manifest(mpath, out.stem, entry)
     return entry
+
+
+def _linear_layers(module: Any) -> list[Any]:
+    import torch.nn as nn
+
+    return [m for m in module.modules() if isinstance(m, nn.Linear)]
+
+
+def export_policy(model: Any, algo: str, path: str | Path, action_scale: float = 1.0,
+                  meta: dict[str, Any] | None = None) -> Path:
+    """Export the deterministic policy network to ``armreflex.sw.policy_io``'s ``.npz``.
+
+    SAC: ``latent_pi`` + ``mu`` with a tanh head (the mean action; SB3's
+    deterministic SAC action is ``tanh(mu)``); DDPG: the actor's ``mu`` with
+    its tanh; PPO: ``mlp_extractor.policy_net`` + ``action_net`` with an
+    argmax head. ``action_scale`` turns the unit action into rad (the env's
+    ``max_dq_rad``). Hidden layers must be ReLU (what policy_io runs).
+    """
+    from armreflex.sw.policy_io import MLPPolicy
+
+    pol = model.policy
+    if algo == "sac":
+        layers = [*_linear_layers(pol.actor.latent_pi), pol.actor.mu]
+        head = "tanh"
+    elif algo == "ddpg":
+        layers = _linear_layers(pol.actor.mu)
+        head = "tanh"
+    else:
+        layers = [*_linear_layers(pol.mlp_extractor.policy_net), pol.action_net]
+        head = "argmax"
+        action_scale = 1.0
+    act = pol.activation_fn if hasattr(pol, "activation_fn") else None
+    if act is not None and getattr(act, "__name__", "") != "ReLU":
+        raise TrainConfigError(f"export: hidden activation {act.__name__} is not ReLU")
+    weights = [m.weight.detach().cpu().numpy().astype(np.float32) for m in layers]
+    biases = [m.bias.detach().cpu().numpy().astype(np.float32) for m in layers]
+    policy = MLPPolicy(weights, biases, head=head, action_scale=float(action_scale),
+                       meta=dict(meta or {}))
+    return policy.save(path)
 
 
 def _obs_layout_version(env_kind: str) -> int | None:

@@ -1,0 +1,247 @@
+"""The registered gymnasium envs: checkers, action scale, eq. 1, rewards, ablation switches."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from armreflex.sim.scene import load_scene
+from armreflex.sw.fuzzy import FIXED_WEIGHTS
+from armreflex.sw.observation import FIELDS, OBS_DIM
+from armreflex.training import envs
+from armreflex.training.envs import (
+    EnvConfigError,
+    GlobalPlanEnv,
+    GridMap,
+    LocalAvoidEnv,
+    LocalEnvConfig,
+    closest_points_static,
+    geodesic_distance,
+    global_observation,
+    obstacle_geometry,
+    plan_with_policy,
+)
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+FAST = {"scenes": ["dynamic", "static"], "predictor": "cv", "time_limit_s": 1.0}
+
+
+@pytest.fixture(scope="module")
+def local_env():
+    env = LocalAvoidEnv(FAST)
+    yield env
+    env.close()
+
+
+def test_registered_ids():
+    for env_id in (envs.LOCAL_ENV_ID, envs.GLOBAL_ENV_ID, envs.END_TO_END_ENV_ID):
+        assert env_id in gym.registry
+
+
+@pytest.mark.parametrize("env_id", [envs.LOCAL_ENV_ID, envs.END_TO_END_ENV_ID])
+def test_local_envs_pass_checkers(env_id):
+    env = gym.make(env_id, config=dict(FAST))
+    try:
+        gym_check_env(env.unwrapped, skip_render_check=True)
+        sb3_check_env(env.unwrapped, warn=False)
+    finally:
+        env.close()
+
+
+def test_global_env_passes_checkers():
+    env = gym.make(envs.GLOBAL_ENV_ID, config={"scenes": [], "random_map_fraction": 1.0})
+    gym_check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped, warn=False)
+
+
+def test_spaces_and_action_scale(local_env):
+    assert local_env.observation_space.shape == (OBS_DIM,)
+    assert local_env.action_space.low.tolist() == [-1.0] * 6
+    obs, _ = local_env.reset(seed=3)
+    assert local_env.observation_space.contains(obs)
+    q0 = local_env.world.q.copy()
+    a = np.array([1.0, -1.0, 0.5, 0.0, -0.5, 2.0], dtype=np.float32)  # 2.0 clipped to 1
+    local_env.step(a)
+    np.testing.assert_allclose(local_env.world.q - q0, [0.1, -0.1, 0.05, 0.0, -0.05, 0.1],
+                               atol=1e-9)
+
+
+def test_reset_is_seeded(local_env):
+    o1, i1 = local_env.reset(seed=11)
+    s1 = local_env.step(np.full(6, 0.3, dtype=np.float32))
+    o2, i2 = local_env.reset(seed=11)
+    s2 = local_env.step(np.full(6, 0.3, dtype=np.float32))
+    assert i1["scene"] == i2["scene"] and i1["episode_seed"] == i2["episode_seed"]
+    np.testing.assert_array_equal(o1, o2)
+    np.testing.assert_array_equal(s1[0], s2[0])
+    assert s1[1] == s2[1]
+
+
+def test_hint_follower_reaches_goal_with_bonus():
+    """Following dq_hint in the (reachable, clear) welding scene advances waypoints to the goal."""
+    env = LocalAvoidEnv({"scenes": ["welding"], "predictor": "cv", "waypoints": "line",
+                         "time_limit_s": 10.0})
+    try:
+        obs, info = env.reset(seed=0, options={"episode_seed": 0})
+        n_wp = info["n_waypoints"]
+        assert n_wp >= 2
+        passed, done, steps = 0, False, 0
+        while not done:
+            obs, _reward, term, trunc, step_info = env.step(obs[FIELDS["dq_hint"].slice])
+            passed += step_info["waypoints_passed"]
+            done = term or trunc
+            steps += 1
+        assert step_info["is_success"] and term and not step_info["collision"]
+        assert passed == n_wp - 1  # every waypoint but the goal was passed (eq. 1)
+        assert step_info["dist_goal_m"] < 0.02
+        assert step_info["reward_terms"]["terminal"] == env.config.reach_bonus
+    finally:
+        env.close()
+
+
+def test_reward_is_eq9_plus_documented_extras(local_env):
+    local_env.reset(seed=5)
+    _, reward, _, _, info = local_env.step(np.zeros(6, dtype=np.float32))
+    t = info["reward_terms"]
+    expected = local_env.config.reward_scale * (
+        t["total"] + max(t["repel"], -local_env.config.repel_cap) + t["terminal"] + t["shaping"])
+    assert reward == pytest.approx(expected, rel=1e-12)
+    assert t["energy"] == 0.0  # zero action, zero eq.-5 term
+    assert t["w1"] + t["w2"] + t["w3"] == pytest.approx(1.0)
+
+
+def test_ablation_switches():
+    env = LocalAvoidEnv({**FAST, "scenes": ["dynamic"], "predictor": "none",
+                         "weights": "fixed"})
+    try:
+        obs, _ = env.reset(seed=1)
+        for _ in range(5):
+            obs, *_ = env.step(np.zeros(6, dtype=np.float32))
+        for k in range(5):
+            rel = obs[FIELDS[f"obs{k}_rel"].slice]
+            np.testing.assert_array_equal(obs[FIELDS[f"obs{k}_pred_rel"].slice], rel)
+        np.testing.assert_allclose(obs[FIELDS["fuzzy_weights"].slice], FIXED_WEIGHTS,
+                                   rtol=1e-6)
+    finally:
+        env.close()
+
+
+def test_cv_predictor_shifts_moving_obstacles():
+    env = LocalAvoidEnv({**FAST, "scenes": ["dynamic"]})
+    try:
+        obs, _ = env.reset(seed=2)
+        for _ in range(5):
+            obs, *_ = env.step(np.zeros(6, dtype=np.float32))
+        shift = [obs[FIELDS[f"obs{k}_pred_rel"].slice] - obs[FIELDS[f"obs{k}_rel"].slice]
+                 for k in range(5)]
+        assert max(float(np.abs(s).max()) for s in shift) > 1e-3
+    finally:
+        env.close()
+
+
+def test_end_to_end_env_targets_goal():
+    env = gym.make(envs.END_TO_END_ENV_ID, config=dict(FAST)).unwrapped
+    try:
+        obs, info = env.reset(seed=4)
+        assert info["n_waypoints"] == 1 and env.config.predictor == "none"
+        expected = (env.world.goal_pos - env.world.ee_pos) / 0.5
+        np.testing.assert_allclose(obs[FIELDS["ee_to_waypoint"].slice],
+                                   np.clip(expected, -4, 4), rtol=1e-5, atol=1e-6)
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("bad", [{"predictor": "kalman"}, {"weights": "learned"},
+                                 {"scenes": []}, {"waypoint_eps_m": -1.0},
+                                 {"reward": {"eta": -1.0}}, {"no_such_key": 1}])
+def test_bad_local_config_raises(bad):
+    with pytest.raises(EnvConfigError):
+        LocalEnvConfig.from_mapping(bad)
+
+
+def test_missing_lstm_file_raises():
+    with pytest.raises(EnvConfigError, match="lstm_path"):
+        envs._make_predictor("lstm", "/nonexistent/lstm.pt")
+
+
+def test_obstacle_geometry_by_hand():
+    scene = load_scene("static")
+    box = scene.static[0]  # central pillar: axis-aligned box, no yaw
+    assert box.shape == "box" and box.yaw_rad == 0.0
+    centre = box.position + np.array([box.half_extents_m[0] + 0.3, 0.0, 0.0])
+    rel, dist = obstacle_geometry(centre[None], np.array([0.1]), [box],
+                                  np.array([[0.0, 0.0, 1.0]]), np.array([0.05]))
+    assert dist[0] == pytest.approx(0.2)
+    np.testing.assert_allclose(rel[0], [-0.2, 0.0, 0.0], atol=1e-12)
+    sphere_d = math.dist(centre, (0.0, 0.0, 1.0)) - 0.1 - 0.05
+    assert dist[1] == pytest.approx(sphere_d)
+    assert np.linalg.norm(rel[1]) == pytest.approx(sphere_d)
+    np.testing.assert_allclose(closest_points_static(box, box.position[None]), box.position[None])
+
+
+def _corridor() -> GridMap:
+    occ = np.ones((7, 3, 3), dtype=bool)
+    occ[:, 1, 1] = False  # a straight corridor along x
+    occ[3, 1, 1] = True  # blocked in the middle ...
+    occ[2:5, 1, 2] = False  # ... with a detour over the top
+    return GridMap(occ, np.zeros(3), 0.1)
+
+
+def test_geodesic_distance_detour():
+    grid = _corridor()
+    d = geodesic_distance(grid.occupied, np.array([6, 1, 1]))
+    assert d[6, 1, 1] == 0 and d[4, 1, 1] == 2
+    assert d[2, 1, 1] == 6  # up, across 2, down, then 2 more
+    assert d[0, 1, 1] == 8
+    assert np.isinf(d[3, 1, 1]) and np.isinf(d[0, 0, 0])
+
+
+def test_global_env_rewards_and_oracle_policy():
+    grid = _corridor()
+    cfg = {"scenes": ["static"], "random_map_fraction": 0.0, "reach_min_m": 0.0,
+           "reach_max_m": 10.0, "min_start_goal_cells": 8}
+    env = GlobalPlanEnv(cfg, maps=[grid])
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (5**3 + 6,)
+    assert info["geodesic_cells"] == 8  # only the two corridor ends are 8 apart
+    start, goal = env._cell.copy(), env._goal.copy()
+    # a refused move (into the wall) costs step cost + blocked penalty
+    _, r, _, _, step_info = env.step(2)  # +y is a wall everywhere in the corridor
+    assert step_info["blocked"] and r == pytest.approx(-0.05 - 1.0)
+    np.testing.assert_array_equal(env._cell, start)
+
+    class Oracle:
+        def predict(self, o, deterministic=True):
+            c = grid.cell_of(o[-3:])
+            best = min(range(6), key=lambda a: _dist_after(c, a))
+            return best, None
+
+    dist = geodesic_distance(grid.occupied, goal)
+
+    def _dist_after(c, a):
+        n = c + envs.MOVES[a]
+        if np.any(n < 0) or np.any(n >= grid.occupied.shape) or grid.occupied[tuple(n)]:
+            return np.inf
+        return dist[tuple(n)]
+
+    path = plan_with_policy(Oracle(), grid, grid.centre_of(start), grid.centre_of(goal))
+    assert len(path) == 8
+    np.testing.assert_allclose(path[-1], grid.centre_of(goal))
+    total = 0.0
+    for _ in range(8):
+        _, r, term, trunc, _ = env.step(Oracle().predict(env._obs())[0])
+        total += r
+    assert term and not trunc
+    assert total == pytest.approx(8 * (1.0 - 0.05) + 10.0)
+
+
+def test_global_observation_layout():
+    grid = _corridor()
+    o = global_observation(grid, np.array([0, 1, 1]), np.array([6, 1, 1]))
+    window = o[:125].reshape(5, 5, 5)
+    assert window[2, 2, 2] == 0.0  # the current cell is free
+    assert window[0, 2, 2] == 1.0  # outside the grid counts as occupied
+    np.testing.assert_allclose(o[125:128], [6 * 0.1 / 0.5, 0, 0], rtol=1e-6)

@@ -1,0 +1,179 @@
+"""SB3 learners: config checks, a smoke training of each learner, save / load / resume, export."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from armreflex.sw.policy_io import MLPPolicy
+from armreflex.training import cli, learners
+from armreflex.training.learners import TrainConfigError, load_config
+
+SAC_SMOKE = """
+[run]
+name = "smoke_{algo}"
+algo = "{algo}"
+env = "{env}"
+total_steps = 200
+n_envs = 2
+checkpoint_every = 100
+log_every = 50
+milestones = [100]
+
+[env]
+scenes = ["dynamic", "static"]
+predictor = "{predictor}"
+time_limit_s = 1.0
+
+[algo]
+buffer_size = 2000
+learning_starts = 0
+batch_size = 32
+gradient_steps = 1
+
+[policy]
+pi = [16, 16]
+qf = [16, 16]
+
+[per]
+{per}
+
+[warmstart]
+prefill_steps = 40
+bc_steps = 20
+critic_steps = 5
+
+[eval]
+episodes = 1
+scenes = ["static"]
+time_limit_s = 0.4
+"""
+
+PPO_SMOKE = """
+[run]
+name = "smoke_ppo"
+algo = "ppo"
+env = "global"
+total_steps = 256
+n_envs = 2
+checkpoint_every = 128
+
+[env]
+scenes = []
+random_map_fraction = 1.0
+
+[algo]
+n_steps = 64
+batch_size = 32
+n_epochs = 1
+gae_lambda = 0.95
+
+[policy]
+pi = [16]
+vf = [16]
+
+[eval]
+episodes = 3
+"""
+
+
+def _write(tmp_path: Path, name: str, text: str) -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    ("algo", "env", "predictor", "per"),
+    [("sac", "local", "cv", "enabled = true\nmode = \"reward\"\nreward_eps = 1.0"),
+     ("sac", "end_to_end", "none", "enabled = true\nmode = \"td\""),
+     ("ddpg", "end_to_end", "none", "")],
+)
+def test_off_policy_smoke_save_load_resume(tmp_path, algo, env, predictor, per):
+    cfg = _write(tmp_path, f"{algo}.toml",
+                 SAC_SMOKE.format(algo=algo, env=env, predictor=predictor, per=per))
+    out = tmp_path / "models" / f"{algo}.zip"
+    entry = learners.train(cfg, seed=1, out_path=out, progress=False)
+    ckpt = out.with_name(out.stem + ".ckpt")
+    assert out.is_file() and (ckpt / "model.zip").is_file()
+    assert (ckpt / "replay_buffer.pkl").is_file() and (ckpt / "model_100.zip").is_file()
+    assert entry["steps"] >= 200 and entry["seed"] == 1
+    assert entry["warm_start"]["prefill_steps"] == 40
+    res = entry["evaluation"]["static"]
+    assert res["episodes"] == 1 and 0.0 <= res["success_rate"] <= 1.0
+    manifest = json.loads((out.parent / "manifest.json").read_text())
+    assert manifest["models"][out.stem]["steps"] == entry["steps"]
+    state = json.loads((ckpt / "state.json").read_text())
+    assert state["steps"] == entry["steps"]
+
+    # resume continues from the checkpoint (and its replay buffer) up to the new total
+    entry2 = learners.train(cfg, seed=1, steps=300, out_path=out, resume=True,
+                            progress=False, eval_episodes=0)
+    assert entry2["steps"] >= 300 and entry2["train_wall_s"] >= entry["train_wall_s"]
+
+    # the exported float policy is the model's deterministic action, in rad
+    model = learners._algo_class(algo, bool(per)).load(out)
+    policy = MLPPolicy.load(out.with_suffix(".npz"))
+    obs = np.random.default_rng(0).uniform(-1, 1, (8, 69)).astype(np.float32)
+    action, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(policy(obs), 0.1 * action, atol=1e-5)
+
+
+def test_ppo_smoke_and_export(tmp_path):
+    cfg = _write(tmp_path, "ppo.toml", PPO_SMOKE)
+    out = tmp_path / "ppo.zip"
+    entry = learners.train(cfg, seed=0, out_path=out, progress=False, manifest_path="")
+    assert entry["steps"] >= 256
+    assert not (tmp_path / "manifest.json").exists()
+    assert entry["evaluation"]["all"]["episodes"] == 3
+    from stable_baselines3 import PPO
+
+    model = PPO.load(out)
+    policy = MLPPolicy.load(out.with_suffix(".npz"))
+    obs = np.random.default_rng(0).uniform(0, 1, (16, 131)).astype(np.float32)
+    action, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(policy(obs), action)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [("[run]\nalgo = 'a2c'\nenv = 'local'\n", "algo"),
+     ("[run]\nalgo = 'sac'\nenv = 'global'\n", "cannot train"),
+     ("[run]\nalgo = 'sac'\nenv = 'local'\n[bogus]\n", "unknown section"),
+     ("[run]\nalgo = 'sac'\nenv = 'local'\ntotal_steps = -5\n", "total_steps"),
+     ("[run]\nalgo = 'sac'\nenv = 'local'\n[env]\npredictor = 'oracle'\n", "predictor"),
+     ("[run\n", "invalid TOML")],
+)
+def test_bad_configs(tmp_path, text, match):
+    with pytest.raises(TrainConfigError, match=match):
+        load_config(_write(tmp_path, "bad.toml", text))
+
+
+def test_shipped_configs_load():
+    for name in ("local", "local_nolstm", "local_fixed", "sac_only", "ddpg", "global"):
+        cfg = load_config(cli.CONFIG_DIR / f"{name}.toml")
+        assert cfg["run"]["algo"] in learners.ALGOS
+    full = load_config(cli.CONFIG_DIR / "local.toml")
+    assert full["policy"]["pi"] == [96, 96] and full["per"]["mode"] == "reward"
+    assert load_config(cli.CONFIG_DIR / "global.toml")["algo"]["gae_lambda"] == 0.95
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    assert cli.main(["local", "--config", str(tmp_path / "missing.toml")]) == 2
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 1 and out[0].startswith("error:")
+    assert cli.main(["ddpg", "--config", str(cli.CONFIG_DIR / "global.toml")]) == 2
+    assert cli.main(["local", "--steps", "0"]) == 2
+
+
+def test_add_train_parser_imports_no_sb3():
+    import subprocess
+    import sys
+
+    code = ("import argparse, sys; from armreflex.training.cli import add_train_parser; "
+            "p = argparse.ArgumentParser(); add_train_parser(p.add_subparsers()); "
+            "print('stable_baselines3' in sys.modules, 'torch' in sys.modules)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert res.stdout.split() == ["False", "False"]

@@ -1,0 +1,148 @@
+"""The ``armreflex train lstm|local|global|ddpg`` commands.
+
+:func:`add_train_parser` registers them on the main CLI's subparsers. It
+imports nothing heavy: SB3, torch and the envs are imported inside the
+handler, only when a train command runs.
+
+Examples::
+
+    armreflex train local --seed 0 --steps 150000            # full SAC layer
+    armreflex train local --variant nolstm                   # ablation
+    armreflex train global --config training/configs/global.toml --resume
+    armreflex train ddpg --steps 500 --out /tmp/ddpg.zip
+    armreflex train lstm --out models/lstm.pt
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+
+LOCAL_VARIANTS: dict[str, str] = {
+    "full": "local.toml",
+    "nolstm": "local_nolstm.toml",
+    "fixed": "local_fixed.toml",
+    "sac_only": "sac_only.toml",
+}
+DEFAULT_CONFIGS: dict[str, str] = {"global": "global.toml", "ddpg": "ddpg.toml",
+                                   "lstm": "lstm.toml"}
+
+
+def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``train`` and its sub-commands on the main CLI's subparsers.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        From ``parser.add_subparsers()``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The ``train`` parser (its handler is in ``defaults["func"]``).
+    """
+    train = subparsers.add_parser("train", help="train a model (lstm, local, global, ddpg)")
+    sub = train.add_subparsers(dest="train_target", metavar="{lstm,local,global,ddpg}")
+    sub.required = True
+    helps = {
+        "lstm": "obstacle trajectory predictor (models/lstm.pt)",
+        "local": "local avoidance layer (SAC + PER) or an ablation (--variant)",
+        "global": "global planning layer (PPO on the occupancy grid)",
+        "ddpg": "end-to-end DDPG baseline",
+    }
+    for target, text in helps.items():
+        p = sub.add_parser(target, help=text)
+        p.add_argument("--config", type=Path, default=None,
+                       help="training config (TOML); default: the shipped one")
+        p.add_argument("--seed", type=int, default=None, help="seed (default: the config's)")
+        p.add_argument("--steps", type=int, default=None,
+                       help="total steps (default: the config's)")
+        p.add_argument("--out", type=Path, default=None, help="output model file")
+        p.add_argument("--resume", action="store_true", help="continue from the checkpoint")
+        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+        if target != "lstm":
+            p.add_argument("--eval-episodes", type=int, default=None,
+                           help="evaluation episodes per scene (default: the config's)")
+            p.add_argument("--manifest", type=Path, default=None,
+                           help="manifest to update (default: <out dir>/manifest.json)")
+        if target == "local":
+            p.add_argument("--variant", choices=sorted(LOCAL_VARIANTS), default="full",
+                           help="full system or an ablation (ignored with --config)")
+        p.set_defaults(func=run_train, train_target=target)
+    return train
+
+
+def _config_path(args: argparse.Namespace) -> Path:
+    if args.config is not None:
+        return args.config
+    if args.train_target == "local":
+        return CONFIG_DIR / LOCAL_VARIANTS[args.variant]
+    return CONFIG_DIR / DEFAULT_CONFIGS[args.train_target]
+
+
+def run_train(args: argparse.Namespace) -> int:
+    """Handler of ``armreflex train …``; returns the process exit code."""
+    logger = logging.getLogger("armreflex")
+    if logger.getEffectiveLevel() > logging.INFO:
+        logger.setLevel(logging.INFO)
+    if not logging.getLogger().handlers and not logger.handlers:
+        handler = logging.StreamHandler()
+        handler.setFormatter(logging.Formatter("%(asctime)s %(name)s: %(message)s"))
+        logger.addHandler(handler)
+    config = _config_path(args)
+    if args.steps is not None and args.steps < 1:
+        print(f"error: --steps {args.steps}: must be >= 1")
+        return 2
+    if args.seed is not None and args.seed < 0:
+        print(f"error: --seed {args.seed}: must be >= 0")
+        return 2
+    try:
+        if args.train_target == "lstm":
+            from armreflex.training.lstm import train_lstm
+
+            out = args.out or Path("models") / "lstm.pt"
+            lstm_config = config if (args.config is not None or config.is_file()) else None
+            train_lstm(lstm_config, 0 if args.seed is None else args.seed, out,
+                       resume=args.resume, progress=not args.no_progress)
+            print(f"wrote {out}")
+            return 0
+        from armreflex.training.learners import TrainConfigError, load_config, train
+
+        cfg = load_config(config)
+        expected = {"local": ("local", "end_to_end"), "global": ("global",),
+                    "ddpg": ("end_to_end",)}[args.train_target]
+        if cfg["run"]["env"] not in expected or (args.train_target == "ddpg") != (
+                cfg["run"]["algo"] == "ddpg"):
+            print(f"error: {config}: [run] algo={cfg['run']['algo']}, env={cfg['run']['env']} "
+                  f"is not a '{args.train_target}' config")
+            return 2
+        entry = train(config, seed=args.seed, steps=args.steps, out_path=args.out,
+                      resume=args.resume, progress=not args.no_progress,
+                      manifest_path=args.manifest, eval_episodes=args.eval_episodes)
+    except (TrainConfigError, ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}")
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: the last checkpoint is kept; continue with --resume")
+        return 130
+    print(f"trained {entry['file']}: {entry['steps']} steps, seed {entry['seed']}, "
+          f"{entry['train_wall_s']:.0f} s")
+    for scene, res in entry["evaluation"].items():
+        print(f"  {scene}: " + ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
+                                         for k, v in res.items()))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m armreflex.training.cli local …`` (same as ``armreflex train local …``)."""
+    parser = argparse.ArgumentParser(prog="armreflex")
+    add_train_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["train", *(argv if argv is not None else __import__("sys").argv[1:])])
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
