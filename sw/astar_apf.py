@@ -252,13 +252,16 @@ class APFGains:
         Converts the repulsive force into a joint step, rad per (N·m-equivalent).
     d0_m : float
         Influence radius, m.
+    goal_fade_m : float
+        Within this distance of the goal the repulsion fades as (d/goal_fade)², m.
     """
 
     k_att: float = 0.5
     max_step_m: float = 0.04
     eta: float = 10.0
-    rep_scale: float = 2e-4
+    rep_scale: float = 2e-5
     d0_m: float = D0_M
+    goal_fade_m: float = 0.1
 
 
 class AStarAPFPlanner:
@@ -310,7 +313,10 @@ class AStarAPFPlanner:
         q = world.q
         J = world.jacobian()
         dq = J.T @ np.linalg.solve(J @ J.T + 0.05**2 * np.eye(3), step)
-        dq += self._repulsion(world, q)
+        # Ge & Cui's modified repulsion: fade it out near the goal, so that the
+        # goal is not left at an equilibrium beside an obstacle (GNRON).
+        fade = min(1.0, float(np.linalg.norm(world.goal_pos - ee)) / g.goal_fade_m) ** 2
+        dq += fade * self._repulsion(world, q)
         limit = world.config.max_dq_rad
         return np.clip(dq, -limit, limit)
 

@@ -1,0 +1,87 @@
+"""``armreflex demo``: one seeded episode, its metrics, a 3-D plot and a GIF."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from armreflex.sim.metrics import aggregate
+from armreflex.sim.render import plot_trajectory_png, render_gif
+from armreflex.sim.scene import load_scene
+from armreflex.sim.world import World, WorldConfig
+from armreflex.sw.evaluate import format_table, make_planner, run_episode
+
+logger = logging.getLogger(__name__)
+
+GIF_EVERY = 3  # decisions per GIF frame: 0.12 s, ≈ 8 frames per simulated second
+
+
+def best_planner() -> str:
+    """The best planner whose models ship in this checkout: ``hrl``, else ``astar-apf``."""
+    from armreflex.sw.controller import shipped_models_present
+
+    return "hrl" if shipped_models_present() else "astar-apf"
+
+
+def run_demo(
+    scene: str = "dynamic",
+    seed: int = 0,
+    planner: str | None = None,
+    backend: str = "fixed",
+    out: str | Path = "out",
+) -> int:
+    """Run the demo episode and write ``demo.png`` and ``demo.gif`` under ``out``.
+
+    Parameters
+    ----------
+    scene : str
+        Scene name or TOML path.
+    seed : int
+        Episode seed.
+    planner : str, optional
+        Planner name; by default the best one available.
+    backend : str
+        Accelerator backend of the learned local layer.
+    out : str or Path
+        Output folder.
+
+    Returns
+    -------
+    int
+        Exit code (0).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    name = planner or best_planner()
+    src = load_scene(scene)
+    agent = make_planner(name, backend)
+    label = name if name == "astar-apf" else f"{name} ({backend} backend)"
+    if name != "astar-apf" and backend == "rtl":
+        print("accelerator: the exported Verilog runs under Icarus (cocotb) in the loop")
+    print(f"demo: {label} on scene '{src.name}', seed {seed}")
+    world = World(WorldConfig())
+    try:
+        result = run_episode(world, agent, src, seed, frame_every=GIF_EVERY)
+        dyn = world.dynamic_mask.copy()
+    finally:
+        world.close()
+        close = getattr(agent, "close", None)
+        if close is not None:
+            close()
+    m = result.metrics
+    summary = {"episodes": 1, "aggregate": aggregate([m])}
+    print(format_table({label: summary}, title=f"{src.name}, seed {seed}"))
+    outcome = "reached the goal" if m.success else ("collided" if m.collision else "timed out")
+    print(f"outcome: {outcome} after {m.episode_time_s:.2f} s ({m.n_decisions} decisions)")
+    extra = getattr(agent, "describe", None)
+    if extra is not None:
+        print(extra())
+    png = plot_trajectory_png(
+        out / "demo.png", result.ee_path, result.obstacle_paths, result.goal_pos,
+        result.start_pos, src, title=f"{label}: {src.name}, seed {seed} ({outcome})",
+        dynamic_mask=dyn,
+    )
+    gif = render_gif(out / "demo.gif", result.frames)
+    print(f"wrote {png} and {gif}")
+    return 0
+
