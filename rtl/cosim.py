@@ -76,7 +76,7 @@ def build(image: AcceleratorImage, lanes: int, build_root: Path = DEFAULT_BUILD_
 
     if shutil.which("iverilog") is None:
         raise CosimError("Icarus Verilog (iverilog) is not installed: apt-get install iverilog")
-    bdir = Path(build_root) / f"{TOP_NAME}_{lanes}_{_config_key(image, lanes)}"
+    bdir = Path(build_root).resolve() / f"{TOP_NAME}_{lanes}_{_config_key(image, lanes)}"
     vfile = bdir / f"{TOP_NAME}.v"
     if not (bdir / "sim.vvp").exists():
         bdir.mkdir(parents=True, exist_ok=True)
@@ -156,13 +156,18 @@ def run(
         env = {"ARMREFLEX_COSIM_IN": str(inp), "ARMREFLEX_COSIM_OUT": str(outp),
                "ARMREFLEX_COSIM_META": json.dumps(meta)}
         runner = get_runner("icarus")
-        runner.test(test_module="armreflex.rtl.cosim_bench", hdl_toplevel=TOP_NAME,
-                    hdl_toplevel_lang="verilog",
-                    build_dir=bdir, test_dir=td, extra_env=env, timescale=("1ns", "1ps"),
-                    log_file=Path(td) / "sim.log")
+        try:
+            runner.test(test_module="armreflex.rtl.cosim_bench", hdl_toplevel=TOP_NAME,
+                        hdl_toplevel_lang="verilog", build_dir=bdir, test_dir=td, extra_env=env,
+                        timescale=("1ns", "1ps"), log_file=Path(td) / "sim.log")
+        except SystemExit:  # cocotb_tools reports a failed testbench this way
+            pass
         if not outp.exists():
-            tail = (Path(td) / "sim.log").read_text(errors="replace")[-2000:]
-            raise CosimError(f"co-simulation produced no results; log tail:\n{tail}")
+            log_text = (Path(td) / "sim.log").read_text(errors="replace")
+            lines = [ln.strip() for ln in log_text.splitlines() if "Error" in ln or "error" in ln]
+            reason = lines[-1] if lines else "see the simulator log"
+            log.error("co-simulation log tail:\n%s", log_text[-3000:])
+            raise CosimError(f"co-simulation produced no results ({reason})")
         with np.load(outp, allow_pickle=False) as z:
             got = {k: z[k] for k in z.files}
     bad = np.any(got["action"] != want["action"], axis=1)

@@ -15,6 +15,7 @@ import os
 import cocotb
 import numpy as np
 from cocotb.clock import Clock
+from cocotb.handle import Immediate
 from cocotb.triggers import ClockCycles, FallingEdge, First, RisingEdge
 from cocotb.utils import get_sim_time
 
@@ -46,7 +47,7 @@ async def run_vectors(dut):
                  "cfg__en", "cfg__addr", "cfg__data"):
         h[name].value = 0
     h["rst"].value = 1
-    cocotb.start_soon(Clock(h["clk"], PERIOD_NS, unit="ns").start())
+    cocotb.start_soon(Clock(h["clk"], PERIOD_NS, unit="ns", impl="gpi").start())
     for _ in range(3):
         await FallingEdge(h["clk"])
     h["rst"].value = 0
@@ -56,7 +57,7 @@ async def run_vectors(dut):
     def put(name: str, value: int) -> None:
         # handle writes dominate the per-cycle cost: skip unchanged ones
         if shadow.get(name) != value:
-            h[name].value = value
+            h[name].value = Immediate(value)
             shadow[name] = value
 
     actions = np.zeros((n, act_dim), dtype=np.int64)

@@ -13,7 +13,7 @@ Pipeline (every stage advances every cycle; only the issue stage stalls):
 3. product register (one MULT18X18D per lane);
 4. accumulator (40 bit; its start value is bias + rounding constant).
 
-After the last pass of a layer the engine waits ``2 + G`` cycles for the
+After the last pass of a layer the engine waits ``3 + G`` cycles for the
 write-back (and the split-mode reduction), then starts the next layer.
 After the last layer the G·D_out accumulators go through the LUT one per cycle
 and out of the ``act`` stream.
@@ -303,17 +303,23 @@ class MlpEngine(wiring.Component):
             for li, lp in enumerate(plans):
                 with m.If(lyr2 == li):
                     m.d.sync += post_cnt.eq(lp.groups - 1)
+        # write-back goes through a snapshot register: it shortens the timing path and keeps
+        # the requantisers' inputs still while the next pass accumulates
+        wide = max(min(N, lp.d_out) for lp in plans)
+        snap = [Signal(signed(fmt.ACC_BITS), name=f"snap{j}") for j in range(wide)]
+        wb, wb_lyr, wb_ps = Signal(), Signal.like(lyr), Signal.like(ps)
         requant = []
         for li, lp in enumerate(plans):
             row = []
             for j in range(min(N, lp.d_out)):
-                q = _sat(m, acc[j] >> lp.shift)
+                q = _sat(m, snap[j] >> lp.shift)
                 if li < L - 1:
                     r = Signal(ACT, name=f"relu{li}_{j}")
                     m.d.comb += r.eq(Mux(q[-1], 0, q))
                     q = r
                 row.append(q)
             requant.append(row)
+        m.d.sync += wb.eq(0)
         with m.If(post):
             with m.If(post_cnt != 0):
                 m.d.sync += post_cnt.eq(post_cnt - 1)
@@ -328,14 +334,16 @@ class MlpEngine(wiring.Component):
                                 nxt = acc[(gg + 1) * do + o] if gg + 1 < g else Const(0)
                                 m.d.sync += acc[gg * do + o].eq(nxt)
             with m.Else():
-                m.d.sync += post.eq(0)
-                for li, lp in enumerate(plans):
-                    dst = zreg if li == L - 1 else bufs[(li + 1) % 2]
-                    with m.If(post_lyr == li):
-                        for j in range(min(N, lp.d_out)):
-                            for p in range(lp.passes):
-                                n = p * N + j
-                                if n < lp.d_out:
-                                    with m.If(post_ps == p):
-                                        m.d.sync += dst[n].eq(requant[li][j])
+                m.d.sync += [post.eq(0), wb.eq(1), wb_lyr.eq(post_lyr), wb_ps.eq(post_ps)]
+                m.d.sync += [snap[j].eq(acc[j]) for j in range(wide)]
+        with m.If(wb):
+            for li, lp in enumerate(plans):
+                dst = zreg if li == L - 1 else bufs[(li + 1) % 2]
+                with m.If(wb_lyr == li):
+                    for j in range(min(N, lp.d_out)):
+                        for p in range(lp.passes):
+                            n = p * N + j
+                            if n < lp.d_out:
+                                with m.If(wb_ps == p):
+                                    m.d.sync += dst[n].eq(requant[li][j])
         return m

@@ -60,8 +60,8 @@ class LayerPlan:
 
     @property
     def drain(self) -> int:
-        """Cycles from the last issue to the cycle after write-back (2 + G)."""
-        return 2 + self.groups
+        """Cycles from the last issue to the first cycle after write-back (3 + G)."""
+        return 3 + self.groups
 
 
 def plan(image: AcceleratorImage, lanes: int) -> list[LayerPlan]:
@@ -146,7 +146,7 @@ def latency_cycles(image: AcceleratorImage, lanes: int) -> int:
     issue = sum(lp.passes * lp.issues for lp in plans)
     drains = sum(lp.drain for lp in plans[:-1])
     last = plans[-1]
-    return issue + drains + 2 + last.groups + 2 + last.d_out
+    return issue + drains + last.drain + 2 + last.d_out
 
 
 def ideal_cycles(image: AcceleratorImage, lanes: int) -> float:
