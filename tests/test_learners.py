@@ -102,7 +102,7 @@ def test_off_policy_smoke_save_load_resume(tmp_path, algo, env, predictor, per):
     assert entry["steps"] >= 200 and entry["seed"] == 1
     assert entry["warm_start"]["prefill_steps"] == 40
     res = entry["evaluation"]["static"]
-    assert res["episodes"] == 1 and 0.0 <= res["success_rate"] <= 1.0
+    assert res["n_episodes"] == 1 and 0.0 <= res["success_rate"] <= 1.0
     manifest = json.loads((out.parent / "manifest.json").read_text())
     assert manifest["models"][out.stem]["steps"] == entry["steps"]
     state = json.loads((ckpt / "state.json").read_text())
@@ -127,7 +127,7 @@ def test_ppo_smoke_and_export(tmp_path):
     entry = learners.train(cfg, seed=0, out_path=out, progress=False, manifest_path="")
     assert entry["steps"] >= 256
     assert not (tmp_path / "manifest.json").exists()
-    assert entry["evaluation"]["all"]["episodes"] == 3
+    assert entry["evaluation"]["all"]["n_episodes"] == 3
     from stable_baselines3 import PPO
 
     model = PPO.load(out)

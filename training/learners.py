@@ -410,14 +410,10 @@ def evaluate_local(model: Any, cfg: dict[str, Any], episodes: int, seed: int) ->
 
 def _episode_record(env: Any, info: dict[str, Any], steps: int, path_m: float,
                     min_clear: float) -> Any:
-    recorder = getattr(env.world, "metrics", None)
-    finish = getattr(recorder, "finish", None) or getattr(recorder, "result", None)
-    if callable(finish):
-        try:
-            return finish(success=bool(info["is_success"]), collision=bool(info["collision"]))
-        except TypeError:
-            with contextlib.suppress(Exception):
-                return finish()
+    """The episode's ``armreflex.sim.metrics.EpisodeMetrics`` (or a plain dict fallback)."""
+    metrics = getattr(env.world, "episode_metrics", None)
+    if callable(metrics):
+        return metrics()
     return {"success": bool(info["is_success"]), "collision": bool(info["collision"]),
             "steps": steps, "path_length_m": path_m,
             "min_clearance_m": min_clear if math.isfinite(min_clear) else None}
@@ -427,11 +423,12 @@ def _aggregate(records: list[Any]) -> dict[str, Any]:
     if records and not isinstance(records[0], dict):
         from armreflex.sim.metrics import aggregate
 
-        return dict(aggregate(records))
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in aggregate(records).items()}
     n = len(records)
     succ = [r for r in records if r["success"]]
     out = {
-        "episodes": n,
+        "n_episodes": n,
         "success_rate": sum(r["success"] for r in records) / n,
         "collision_rate": sum(r["collision"] for r in records) / n,
         "mean_steps": float(np.mean([r["steps"] for r in records])),
@@ -460,7 +457,7 @@ def evaluate_global(model: Any, cfg: dict[str, Any], episodes: int, seed: int) -
         if term:
             succ += 1
             ratio.append(moves / max(optimum, 1.0))
-    return {"all": {"episodes": episodes, "success_rate": succ / episodes,
+    return {"all": {"n_episodes": episodes, "success_rate": succ / episodes,
                     "mean_moves_over_optimum": float(np.mean(ratio)) if ratio else None,
                     "blocked_moves_per_episode": blocked / episodes}}
 
@@ -577,7 +574,9 @@ def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int) -> dict[str
 
 def _load_for_resume(cfg: dict[str, Any], ckpt_dir: Path, env: Any) -> Any:
     cls = _algo_class(cfg["run"]["algo"], bool(cfg["per"].get("enabled", False)))
-    model = cls.load(ckpt_dir / "model.zip", env=env)
+    # the schedule-free settings may change between sessions (e.g. a slower machine)
+    overrides = {k: cfg["algo"][k] for k in ("gradient_steps", "batch_size") if k in cfg["algo"]}
+    model = cls.load(ckpt_dir / "model.zip", env=env, **overrides)
     buf = ckpt_dir / "replay_buffer.pkl"
     if hasattr(model, "replay_buffer") and buf.is_file():
         model.load_replay_buffer(buf)
@@ -644,6 +643,9 @@ def train(
         model = build_model(cfg, env, seed)
         if cfg["run"]["algo"] in ("sac", "ddpg") and cfg["warmstart"]:
             state["warm_start"] = warm_start(model, env, cfg, seed)
+    state.setdefault("sessions", []).append(
+        {"config_file": cfg["path"], "start_steps": int(model.num_timesteps),
+         "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     callback = _callbacks(cfg, ckpt_dir, total, state, progress)
     remaining = total - int(model.num_timesteps)
     t0 = time.monotonic()
@@ -688,6 +690,7 @@ def train(
         "evaluation": evaluation,
         "warm_start": state.get("warm_start", {}),
         "note": run.get("note", ""),
+        "sessions": state.get("sessions", []),
         "learning_curve": str(ckpt_dir / "curve.csv"),
         "trained_at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "obs_layout_version": _obs_layout_version(run["env"]),
