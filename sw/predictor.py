@@ -260,25 +260,38 @@ class LSTMPredictor:
             raise PredictorError(f"{path}: state_dict does not match its config") from exc
         return cls(net)
 
+    def _forward_np(self, history: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`LSTMNet.forward` with the cheap element-wise parts in numpy.
+
+        Small-tensor torch ops cost microseconds each; this path runs the
+        features and the decoding in numpy and only the LSTM and the head in
+        torch (tests check it against ``LSTMNet.forward``).
+        """
+        cfg = self.config
+        h = _pad_front(_check_history(history, 2), self.history_len)
+        origin = h[:, -1:, :]
+        h = h - origin  # frame at the last position: float32 then loses nothing
+        vel = np.diff(h, axis=1) / cfg.dt_s
+        acc = np.zeros_like(vel)
+        acc[:, 1:] = np.diff(vel, axis=1) / cfg.dt_s
+        x = np.concatenate(
+            (vel / cfg.vel_scale_mps, acc / cfg.acc_scale_mps2, h[:, 1:] / cfg.pos_scale_m),
+            axis=2,
+        ).astype(np.float32)
+        with torch.inference_mode():
+            _, (h_n, _) = self.net.lstm(torch.from_numpy(x))
+            dv = self.net.head(h_n[-1]).numpy().astype(np.float64)
+        v_hat = vel[:, -1:, :] + dv.reshape(-1, cfg.horizon_steps, 3) * cfg.vel_scale_mps
+        p_hat = origin + cfg.dt_s * np.cumsum(v_hat, axis=1)
+        return v_hat, p_hat
+
     def predict(self, history: np.ndarray) -> np.ndarray:
         """See :class:`Predictor`; shorter histories are front-padded with their first sample."""
-        h = _check_history(history, 2)
-        h = _pad_front(h, self.history_len)
-        origin = h[:, -1:, :]
-        # predict in a frame at the last position: float32 then loses nothing
-        x = torch.from_numpy((h - origin).astype(np.float32))
-        with torch.inference_mode():
-            _, p_hat = self.net(x)
-        return p_hat.numpy().astype(np.float64) + origin
+        return self._forward_np(history)[1]
 
     def predict_with_velocity(self, history: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Like :meth:`predict`, also returning the predicted velocities (N, 5, 3), m/s."""
-        h = _pad_front(_check_history(history, 2), self.history_len)
-        origin = h[:, -1:, :]
-        x = torch.from_numpy((h - origin).astype(np.float32))
-        with torch.inference_mode():
-            v_hat, p_hat = self.net(x)
-        return v_hat.numpy().astype(np.float64), p_hat.numpy().astype(np.float64) + origin
+        return self._forward_np(history)
 
 
 class ObstacleTracker:

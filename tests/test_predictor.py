@@ -1,0 +1,178 @@
+"""Obstacle predictors: CV baseline, LSTM (shipped model beats CV), tracker, training smoke."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from armreflex.sw.predictor import (
+    DEFAULT_MODEL_PATH,
+    ConstantVelocityPredictor,
+    LSTMConfig,
+    LSTMNet,
+    LSTMPredictor,
+    ObstacleTracker,
+    PredictorError,
+)
+from armreflex.training import lstm as lstm_training
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _line(n: int, h: int, dt: float = 0.1, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    p0, v = rng.uniform(-1, 1, (n, 3)), rng.uniform(-0.5, 0.5, (n, 3))
+    t = np.arange(h) * dt
+    return p0[:, None] + v[:, None] * t[None, :, None], v
+
+
+def test_cv_predictor_by_hand() -> None:
+    # last two samples (0,0,0) → (0.01, 0.02, 0): one step per 0.1 s
+    hist = np.array([[[0.0, 0.0, 0.0], [0.01, 0.02, 0.0]]])
+    out = ConstantVelocityPredictor().predict(hist)
+    expected = np.array([[0.01 * (1 + k), 0.02 * (1 + k), 0.0] for k in range(1, 6)])
+    np.testing.assert_allclose(out[0], expected, atol=1e-15)
+    with pytest.raises(PredictorError, match="shape"):
+        ConstantVelocityPredictor().predict(np.zeros((2, 5)))
+
+
+def test_untrained_lstm_is_constant_velocity_and_translation_invariant() -> None:
+    torch.manual_seed(0)
+    net = LSTMNet(LSTMConfig(history_len=8))
+    lstm = LSTMPredictor(net)
+    hist, _ = _line(4, 8)
+    hist = hist + np.random.default_rng(1).normal(scale=0.01, size=hist.shape)
+    np.testing.assert_allclose(lstm.predict(hist), ConstantVelocityPredictor().predict(hist),
+                               atol=1e-6)
+    with torch.no_grad():  # a non-trivial head: still translation invariant
+        net.head.weight.normal_(0.0, 0.3)
+    # the numpy inference path is the training network's forward
+    v_t, p_t = net(torch.from_numpy(hist.astype(np.float32)))
+    v_np, p_np = lstm.predict_with_velocity(hist)
+    np.testing.assert_allclose(p_np, p_t.detach().numpy(), atol=1e-5)
+    np.testing.assert_allclose(v_np, v_t.detach().numpy(), atol=1e-4)
+    shift = np.array([5.0, -3.0, 2.0])
+    a = lstm.predict(hist)
+    b = lstm.predict(hist + shift)
+    np.testing.assert_allclose(b, a + shift, atol=1e-6)
+    assert not np.allclose(a, ConstantVelocityPredictor().predict(hist), atol=1e-4)
+    # shorter histories are front-padded, longer ones cropped
+    assert lstm.predict(hist[:, -3:]).shape == (4, 5, 3)
+    np.testing.assert_allclose(lstm.predict(np.concatenate([hist[:, :2], hist], axis=1)),
+                               a, atol=1e-6)
+
+
+def test_tracker_resamples_decision_rate_to_prediction_grid() -> None:
+    traj, v = _line(3, 60, dt=0.04)
+    tracker = ObstacleTracker(ConstantVelocityPredictor(), history_len=6)
+    with pytest.raises(PredictorError, match="no positions"):
+        tracker.history()
+    tracker.update(0.0, traj[:, 0])
+    np.testing.assert_array_equal(tracker.predicted_displacement(), np.zeros((3, 3)))
+    for t in range(1, 60):
+        tracker.update(0.04 * t, traj[:, t])
+    # linear motion: the interpolated 0.1 s history is exact, CV displacement is v·0.5 s
+    t_now = 0.04 * 59
+    grid = t_now - 0.1 * np.arange(5, -1, -1)
+    p0 = traj[:, 0]
+    np.testing.assert_allclose(tracker.history(), p0[:, None] + v[:, None] * grid[None, :, None],
+                               atol=1e-12)
+    np.testing.assert_allclose(tracker.predicted_displacement(), v * 0.5, atol=1e-12)
+    assert len(tracker._times) <= 16  # bounded memory
+    with pytest.raises(PredictorError, match="expected 3"):
+        tracker.update(10.0, np.zeros((2, 3)))
+    with pytest.raises(PredictorError, match="not after"):
+        tracker.update(0.0, traj[:, 0])
+    tracker.reset()
+    tracker.update(0.0, np.zeros((2, 3)))
+    assert tracker.predict().shape == (2, 5, 3)
+
+
+def test_load_rejects_bad_files(tmp_path: Path) -> None:
+    with pytest.raises(PredictorError, match="not found"):
+        LSTMPredictor.load(tmp_path / "none.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a torch file")
+    with pytest.raises(PredictorError, match="not a loadable"):
+        LSTMPredictor.load(bad)
+    wrong = tmp_path / "wrong.pt"
+    torch.save({"config": {"history_len": 8, "hidden": 16}, "state_dict": {}}, wrong)
+    with pytest.raises(PredictorError, match="does not match"):
+        LSTMPredictor.load(wrong)
+
+
+def test_shipped_lstm_beats_constant_velocity() -> None:
+    lstm = LSTMPredictor.load(DEFAULT_MODEL_PATH)
+    assert lstm.config.hidden == 64 and lstm.config.horizon_steps == 5
+    assert DEFAULT_MODEL_PATH.stat().st_size < 1_000_000
+    cv = ConstantVelocityPredictor()
+    H = lstm.history_len
+    for kind in ("turning", "stop_and_go", "conveyor"):
+        w = lstm_training.heldout_windows(kind, 30, 20.0, 5, H)
+        m_lstm = lstm_training.evaluate_predictor(lstm, w, H)
+        m_cv = lstm_training.evaluate_predictor(cv, w, H)
+        assert m_lstm["ade_m"] < m_cv["ade_m"], (kind, m_lstm, m_cv)
+        assert m_lstm["fde_m"] < m_cv["fde_m"], (kind, m_lstm, m_cv)
+    manifest = json.loads((REPO / "models" / "lstm_manifest.json").read_text())
+    assert manifest["complete"] and manifest["steps"] == manifest["config"]["train"]["steps"]
+
+
+def _tiny_config(tmp_path: Path) -> Path:
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(f"""
+[model]
+history_len = 6
+hidden = 8
+[data]
+kinds = ["turning", "conveyor"]
+n_train_per_kind = 4
+train_duration_s = 4.0
+n_eval_per_kind = 2
+eval_duration_s = 3.0
+[train]
+steps = 6
+batch_size = 16
+checkpoint_every = 2
+log_every = 2
+loss = "l2"
+checkpoint_dir = "{tmp_path / 'ckpt'}"
+""")
+    return cfg
+
+
+def test_training_smoke_checkpoint_and_resume(tmp_path: Path) -> None:
+    cfg = _tiny_config(tmp_path)
+    full = lstm_training.train_lstm(cfg, 3, tmp_path / "a" / "lstm.pt")
+    assert full["complete"] and full["steps"] == 6
+    assert set(full["evaluation"]) == {"turning", "conveyor"}
+    assert (tmp_path / "a" / "lstm_manifest.json").is_file()
+
+    part = lstm_training.train_lstm(cfg, 3, tmp_path / "b" / "lstm.pt", max_steps_this_run=4)
+    assert part == {"complete": False, "step": 4, "checkpoint": part["checkpoint"]}
+    assert not (tmp_path / "b" / "lstm.pt").exists()
+    done = lstm_training.train_lstm(cfg, 3, tmp_path / "b" / "lstm.pt", resume=True,
+                                    report_dir=tmp_path / "rep")
+    assert done["steps"] == 6
+    a = torch.load(tmp_path / "a" / "lstm.pt", weights_only=True)["state_dict"]
+    b = torch.load(tmp_path / "b" / "lstm.pt", weights_only=True)["state_dict"]
+    for key in a:  # interrupted + resumed training is bit-identical to one run
+        assert torch.equal(a[key], b[key]), key
+    assert (tmp_path / "rep" / "prediction.md").read_text().startswith("# Obstacle prediction")
+    assert json.loads((tmp_path / "rep" / "prediction.json").read_text())["evaluation"]
+
+
+def test_bad_config_fails_cleanly(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[train]\nstepz = 3\n")
+    with pytest.raises(lstm_training.LSTMTrainError, match=r"bad.toml \[train\]: unknown key"):
+        lstm_training.load_config(bad)
+    bad.write_text("[data]\nkinds = ['zigzag']\n")
+    with pytest.raises(lstm_training.LSTMTrainError, match="zigzag"):
+        lstm_training.load_config(bad)
+    with pytest.raises(lstm_training.LSTMTrainError, match="not found"):
+        lstm_training.load_config(tmp_path / "missing.toml")
+    with pytest.raises(lstm_training.LSTMTrainError, match="seed"):
+        lstm_training.train_lstm(None, -1, tmp_path / "x.pt")
