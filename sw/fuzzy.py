@@ -25,9 +25,12 @@ dist to goal       Large                               trap(0.15, 0.5, ∞, ∞)
 =================  ==================================  ===========================
 
 Each input's terms form a partition of unity (memberships sum to 1 at every
-value), so at least one rule always fires. The C breakpoints put the static
-scene (C = 0) and one slow obstacle (C ≈ 0.4) in Low, two to three obstacles
-at 0.2–0.4 m/s (C ≈ 1.5–2.5) in Medium, and four or more (C ≥ 3) in High.
+value), so at least one rule always fires. The C breakpoints spread the
+shipped scenes (``sim/scenes``, C at their mean speeds) over the terms:
+``static`` C = 0 (Low), ``narrow`` one obstacle at ~0.2 m/s, C ≈ 0.8 (Low,
+some Medium), ``assembly`` two at ~0.25 m/s, C ≈ 1.6 (Medium), and
+``warehouse``/``welding``/``dynamic`` four or five obstacles, C ≈ 3.1–3.8
+(High).
 The distance breakpoints follow the UR5's workspace: start–goal distances
 are 0.3–1.2 m, and the last 0.15 m is the fine approach.
 

@@ -306,21 +306,31 @@ class ObstacleTracker:
         predictor's own ``history_len``, at least 2).
     dt_s : float
         Prediction sample period, s.
+    max_speed_mps : float
+        A jump between two updates faster than this is a teleport (a
+        conveyor part leaving an open belt and a new one arriving at its
+        start): that obstacle's history restarts at the new position.
 
     Notes
     -----
-    Before a full history has been seen (episode start) the history is
-    extended backwards with the first observed position, i.e. the obstacle
-    is treated as having been at rest — the same start-up padding that
-    :meth:`LSTMPredictor.predict` uses and that the LSTM is trained with.
+    Before a full history has been seen (episode start, or after a
+    teleport) the history is extended backwards with the first observed
+    position, i.e. the obstacle is treated as having been at rest — the same
+    start-up padding that :meth:`LSTMPredictor.predict` uses and that the
+    LSTM is trained with.
     """
 
     def __init__(
-        self, predictor: Predictor, history_len: int | None = None, dt_s: float = PREDICTION_DT_S
+        self,
+        predictor: Predictor,
+        history_len: int | None = None,
+        dt_s: float = PREDICTION_DT_S,
+        max_speed_mps: float = 3.0,
     ) -> None:
         self.predictor = predictor
         self.history_len = max(2, history_len or predictor.history_len)
         self.dt_s = dt_s
+        self.max_speed_mps = max_speed_mps
         self._keep_s = (self.history_len - 1) * dt_s + 1e-9
         self.reset()
 
@@ -349,6 +359,11 @@ class ObstacleTracker:
             raise PredictorError(
                 f"ObstacleTracker.update: time {time_s} not after {self._times[-1]}"
             )
+        if self._times:
+            speed = np.linalg.norm(p - self._positions[-1], axis=1) / (time_s - self._times[-1])
+            for i in np.flatnonzero(speed > self.max_speed_mps):
+                for past in self._positions:
+                    past[i] = p[i]
         self._n = p.shape[0]
         self._times.append(float(time_s))
         self._positions.append(p.copy())

@@ -91,6 +91,17 @@ def test_tracker_resamples_decision_rate_to_prediction_grid() -> None:
     assert tracker.predict().shape == (2, 5, 3)
 
 
+def test_tracker_restarts_history_after_teleport() -> None:
+    tracker = ObstacleTracker(ConstantVelocityPredictor(), history_len=6)
+    for t in range(20):  # obstacle 0 moves at 0.25 m/s in x, obstacle 1 at rest
+        tracker.update(0.04 * t, np.array([[0.01 * t, 0.0, 0.0], [0.0, 1.0, 0.0]]))
+    np.testing.assert_allclose(tracker.predicted_displacement()[0], [0.125, 0.0, 0.0], atol=1e-12)
+    # obstacle 0 jumps 1 m in one decision (a part re-entering an open belt)
+    tracker.update(0.8, np.array([[-0.8, 0.0, 0.0], [0.0, 1.0, 0.0]]))
+    np.testing.assert_array_equal(tracker.predicted_displacement(), np.zeros((2, 3)))
+    np.testing.assert_array_equal(tracker.history()[0], np.tile([-0.8, 0.0, 0.0], (6, 1)))
+
+
 def test_load_rejects_bad_files(tmp_path: Path) -> None:
     with pytest.raises(PredictorError, match="not found"):
         LSTMPredictor.load(tmp_path / "none.pt")
