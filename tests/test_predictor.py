@@ -173,6 +173,9 @@ def test_training_smoke_checkpoint_and_resume(tmp_path: Path) -> None:
         assert torch.equal(a[key], b[key]), key
     assert (tmp_path / "rep" / "prediction.md").read_text().startswith("# Obstacle prediction")
     assert json.loads((tmp_path / "rep" / "prediction.json").read_text())["evaluation"]
+    Path(part["checkpoint"]).write_bytes(b"garbage")
+    with pytest.raises(lstm_training.LSTMTrainError, match="unreadable checkpoint"):
+        lstm_training.train_lstm(cfg, 3, tmp_path / "c" / "lstm.pt", resume=True)
 
 
 def test_bad_config_fails_cleanly(tmp_path: Path) -> None:

@@ -438,15 +438,23 @@ def train_lstm(
     rng = np.random.default_rng(seed)
     step, wall_before, cpu_before, losses = 0, 0.0, 0.0, []
     if resume and ckpt.is_file():
-        state = torch.load(ckpt, map_location="cpu", weights_only=True)
-        if state.get("config") != cfg.as_dict() or state.get("seed") != seed:
+        try:
+            state = torch.load(ckpt, map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch raises several types for a bad file
+            kind = exc.__class__.__name__
+            raise LSTMTrainError(f"{ckpt}: unreadable checkpoint ({kind})") from exc
+        same = isinstance(state, dict) and state.get("config") == cfg.as_dict()
+        if not same or state.get("seed") != seed:
             raise LSTMTrainError(f"{ckpt}: checkpoint was made with another config or seed")
-        net.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        rng.bit_generator.state = state["numpy_rng"]
-        torch.set_rng_state(state["torch_rng"])
-        step, wall_before, losses = state["step"], state["wall_s"], list(state["losses"])
-        cpu_before = state["cpu_s"]
+        try:
+            net.load_state_dict(state["model"])
+            opt.load_state_dict(state["optimizer"])
+            rng.bit_generator.state = state["numpy_rng"]
+            torch.set_rng_state(state["torch_rng"])
+            step, wall_before, losses = state["step"], state["wall_s"], list(state["losses"])
+            cpu_before = state["cpu_s"]
+        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+            raise LSTMTrainError(f"{ckpt}: incomplete or corrupt checkpoint ({exc})") from exc
         log.info("resumed %s at step %d", ckpt, step)
     elif resume:
         log.warning("no checkpoint at %s; training from scratch", ckpt)
