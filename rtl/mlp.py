@@ -144,50 +144,38 @@ class MlpEngine(wiring.Component):
         m.submodules.lut = lut
         lut_rd = lut.read_port()
 
-        # -- activation buffers (registers: parallel write-back) -------------
-        bufs = [[Signal(ACT, name=f"buf{b}_{i}") for i in range(buf_depth)] for b in range(2)]
+        # -- activation buffers: 2 × N banks; bank j row r holds activation r·N + j ----
+        rows = -(-buf_depth // N)
+        bank_depth = 1 << max(1, rows.bit_length())  # > rows: padded reads stay in range
+        rports = [[None] * N for _ in range(2)]
+        wports = [[None] * N for _ in range(2)]
+        for bi in range(2):
+            for j in range(N):
+                mem = Memory(shape=ACT, depth=bank_depth, init=[])
+                m.submodules[f"act{bi}_{j}"] = mem
+                rports[bi][j], wports[bi][j] = mem.read_port(), mem.write_port()
         zreg = [Signal(ACT, name=f"z{o}") for o in range(d_out_last)]
-        arrs = [Array(b) for b in bufs]
 
         # -- issue stage ---------------------------------------------------
         lyr = Signal(range(max(L, 2)))
         ps = Signal(range(max(max(lp.passes for lp in plans), 2)))
         k = Signal(range(max(max(lp.issues for lp in plans), 2) + 1))
-        xbase = Signal(range(buf_depth + gmax + 1))
+        sb = Signal(range(max(N, 2)))  # bank of this issue's first operand
+        sr = Signal(range(bank_depth))  # and its row
         waddr = Signal(range(max(self._wwords.shape[1], 2)))
         gpass = Signal(range(max(self._bwords.shape[1], 2)))
         dcnt = Signal(range(max(lp.drain for lp in plans) + 1))
         running = Signal()
         count = Signal(32)
-
         in_load = Signal()  # layer 0, pass 0: operands come from the stream
-        issue = Signal()
-        first = Signal()
-        last = Signal()
-        m.d.comb += [
-            in_load.eq((lyr == 0) & (ps == 0)),
-            first.eq(k == 0),
-        ]
-
-        # stage-1 registers
-        v1, first1, last1 = Signal(), Signal(), Signal()
-        lyr1 = Signal.like(lyr)
-        ps1 = Signal.like(ps)
-        x1 = [Signal(ACT, name=f"x1_{g}") for g in range(gmax)]
-        # stage-2 registers
-        v2, first2, last2 = Signal(), Signal(), Signal()
-        lyr2 = Signal.like(lyr)
-        ps2 = Signal.like(ps)
-        prod = [Signal(signed(2 * fmt.ACT_BITS), name=f"prod{j}") for j in range(N)]
-        bias2 = [Signal(signed(fmt.ACC_BITS), name=f"bias2_{j}") for j in range(N)]
-        # accumulators and write-back control
-        acc = [Signal(signed(fmt.ACC_BITS), name=f"acc{j}") for j in range(N)]
-        post, post_lyr = Signal(), Signal.like(lyr)
-        post_ps = Signal.like(ps)
-        post_cnt = Signal(range(gmax + 1))
+        issue, first, last = Signal(), Signal(), Signal()
+        m.d.comb += [in_load.eq((lyr == 0) & (ps == 0)), first.eq(k == 0)]
 
         for j in range(N):
             m.d.comb += [wrd[j].addr.eq(waddr), brd[j].addr.eq(gpass)]
+        for b in range(N):
+            for bi in range(2):
+                m.d.comb += rports[bi][b].addr.eq(sr + (b < sb))
 
         with m.FSM(name="seq"):
             with m.State("ISSUE"):
@@ -199,14 +187,18 @@ class MlpEngine(wiring.Component):
                     with m.If(lyr == li):
                         m.d.comb += last.eq(k == lp.issues - 1)
                         with m.If(issue & last):
-                            m.d.sync += [k.eq(0), xbase.eq(0)]
+                            m.d.sync += [k.eq(0), sb.eq(0), sr.eq(0)]
                             with m.If(ps == lp.passes - 1):
                                 m.d.sync += [ps.eq(0), dcnt.eq(lp.drain - 1)]
                                 m.next = "DRAIN"
                             with m.Else():
                                 m.d.sync += ps.eq(ps + 1)
                         with m.Elif(issue):
-                            m.d.sync += [k.eq(k + 1), xbase.eq(xbase + lp.groups)]
+                            m.d.sync += k.eq(k + 1)
+                            with m.If(sb >= N - lp.groups):
+                                m.d.sync += [sb.eq(sb + lp.groups - N), sr.eq(sr + 1)]
+                            with m.Else():
+                                m.d.sync += sb.eq(sb + lp.groups)
                 with m.If(issue):
                     m.d.sync += waddr.eq(waddr + 1)
                     with m.If(last):
@@ -220,47 +212,7 @@ class MlpEngine(wiring.Component):
                         m.d.sync += lyr.eq(lyr + 1)
                         m.next = "ISSUE"
             with m.State("OUT"):
-                rd = Signal(range(d_out_last + 1))
-                rd_v = Signal()
-                rd_i = Signal(range(max(d_out_last, 2)))
-                filled = Signal(range(d_out_last + 1))
-                sent = Signal(range(d_out_last + 1))
-                outreg = [Signal(ACT, name=f"out{o}") for o in range(d_out_last)]
-                zsel = Signal(ACT)
-                m.d.comb += zsel.eq(Array(zreg)[rd])
-                bits = img.lut_bits
-                m.d.comb += lut_rd.addr.eq(Cat(zsel[fmt.ACT_BITS - bits: fmt.ACT_BITS - 1],
-                                               ~zsel[fmt.ACT_BITS - 1]))
-                m.d.sync += [rd_v.eq(rd < d_out_last), rd_i.eq(rd)]
-                with m.If(rd < d_out_last):
-                    m.d.sync += rd.eq(rd + 1)
-                lim = img.action_limit
-                clipped = Signal(ACT)
-                with m.If(lut_rd.data > lim):
-                    m.d.comb += clipped.eq(lim)
-                with m.Elif(lut_rd.data < -lim):
-                    m.d.comb += clipped.eq(-lim)
-                with m.Else():
-                    m.d.comb += clipped.eq(lut_rd.data)
-                with m.If(rd_v):
-                    m.d.sync += filled.eq(rd_i + 1)
-                    for o in range(d_out_last):
-                        with m.If(rd_i == o):
-                            m.d.sync += outreg[o].eq(clipped)
-                m.d.comb += [
-                    self.act.valid.eq(sent < filled),
-                    self.act.payload.eq(Array(outreg)[sent]),
-                ]
-                with m.If(self.act.valid & self.act.ready):
-                    m.d.sync += sent.eq(sent + 1)
-                    with m.If(sent == d_out_last - 1):
-                        m.d.sync += [
-                            rd.eq(0), rd_v.eq(0), filled.eq(0), sent.eq(0),
-                            lyr.eq(0), waddr.eq(0), gpass.eq(0),
-                            self.cycles.eq(count + 1), running.eq(0),
-                            self.decisions.eq(self.decisions + 1),
-                        ]
-                        m.next = "ISSUE"
+                self._output_stage(m, zreg, lut_rd, count, running, lyr, waddr, gpass)
 
         # cycle counter: starts with the first accepted observation word
         with m.If(running):
@@ -269,42 +221,68 @@ class MlpEngine(wiring.Component):
             m.d.sync += [running.eq(1), count.eq(1)]
         m.d.comb += self.busy.eq(running)
 
-        # -- operand select (stage 1) ----------------------------------------
-        m.d.sync += [v1.eq(issue), first1.eq(first), last1.eq(last), lyr1.eq(lyr), ps1.eq(ps)]
-        with m.If(in_load):
-            m.d.sync += x1[0].eq(self.obs.payload)
-        for li, lp in enumerate(plans):
-            src = arrs[li % 2]
-            with m.If(~in_load & (lyr == li)):
-                for g in range(lp.groups):
-                    m.d.sync += x1[g].eq(src[xbase + g])
-        # the observation is stored while it streams in
-        for i in range(sizes[0]):
-            with m.If(issue & in_load & (xbase == i)):
-                m.d.sync += bufs[0][i].eq(self.obs.payload)
+        # the observation is stored while it streams in (bank sb, row sr)
+        for j in range(N):
+            wp = wports[0][j]
+            with m.If(in_load):
+                m.d.comb += [wp.addr.eq(sr), wp.data.eq(self.obs.payload),
+                             wp.en.eq(issue & (sb == j))]
 
-        # -- product (stage 2) -----------------------------------------------
+        # -- stage 1: memory outputs ------------------------------------------
+        v1, first1, last1, load1, par1 = Signal(), Signal(), Signal(), Signal(), Signal()
+        lyr1, ps1 = Signal.like(lyr), Signal.like(ps)
+        xl1 = Signal(ACT)
+        sel1 = [Signal(range(max(N, 2)), name=f"sel1_{g}") for g in range(gmax)]
+        m.d.sync += [v1.eq(issue), first1.eq(first), last1.eq(last), lyr1.eq(lyr), ps1.eq(ps),
+                     load1.eq(in_load), par1.eq(lyr[0]), xl1.eq(self.obs.payload)]
+        for g in range(gmax):
+            t = sb + g
+            m.d.sync += sel1[g].eq(Mux(t >= N, t - N, t))
+
+        # -- stage 2: operand registers ----------------------------------------
+        v2, first2, last2 = Signal(), Signal(), Signal()
+        lyr2, ps2 = Signal.like(lyr), Signal.like(ps)
+        x2 = [Signal(ACT, name=f"x2_{g}") for g in range(gmax)]
+        w2 = [Signal(ACT, name=f"w2_{j}") for j in range(N)]
+        bias2 = [Signal(signed(fmt.ACC_BITS), name=f"bias2_{j}") for j in range(N)]
+        bank_out = Array(
+            Mux(par1, rports[1][b].data, rports[0][b].data) for b in range(N)
+        )
         m.d.sync += [v2.eq(v1), first2.eq(first1), last2.eq(last1), lyr2.eq(lyr1), ps2.eq(ps1)]
+        m.d.sync += x2[0].eq(Mux(load1, xl1, bank_out[sel1[0]]))
+        m.d.sync += [x2[g].eq(bank_out[sel1[g]]) for g in range(1, gmax)]
+        m.d.sync += [w2[j].eq(wrd[j].data) for j in range(N)]
+        m.d.sync += [bias2[j].eq(brd[j].data) for j in range(N)]
+
+        # -- stage 3: products ---------------------------------------------------
+        v3, first3, last3 = Signal(), Signal(), Signal()
+        lyr3, ps3 = Signal.like(lyr), Signal.like(ps)
+        prod = [Signal(signed(2 * fmt.ACT_BITS), name=f"prod{j}") for j in range(N)]
+        bias3 = [Signal(signed(fmt.ACC_BITS), name=f"bias3_{j}") for j in range(N)]
+        m.d.sync += [v3.eq(v2), first3.eq(first2), last3.eq(last2), lyr3.eq(lyr2), ps3.eq(ps2)]
         for j in range(N):
             xj = Signal(ACT, name=f"xsel{j}")
-            m.d.comb += xj.eq(x1[0])
+            m.d.comb += xj.eq(x2[0])
             for li, lp in enumerate(plans):
                 if lp.groups > 1 and j // lp.d_out < lp.groups:
-                    with m.If(lyr1 == li):
-                        m.d.comb += xj.eq(x1[j // lp.d_out])
-            m.d.sync += [prod[j].eq(wrd[j].data * xj), bias2[j].eq(brd[j].data)]
+                    with m.If(lyr2 == li):
+                        m.d.comb += xj.eq(x2[j // lp.d_out])
+            m.d.sync += [prod[j].eq(w2[j] * xj), bias3[j].eq(bias2[j])]
 
-        # -- accumulate / reduce / write back (stage 3) -----------------------
-        with m.If(v2):
+        # -- stage 4: accumulate, reduce (split mode), snapshot, write back --------
+        acc = [Signal(signed(fmt.ACC_BITS), name=f"acc{j}") for j in range(N)]
+        post, post_lyr, post_ps = Signal(), Signal.like(lyr), Signal.like(ps)
+        post_cnt = Signal(range(gmax + 1))
+        with m.If(v3):
             for j in range(N):
-                m.d.sync += acc[j].eq(Mux(first2, bias2[j], acc[j]) + prod[j])
-        with m.If(v2 & last2):
-            m.d.sync += [post.eq(1), post_lyr.eq(lyr2), post_ps.eq(ps2)]
+                m.d.sync += acc[j].eq(Mux(first3, bias3[j], acc[j]) + prod[j])
+        with m.If(v3 & last3):
+            m.d.sync += [post.eq(1), post_lyr.eq(lyr3), post_ps.eq(ps3)]
             for li, lp in enumerate(plans):
-                with m.If(lyr2 == li):
+                with m.If(lyr3 == li):
                     m.d.sync += post_cnt.eq(lp.groups - 1)
-        # write-back goes through a snapshot register: it shortens the timing path and keeps
-        # the requantisers' inputs still while the next pass accumulates
+        # the snapshot keeps the requantisers' inputs still while the next pass
+        # accumulates, and cuts the accumulator -> buffer timing path
         wide = max(min(N, lp.d_out) for lp in plans)
         snap = [Signal(signed(fmt.ACC_BITS), name=f"snap{j}") for j in range(wide)]
         wb, wb_lyr, wb_ps = Signal(), Signal.like(lyr), Signal.like(ps)
@@ -336,14 +314,65 @@ class MlpEngine(wiring.Component):
             with m.Else():
                 m.d.sync += [post.eq(0), wb.eq(1), wb_lyr.eq(post_lyr), wb_ps.eq(post_ps)]
                 m.d.sync += [snap[j].eq(acc[j]) for j in range(wide)]
-        with m.If(wb):
-            for li, lp in enumerate(plans):
-                dst = zreg if li == L - 1 else bufs[(li + 1) % 2]
-                with m.If(wb_lyr == li):
-                    for j in range(min(N, lp.d_out)):
-                        for p in range(lp.passes):
-                            n = p * N + j
-                            if n < lp.d_out:
-                                with m.If(wb_ps == p):
-                                    m.d.sync += dst[n].eq(requant[li][j])
+        for li, lp in enumerate(plans):
+            hit = wb & (wb_lyr == li)
+            if li == L - 1:
+                for j in range(min(N, lp.d_out)):
+                    for p in range(lp.passes):
+                        if p * N + j < lp.d_out:
+                            with m.If(hit & (wb_ps == p)):
+                                m.d.sync += zreg[p * N + j].eq(requant[li][j])
+                continue
+            for j in range(min(N, lp.d_out)):
+                wp = wports[(li + 1) % 2][j]
+                with m.If(hit):
+                    m.d.comb += [wp.addr.eq(wb_ps), wp.data.eq(requant[li][j]), wp.en.eq(1)]
         return m
+
+    def _output_stage(self, m, zreg, lut_rd, count, running, lyr, waddr, gpass):
+        """OUT state: z → LUT → clip, one word per cycle, then the ``act`` stream."""
+        img = self.image
+        d_out = len(zreg)
+        rd = Signal(range(d_out + 1))
+        rd_v = Signal()
+        rd_i = Signal(range(max(d_out, 2)))
+        filled = Signal(range(d_out + 1))
+        sent = Signal(range(d_out + 1))
+        outreg = [Signal(ACT, name=f"out{o}") for o in range(d_out)]
+        zsel = Signal(ACT)
+        bits = img.lut_bits
+        m.d.comb += [
+            zsel.eq(Array(zreg)[rd]),
+            lut_rd.addr.eq(Cat(zsel[fmt.ACT_BITS - bits: fmt.ACT_BITS - 1],
+                               ~zsel[fmt.ACT_BITS - 1])),
+        ]
+        m.d.sync += [rd_v.eq(rd < d_out), rd_i.eq(rd)]
+        with m.If(rd < d_out):
+            m.d.sync += rd.eq(rd + 1)
+        lim = img.action_limit
+        clipped = Signal(ACT)
+        with m.If(lut_rd.data > lim):
+            m.d.comb += clipped.eq(lim)
+        with m.Elif(lut_rd.data < -lim):
+            m.d.comb += clipped.eq(-lim)
+        with m.Else():
+            m.d.comb += clipped.eq(lut_rd.data)
+        with m.If(rd_v):
+            m.d.sync += filled.eq(rd_i + 1)
+            for o in range(d_out):
+                with m.If(rd_i == o):
+                    m.d.sync += outreg[o].eq(clipped)
+        m.d.comb += [
+            self.act.valid.eq(sent < filled),
+            self.act.payload.eq(Array(outreg)[sent]),
+        ]
+        with m.If(self.act.valid & self.act.ready):
+            m.d.sync += sent.eq(sent + 1)
+            with m.If(sent == d_out - 1):
+                m.d.sync += [
+                    rd.eq(0), rd_v.eq(0), filled.eq(0), sent.eq(0),
+                    lyr.eq(0), waddr.eq(0), gpass.eq(0),
+                    self.cycles.eq(count + 1), running.eq(0),
+                    self.decisions.eq(self.decisions + 1),
+                ]
+                m.next = "ISSUE"

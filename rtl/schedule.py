@@ -60,8 +60,8 @@ class LayerPlan:
 
     @property
     def drain(self) -> int:
-        """Cycles from the last issue to the first cycle after write-back (3 + G)."""
-        return 3 + self.groups
+        """Cycles from the last issue to the first cycle after write-back (4 + G)."""
+        return 4 + self.groups
 
 
 def plan(image: AcceleratorImage, lanes: int) -> list[LayerPlan]:

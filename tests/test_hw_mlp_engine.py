@@ -54,7 +54,8 @@ def run_engine(image, lanes, xs, seed=0, backpressure=False, cfg_writes=None, in
 
 @pytest.mark.parametrize(
     ("sizes", "lanes"),
-    [((7, (9, 5), 2), 4), ((5, (3,), 2), 1), ((6, (8, 4), 3), 8), ((4, (), 6), 3)],
+    [((7, (9, 5), 2), 4), ((5, (3,), 2), 1), ((6, (8, 4), 3), 8), ((4, (), 6), 3),
+     ((9, (10, 3), 2), 7), ((13, (11,), 1), 5)],
 )
 def test_engine_matches_model(sizes, lanes):
     obs, hidden, act = sizes
@@ -81,3 +82,12 @@ def test_engine_backpressure_and_reload():
     np.testing.assert_array_equal(got, mlp.forward_int(img, x))
     got2, _, _ = run_engine(img, 4, x, cfg_writes=sch.config_writes(img2, 4), init=False)
     np.testing.assert_array_equal(got2, mlp.forward_int(img2, x))
+
+
+def test_engine_shipped_shape_24_lanes():
+    img = random_image(69, (96, 96), seed=0)
+    x = np.random.default_rng(8).integers(-32768, 32768, size=(3, 69))
+    x[0] = 32767
+    got, cycles, dut = run_engine(img, 24, x)
+    np.testing.assert_array_equal(got, mlp.forward_int(img, x))
+    assert cycles == [dut.latency] * 3
