@@ -245,3 +245,26 @@ def test_global_observation_layout():
     assert window[2, 2, 2] == 0.0  # the current cell is free
     assert window[0, 2, 2] == 1.0  # outside the grid counts as occupied
     np.testing.assert_allclose(o[125:128], [6 * 0.1 / 0.5, 0, 0], rtol=1e-6)
+
+
+def test_no_revisit_decoding_breaks_oscillation():
+    grid = _corridor()
+
+    class Oscillating:
+        """Prefers −x on even x and +x on odd x: greedy decoding loops between two cells."""
+
+        def logits(self, o):
+            x = int(np.rint(o[-3] / 0.1))
+            z = np.zeros(6)
+            z[1 if x % 2 == 0 else 0] = 2.0
+            z[0 if x % 2 == 0 else 1] = 1.0
+            z[4] = 0.5  # then up
+            return z
+
+    start, goal = grid.centre_of((1, 1, 1)), grid.centre_of((6, 1, 1))
+    greedy = plan_with_policy(Oscillating(), grid, start, goal, max_steps=20,
+                              avoid_revisits=False)
+    assert not np.allclose(greedy[-1], goal)
+    path = plan_with_policy(Oscillating(), grid, start, goal, max_steps=20)
+    np.testing.assert_allclose(path[-1], goal)
+    assert len({tuple(np.round(p, 6)) for p in path}) == len(path)  # no cell twice

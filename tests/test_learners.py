@@ -127,7 +127,8 @@ def test_ppo_smoke_and_export(tmp_path):
     entry = learners.train(cfg, seed=0, out_path=out, progress=False, manifest_path="")
     assert entry["steps"] >= 256
     assert not (tmp_path / "manifest.json").exists()
-    assert entry["evaluation"]["all"]["n_episodes"] == 3
+    assert entry["evaluation"]["greedy"]["n_episodes"] == 3
+    assert 0.0 <= entry["evaluation"]["no_revisit"]["success_rate"] <= 1.0
     from stable_baselines3 import PPO
 
     model = PPO.load(out)

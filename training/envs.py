@@ -910,14 +910,40 @@ class GlobalPlanEnv(gym.Env):
         return self._grid
 
 
+def _action_scores(policy: Any, obs: np.ndarray) -> np.ndarray:
+    """Per-action preference (higher is better) of a global policy at one observation."""
+    if hasattr(policy, "logits"):  # armreflex.sw.policy_io.MLPPolicy
+        return np.asarray(policy.logits(obs), dtype=np.float64).reshape(6)
+    if hasattr(policy, "policy") and hasattr(policy.policy, "get_distribution"):  # SB3 PPO
+        import torch as th
+
+        with th.no_grad():
+            o = policy.policy.obs_to_tensor(obs)[0]
+            probs = policy.policy.get_distribution(o).distribution.probs
+        return probs.cpu().numpy().reshape(6)
+    action, _ = policy.predict(obs, deterministic=True)
+    scores = np.zeros(6)
+    scores[int(action)] = 1.0
+    return scores
+
+
 def plan_with_policy(policy: Any, grid: GridMap, start_xyz: np.ndarray, goal_xyz: np.ndarray,
-                     crop: int = 5, max_steps: int = 200) -> list[np.ndarray]:
-    """Roll a trained global policy out on a grid; returns the waypoint centres.
+                     crop: int = 5, max_steps: int = 200,
+                     avoid_revisits: bool = True) -> list[np.ndarray]:
+    """Roll a trained global policy out on a grid; returns the waypoint cell centres.
+
+    Greedy decoding takes the policy's best move. A deterministic policy on
+    an egocentric window can oscillate between two cells whose windows look
+    alike; with ``avoid_revisits`` the decoder takes the best-scoring move
+    into a free cell not visited yet in this plan (falling back to the best
+    free move when every neighbour was visited). Moves into occupied or
+    outside cells are never taken.
 
     Parameters
     ----------
     policy : object
-        Anything with SB3's ``predict(obs, deterministic=True)``.
+        An ``armreflex.sw.policy_io.MLPPolicy`` (argmax head), an SB3 PPO
+        model, or anything with SB3's ``predict``.
     grid : GridMap
     start_xyz, goal_xyz : ndarray, shape (3,)
         World positions, m.
@@ -925,23 +951,36 @@ def plan_with_policy(policy: Any, grid: GridMap, start_xyz: np.ndarray, goal_xyz
         Crop of the policy's observation.
     max_steps : int
         Move limit.
+    avoid_revisits : bool
+        Use the no-revisit decoding (else greedy).
 
     Returns
     -------
     list of ndarray
-        Cell centres visited after the start (the goal cell last if reached).
+        Cell centres visited after the start; the goal cell is last when reached.
     """
     cell, goal = grid.cell_of(start_xyz), grid.cell_of(goal_xyz)
+    shape = np.array(grid.occupied.shape)
+    visited = {tuple(cell)}
     out: list[np.ndarray] = []
     for _ in range(max_steps):
         if np.array_equal(cell, goal):
             break
-        action, _ = policy.predict(global_observation(grid, cell, goal, crop), deterministic=True)
-        new = cell + MOVES[int(action)]
-        if np.all(new >= 0) and np.all(new < np.array(grid.occupied.shape)) and not \
-                grid.occupied[tuple(new)]:
-            cell = new
-            out.append(grid.centre_of(cell))
+        scores = _action_scores(policy, global_observation(grid, cell, goal, crop))
+        order = np.argsort(-scores, kind="stable")
+        if not avoid_revisits:
+            order = order[:1]
+        free = []
+        for a in order:
+            new = cell + MOVES[int(a)]
+            if np.all(new >= 0) and np.all(new < shape) and not grid.occupied[tuple(new)]:
+                free.append(new)
+        if not free:
+            continue  # greedy decoding into a wall: stay (the env refuses the move too)
+        fresh = [n for n in free if tuple(n) not in visited]
+        cell = fresh[0] if fresh else free[0]
+        visited.add(tuple(cell))
+        out.append(grid.centre_of(cell))
     return out
 
 

@@ -441,25 +441,45 @@ def _aggregate(records: list[Any]) -> dict[str, Any]:
 
 
 def evaluate_global(model: Any, cfg: dict[str, Any], episodes: int, seed: int) -> dict[str, Any]:
-    """Seeded evaluation of the global policy: goal reached, moves vs the BFS optimum."""
+    """Seeded evaluation of the global policy on the env's episodes.
+
+    ``greedy``: the env rolled out with the argmax action (refused moves
+    count). ``no_revisit``: the same start/goal/map planned with
+    :func:`armreflex.training.envs.plan_with_policy` (no-revisit decoding),
+    with the same move limit. Both report the success rate (goal cell
+    reached) and the moves over the BFS optimum for successes.
+    """
+    from armreflex.training.envs import plan_with_policy
+
     env = make_env(cfg, evaluation=True)
-    succ, ratio, blocked = 0, [], 0
+    crop = env.config.crop
+    res = {"greedy": [0, [], 0], "no_revisit": [0, [], 0]}
     for i in range(episodes):
         obs, info = env.reset(seed=seed + i)
-        optimum = info["geodesic_cells"]
-        done, moves = False, 0
+        optimum = max(info["geodesic_cells"], 1.0)
+        grid, start, goal, limit = env.grid, env._cell.copy(), env._goal.copy(), env._max_steps
+        done, moves, term = False, 0, False
         while not done:
             action, _ = model.predict(obs, deterministic=True)
             obs, _, term, trunc, step_info = env.step(int(action))
             done = term or trunc
             moves += 1
-            blocked += bool(step_info["blocked"])
+            res["greedy"][2] += bool(step_info["blocked"])
         if term:
-            succ += 1
-            ratio.append(moves / max(optimum, 1.0))
-    return {"all": {"n_episodes": episodes, "success_rate": succ / episodes,
-                    "mean_moves_over_optimum": float(np.mean(ratio)) if ratio else None,
-                    "blocked_moves_per_episode": blocked / episodes}}
+            res["greedy"][0] += 1
+            res["greedy"][1].append(moves / optimum)
+        path = plan_with_policy(model, grid, grid.centre_of(start), grid.centre_of(goal),
+                                crop=crop, max_steps=limit)
+        if path and np.array_equal(grid.cell_of(path[-1]), goal):
+            res["no_revisit"][0] += 1
+            res["no_revisit"][1].append(len(path) / optimum)
+    out = {}
+    for name, (succ, ratio, blocked) in res.items():
+        out[name] = {"n_episodes": episodes, "success_rate": succ / episodes,
+                     "mean_moves_over_optimum": float(np.mean(ratio)) if ratio else None}
+        if name == "greedy":
+            out[name]["blocked_moves_per_episode"] = blocked / episodes
+    return out
 
 
 # ---------------------------------------------------------------------------
