@@ -208,6 +208,7 @@ class AcceleratorImage:
         try:
             with os.fdopen(fd, "wb") as fh:
                 np.savez(fh, header=blob, **arrays)
+            os.chmod(tmp, 0o644)
             os.replace(tmp, path)
         finally:
             if os.path.exists(tmp):
@@ -499,7 +500,7 @@ def image_from_float(
     input_scale: np.ndarray | float = 4096.0,
     input_offset: np.ndarray | float = 0.0,
     *,
-    n_spheres: int = 10,
+    n_spheres: int = 12,
     n_obstacles: int = 5,
     stop_distance_m: float = 0.20,
     slow_distance_m: float = 0.35,
@@ -667,7 +668,7 @@ def random_image(
     obs_dim: int,
     hidden: tuple[int, ...] | list[int],
     seed: int,
-    n_spheres: int = 10,
+    n_spheres: int = 12,
     n_obstacles: int = 5,
     act_dim: int = 6,
     obs_layout_version: int = 1,

@@ -69,6 +69,7 @@ def export_verilog(image: AcceleratorImage, out_dir: str | os.PathLike, lanes: i
     fd, tmp = tempfile.mkstemp(dir=out, prefix=path.name, suffix=".tmp")
     with os.fdopen(fd, "w") as fh:
         fh.write(text)
+    os.chmod(tmp, 0o644)
     os.replace(tmp, path)
     log.info("wrote %s (%d lanes, %d bytes)", path, lanes, len(text))
     return path

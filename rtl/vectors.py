@@ -131,6 +131,7 @@ def save_recorded(path, obs: np.ndarray, spheres_m: np.ndarray, obstacles_m: np.
              spheres_m=np.asarray(spheres_m, dtype=np.float64),
              obstacles_m=np.asarray(obstacles_m, dtype=np.float64),
              valid=np.asarray(valid, dtype=bool))
+    os.chmod(tmp, 0o644)
     os.replace(tmp, path)
 
 

@@ -13,11 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from armreflex.hw_model.image import random_image
+from armreflex.hw_model.image import load_image, random_image
 from armreflex.rtl import cosim, vectors
 
 pytestmark = pytest.mark.skipif(shutil.which("iverilog") is None, reason="iverilog not installed")
-BUILD = Path(__file__).resolve().parents[2] / "build" / "cosim"
+ROOT = Path(__file__).resolve().parents[2]
+BUILD = ROOT / "build" / "cosim"
 VECTOR_DIR = Path(__file__).parent / "vectors"
 
 
@@ -63,10 +64,22 @@ def test_shipped_shape():
 @pytest.mark.skipif(not glob.glob(str(VECTOR_DIR / "*.npz")),
                     reason="no recorded episode vectors in tests/rtl/vectors/")
 def test_recorded_episode_vectors():
-    """Vectors recorded from sim episodes (float observations and geometry in metres)."""
+    """Decisions recorded from sim episodes (tests/rtl/record_vectors.py).
+
+    They run on a 69-16-6 actor with the recorded interlock sizes (the
+    shipped input layout; a narrow hidden layer keeps make test fast), and on
+    the shipped image as well when models/actor_image.npz exists.
+    """
+    shipped = ROOT / "models" / "actor_image.npz"
     for path in sorted(VECTOR_DIR.glob("*.npz")):
         d, s, m = vectors.recorded_shapes(path)
-        img = random_image(d, (96, 96), seed=0, n_spheres=s, n_obstacles=m)
-        vec = vectors.load_recorded(path, img)
-        res = cosim.run(img, 16, vec, backpressure=True, build_root=BUILD)
-        _check(res)
+        configs = [(random_image(d, (16,), seed=0, n_spheres=s, n_obstacles=m), 16)]
+        if shipped.exists():
+            img = load_image(shipped)
+            if (img.obs_dim, img.n_spheres, img.n_obstacles) == (d, s, m):
+                configs.append((img, 24))
+        for img, lanes in configs:
+            vec = vectors.load_recorded(path, img)
+            res = cosim.run(img, lanes, vec, backpressure=True, build_root=BUILD)
+            assert res.compared == len(vec["obs"])
+            _check(res)
