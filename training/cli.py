@@ -130,9 +130,12 @@ def run_train(args: argparse.Namespace) -> int:
         return 130
     print(f"trained {entry['file']}: {entry['steps']} steps, seed {entry['seed']}, "
           f"{entry['train_wall_s']:.0f} s")
+    keys = ("n_episodes", "success_rate", "collision_rate", "path_length_m_mean_success",
+            "min_clearance_m_mean", "mean_moves_over_optimum")
     for scene, res in entry["evaluation"].items():
+        shown = {k: res[k] for k in keys if res.get(k) is not None}
         print(f"  {scene}: " + ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
-                                         for k, v in res.items()))
+                                         for k, v in shown.items()))
     return 0
 
 

@@ -120,7 +120,10 @@ def load_config(path: str | Path) -> dict[str, Any]:
             env_config(cfg, evaluation=True)
     except ValueError as exc:
         raise TrainConfigError(f"{p}: [env] {exc}") from None
-    cfg["path"] = str(p)
+    try:  # repo-relative in the manifest where possible
+        cfg["path"] = str(p.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        cfg["path"] = str(p)
     return cfg
 
 
