@@ -178,3 +178,14 @@ def test_add_train_parser_imports_no_sb3():
             "print('stable_baselines3' in sys.modules, 'torch' in sys.modules)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert res.stdout.split() == ["False", "False"]
+
+
+def test_reference_hint_follower_in_manifest(tmp_path):
+    cfg = _write(tmp_path, "ref.toml", SAC_SMOKE.format(algo="sac", env="local", predictor="cv",
+                                                      per="enabled = false"))
+    manifest = tmp_path / "manifest.json"
+    entry = learners.evaluate_reference(cfg, manifest, episodes=1)
+    data = json.loads(manifest.read_text())
+    assert data["references"]["hint_follower"]["eval_episodes_per_scene"] == 1
+    assert entry["evaluation"]["static"]["n_episodes"] == 1
+    assert data["models"] == {}

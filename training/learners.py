@@ -270,15 +270,17 @@ def _locked(path: Path) -> Any:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def update_manifest(manifest_path: str | Path, name: str, entry: dict[str, Any]) -> None:
-    """Set ``models[name] = entry`` in the manifest, atomically and under a file lock."""
+def update_manifest(manifest_path: str | Path, name: str, entry: dict[str, Any],
+                    section: str = "models") -> None:
+    """Set ``<section>[name] = entry`` in the manifest, atomically and under a file lock."""
     path = Path(manifest_path)
     with _locked(path):
         data: dict[str, Any] = {"manifest_version": MANIFEST_VERSION, "models": {}}
         if path.is_file():
             with contextlib.suppress(json.JSONDecodeError):
                 data = json.loads(path.read_text())
-        data.setdefault("models", {})[name] = entry
+        data.setdefault("models", {})
+        data.setdefault(section, {})[name] = entry
         data["manifest_version"] = MANIFEST_VERSION
         _atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
@@ -593,6 +595,39 @@ def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int) -> dict[str
             "bc_final_loss": bc_loss, "critic_steps": critic_steps}
     log.info("warm start: %s", info)
     return info
+
+
+class HintPolicy:
+    """The obstacle-blind reference controller: the observation's ``dq_hint`` as the action."""
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, None]:
+        """SB3-style ``predict``: the hint (already in the unit action box)."""
+        from armreflex.sw.observation import FIELDS
+
+        return np.asarray(obs, dtype=np.float32)[..., FIELDS["dq_hint"].slice], None
+
+
+def evaluate_reference(config_path: str | Path, manifest_path: str | Path,
+                       name: str = "hint_follower", episodes: int | None = None) -> dict:
+    """Evaluate :class:`HintPolicy` with a config's evaluation protocol; record it as a reference.
+
+    The entry goes to the manifest's ``references`` section: it is what the
+    learned local policies start from (the warm start clones it), so their
+    evaluation is read against it.
+    """
+    cfg = load_config(config_path)
+    ev = cfg["eval"]
+    n = int(ev.get("episodes", 50) if episodes is None else episodes)
+    seed = int(ev.get("seed", 100000))
+    t0 = time.monotonic()
+    entry = {"policy": "dq_hint (damped least squares toward the waypoint), no learning",
+             "config_file": cfg["path"], "env": cfg["run"]["env"],
+             "waypoints": cfg["env"].get("waypoints", "line"),
+             "eval_episodes_per_scene": n, "eval_seed": seed,
+             "evaluation": evaluate_local(HintPolicy(), cfg, n, seed),
+             "eval_wall_s": round(time.monotonic() - t0, 1)}
+    update_manifest(manifest_path, name, entry, section="references")
+    return entry
 
 
 def _load_for_resume(cfg: dict[str, Any], ckpt_dir: Path, env: Any) -> Any:
