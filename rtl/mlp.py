@@ -6,14 +6,16 @@ The schedule (row and split modes, memory layout) is in
 
 Pipeline (every stage advances every cycle; only the issue stage stalls):
 
-1. issue: weight-memory address (one counter), operand select; in the first
-   pass of layer 0 the operand is the observation word itself, which is also
-   stored, so loading the input costs no extra cycles;
-2. operand registers (weight memory output, activation);
-3. product register (one MULT18X18D per lane);
-4. accumulator (40 bit; its start value is bias + rounding constant).
+1. issue: weight-memory and activation-bank addresses (counters); in the
+   first pass of layer 0 the operand is the observation word itself, which is
+   also stored, so loading the input costs no extra cycles;
+2. memory outputs (weight EBR, activation LUTRAM banks → N:1 select);
+3. operand registers (weight, activation);
+4. per-lane multiplier operands (the broadcast activation fans out here);
+5. product register (one MULT18X18D per lane);
+6. accumulator (40 bit; its start value is bias + rounding constant).
 
-After the last pass of a layer the engine waits ``3 + G`` cycles for the
+After the last pass of a layer the engine waits ``5 + G`` cycles for the
 write-back (and the split-mode reduction), then starts the next layer.
 After the last layer the G·D_out accumulators go through the LUT one per cycle
 and out of the ``act`` stream.
@@ -254,12 +256,14 @@ class MlpEngine(wiring.Component):
         m.d.sync += [w2[j].eq(wrd[j].data) for j in range(N)]
         m.d.sync += [bias2[j].eq(brd[j].data) for j in range(N)]
 
-        # -- stage 3: products ---------------------------------------------------
-        v3, first3, last3 = Signal(), Signal(), Signal()
-        lyr3, ps3 = Signal.like(lyr), Signal.like(ps)
-        prod = [Signal(signed(2 * fmt.ACT_BITS), name=f"prod{j}") for j in range(N)]
-        bias3 = [Signal(signed(fmt.ACC_BITS), name=f"bias3_{j}") for j in range(N)]
-        m.d.sync += [v3.eq(v2), first3.eq(first2), last3.eq(last2), lyr3.eq(lyr2), ps3.eq(ps2)]
+        # -- stage 3: per-lane multiplier operands (the broadcast x fans out here, so the
+        #    multiplier sees a local register) ----------------------------------------
+        va, firsta, lasta = Signal(), Signal(), Signal()
+        lyra, psa = Signal.like(lyr), Signal.like(ps)
+        xa = [Signal(ACT, name=f"xa{j}") for j in range(N)]
+        wa = [Signal(ACT, name=f"wa{j}") for j in range(N)]
+        biasa = [Signal(signed(fmt.ACC_BITS), name=f"biasa_{j}") for j in range(N)]
+        m.d.sync += [va.eq(v2), firsta.eq(first2), lasta.eq(last2), lyra.eq(lyr2), psa.eq(ps2)]
         for j in range(N):
             xj = Signal(ACT, name=f"xsel{j}")
             m.d.comb += xj.eq(x2[0])
@@ -267,9 +271,18 @@ class MlpEngine(wiring.Component):
                 if lp.groups > 1 and j // lp.d_out < lp.groups:
                     with m.If(lyr2 == li):
                         m.d.comb += xj.eq(x2[j // lp.d_out])
-            m.d.sync += [prod[j].eq(w2[j] * xj), bias3[j].eq(bias2[j])]
+            m.d.sync += [xa[j].eq(xj), wa[j].eq(w2[j]), biasa[j].eq(bias2[j])]
 
-        # -- stage 4: accumulate, reduce (split mode), snapshot, write back --------
+        # -- stage 4: products ---------------------------------------------------
+        v3, first3, last3 = Signal(), Signal(), Signal()
+        lyr3, ps3 = Signal.like(lyr), Signal.like(ps)
+        prod = [Signal(signed(2 * fmt.ACT_BITS), name=f"prod{j}") for j in range(N)]
+        bias3 = [Signal(signed(fmt.ACC_BITS), name=f"bias3_{j}") for j in range(N)]
+        m.d.sync += [v3.eq(va), first3.eq(firsta), last3.eq(lasta), lyr3.eq(lyra), ps3.eq(psa)]
+        for j in range(N):
+            m.d.sync += [prod[j].eq(wa[j] * xa[j]), bias3[j].eq(biasa[j])]
+
+        # -- stage 5: accumulate, reduce (split mode), snapshot, write back --------
         acc = [Signal(signed(fmt.ACC_BITS), name=f"acc{j}") for j in range(N)]
         post, post_lyr, post_ps = Signal(), Signal.like(lyr), Signal.like(ps)
         post_cnt = Signal(range(gmax + 1))

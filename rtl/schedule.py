@@ -24,8 +24,6 @@ import numpy as np
 from armreflex.hw_model import formats as fmt
 from armreflex.hw_model.image import AcceleratorImage
 
-PIPELINE_DEPTH = 3  # issue -> operand registers -> product register -> accumulator
-
 
 @dataclass(frozen=True)
 class LayerPlan:
@@ -60,8 +58,8 @@ class LayerPlan:
 
     @property
     def drain(self) -> int:
-        """Cycles from the last issue to the first cycle after write-back (4 + G)."""
-        return 4 + self.groups
+        """Cycles from the last issue to the first cycle after write-back (5 + G)."""
+        return 5 + self.groups
 
 
 def plan(image: AcceleratorImage, lanes: int) -> list[LayerPlan]:

@@ -33,6 +33,16 @@ NEXTPNR_SEED = 1
 TARGET_FREQ_MHZ = 100
 
 
+DRIFT_LANES = 4
+
+
+def drift_image() -> AcceleratorImage:
+    """The small configuration that the synthesis drift test re-synthesises."""
+    from armreflex.hw_model.image import random_image
+
+    return random_image(7, (9, 5), seed=11, n_spheres=2, n_obstacles=2, act_dim=2, lut_bits=8)
+
+
 class SynthError(RuntimeError):
     """A synthesis tool is missing or failed (one-line reason)."""
 
@@ -74,6 +84,8 @@ class SynthResult:
         LUT4, FF, MULT18X18D, EBR used.
     fits : bool
         Every resource within the device.
+    critical_path : dict
+        nextpnr's worst path: start and end cell, logic and routing ns.
     """
 
     lanes: int
@@ -87,6 +99,7 @@ class SynthResult:
     utilisation: dict = field(default_factory=dict)
     resources: dict = field(default_factory=dict)
     fits: bool = False
+    critical_path: dict = field(default_factory=dict)
 
     def meets_targets(self) -> dict[str, bool]:
         """Which of the three targets this configuration meets."""
@@ -172,12 +185,23 @@ def _result(image: AcceleratorImage, lanes: int, stat: dict, report: dict) -> Sy
         if v["available"] and v["used"] > v["available"]:
             fits = False
             log.warning("%s over the device: %d > %d", k, v["used"], v["available"])
+    crit: dict = {}
+    paths = report.get("critical_paths") or []
+    if paths and paths[0].get("path"):
+        steps = paths[0]["path"]
+        kinds: dict[str, float] = {}
+        for st in steps:
+            kinds[st.get("type", "?")] = kinds.get(st.get("type", "?"), 0.0) + float(
+                st.get("delay", 0.0))
+        crit = {"from": steps[0].get("from", {}).get("cell", "?"),
+                "to": steps[-1].get("to", {}).get("cell", "?"),
+                "ns_by_kind": {k: round(v, 3) for k, v in kinds.items()}}
     cycles = accelerator_latency(image, lanes)
     ideal = sch.ideal_cycles(image, lanes)
     return SynthResult(
         lanes=lanes, layer_sizes=list(image.layer_sizes), cycles=cycles, ideal_cycles=ideal,
         cycle_ratio=cycles / ideal, fmax_mhz=f, latency_us=cycles / f, cells=cells,
-        utilisation=util, resources=resources, fits=fits,
+        utilisation=util, resources=resources, fits=fits, critical_path=crit,
     )
 
 

@@ -18,7 +18,7 @@ from armreflex.sw.observation import OBS_DIM, OBS_LAYOUT_VERSION
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHIPPED_IMAGE = REPO_ROOT / "models" / "actor_image.npz"
 SHIPPED_HIDDEN = (96, 96)
-DEFAULT_LANES = 16
+DEFAULT_LANES = 24
 REPORT_LANES = (16, 24)
 RANDOM_SEED = 0
 
@@ -87,6 +87,14 @@ def _report(args: argparse.Namespace) -> int:
     synth.write_atomic(out / "report.json", json.dumps(payload, indent=2) + "\n")
     print(md)
     print(f"wrote {out / 'report.md'} and {out / 'report.json'}")
+    if args.baseline:
+        print("synthesising the drift-test configuration for the baseline...", flush=True)
+        drift = synth.synthesize(synth.drift_image(), synth.DRIFT_LANES)
+        base = {"tolerance_note": "tests/test_hw_synth.py: resources ±15 %, Fmax ±20 %",
+                "drift": synth.result_dict(drift), "report": payload}
+        path = out / "synth_baseline.json"
+        synth.write_atomic(path, json.dumps(base, indent=2) + "\n")
+        print(f"wrote {path}")
     return 0
 
 
@@ -124,14 +132,14 @@ def add_hw_parser(subparsers) -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="write the accelerator's Verilog for an image")
     p.add_argument("image", help="accelerator image (.npz)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--lanes", type=int, default=DEFAULT_LANES, help="MAC lanes (default 16)")
+    p.add_argument("--lanes", type=int, default=DEFAULT_LANES, help="MAC lanes (default 24)")
     p.set_defaults(func=_guard(_export))
 
     p = sub.add_parser("verify", help="co-simulate on Icarus and compare bit for bit")
     p.add_argument("--vectors", type=int, default=1000, help="random vectors (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="vector and stall seed")
     p.add_argument("--image", default=None, help="image (default: shipped or seeded random)")
-    p.add_argument("--lanes", type=int, default=DEFAULT_LANES, help="MAC lanes (default 16)")
+    p.add_argument("--lanes", type=int, default=DEFAULT_LANES, help="MAC lanes (default 24)")
     p.add_argument("--no-backpressure", action="store_true", help="no random stalls")
     p.set_defaults(func=_guard(_verify))
 
@@ -140,6 +148,8 @@ def add_hw_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", default="reports/hw", help="output folder (default reports/hw)")
     p.add_argument("--lanes", type=int, nargs="+", default=list(REPORT_LANES),
                    help="lane counts to compare (default 16 24)")
+    p.add_argument("--baseline", action="store_true",
+                   help="also rewrite synth_baseline.json (the drift test's reference)")
     p.set_defaults(func=_guard(_report))
     return hw
 

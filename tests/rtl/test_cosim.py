@@ -53,10 +53,10 @@ def test_small_no_stall_latency():
 
 
 def test_shipped_shape():
-    """200 vectors on the shipped 69-96-96-6 actor, 16 lanes, with stalls and one reset."""
+    """200 vectors on the shipped 69-96-96-6 actor, 24 lanes, with stalls and one reset."""
     img = random_image(69, (96, 96), seed=0)
     vec = vectors.random_vectors(img, 200, seed=4)
-    res = cosim.run(img, 16, vec, seed=5, backpressure=True, resets=1, build_root=BUILD)
+    res = cosim.run(img, 24, vec, seed=5, backpressure=True, resets=1, build_root=BUILD)
     assert res.compared == 200
     _check(res)
 
