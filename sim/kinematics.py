@@ -234,6 +234,33 @@ def position_jacobian(q: np.ndarray) -> np.ndarray:
     return np.cross(z, pe - p).T
 
 
+def point_jacobians(q: np.ndarray, points: np.ndarray, links: np.ndarray) -> np.ndarray:
+    """Position Jacobians of points rigidly attached to arm links.
+
+    Parameters
+    ----------
+    q : ndarray, shape (6,)
+        Joint angles, rad.
+    points : ndarray, shape (P, 3)
+        Point positions at ``q``, world frame, m.
+    links : ndarray of int, shape (P,)
+        Index (0–5, :data:`LINK_NAMES`) of the link carrying each point.
+
+    Returns
+    -------
+    ndarray, shape (P, 3, 6)
+        m/rad; column i is ``z_i × (p − o_i)`` for the joints i ≤ link that move
+        the point, zero for the others.
+    """
+    T = dh_frames(q)
+    z = T[:6, :3, 2]
+    o = base_to_world(T[:6, :3, 3])
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    cols = np.cross(z[None, :, :], p[:, None, :] - o[None, :, :])  # (P, 6, 3)
+    moving = np.arange(6)[None, :] <= np.asarray(links).reshape(-1, 1)
+    return np.transpose(cols * moving[:, :, None], (0, 2, 1))
+
+
 def _sphere_layout() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     links, local, radii = [], [], []
     for cap in LINK_CAPSULES:

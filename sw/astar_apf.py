@@ -218,24 +218,6 @@ def plan_waypoints(
     return resample(pts, spacing_m)[1:]
 
 
-def sphere_jacobians(q: np.ndarray, eps: float = 1e-5) -> np.ndarray:
-    """Position Jacobians of every arm collision sphere, by central differences.
-
-    Returns
-    -------
-    ndarray, shape (S, 3, 6), m/rad.
-    """
-    S = kinematics.N_SPHERES
-    J = np.zeros((S, 3, 6))
-    for j in range(6):
-        dq = np.zeros(6)
-        dq[j] = eps
-        plus, _ = kinematics.arm_spheres(q + dq)
-        minus, _ = kinematics.arm_spheres(q - dq)
-        J[:, :, j] = (plus - minus) / (2 * eps)
-    return J
-
-
 @dataclass
 class APFGains:
     """Gains of the potential-field tracker.
@@ -305,37 +287,72 @@ class AStarAPFPlanner:
             and np.linalg.norm(self.waypoints[self.index] - ee) < EPSILON_M
         ):
             self.index += 1
-        g = self.gains
-        step = g.k_att * (self.waypoint - ee)
-        norm = np.linalg.norm(step)
-        if norm > g.max_step_m:
-            step *= g.max_step_m / norm
-        q = world.q
-        J = world.jacobian()
-        dq = J.T @ np.linalg.solve(J @ J.T + 0.05**2 * np.eye(3), step)
+        cl = world.clearance()
+        return apf_step(world.q, ee, self.waypoint, world.goal_pos, cl.arm_points,
+                        cl.obstacle_points, self.gains, world.config.max_dq_rad)
+
+
+def apf_step(
+    q: np.ndarray,
+    ee: np.ndarray,
+    waypoint: np.ndarray,
+    goal: np.ndarray,
+    arm_points: np.ndarray,
+    obstacle_points: np.ndarray,
+    gains: APFGains | None = None,
+    max_dq_rad: float = 0.1,
+) -> np.ndarray:
+    """The potential-field joint step: attraction to the waypoint plus repulsion.
+
+    Attraction: the Cartesian step ``k_att·(waypoint − EE)``, capped at
+    ``max_step_m``, through a damped pseudo-inverse of the flange Jacobian.
+    Repulsion (Khatib): for every obstacle whose closest point is within
+    ``d0`` of the arm, ``η (1/d − 1/d0) / d²`` along the outward normal at the
+    arm's closest point, mapped with that point's Jacobian transpose and
+    faded out near the goal (Ge & Cui). The sum is clipped to ±max_dq.
+
+    Parameters
+    ----------
+    q : ndarray (6,)
+        Joint angles, rad.
+    ee, waypoint, goal : ndarray (3,)
+        End effector, current waypoint and final goal, m.
+    arm_points, obstacle_points : ndarray (N, 3)
+        Closest arm point and closest obstacle point per obstacle, m.
+    gains : APFGains, optional
+    max_dq_rad : float
+        Per-joint clip, rad.
+
+    Returns
+    -------
+    ndarray (6,), rad.
+    """
+    g = gains or APFGains()
+    q = np.asarray(q, dtype=np.float64)
+    ee = np.asarray(ee, dtype=np.float64)
+    step = g.k_att * (np.asarray(waypoint, dtype=np.float64) - ee)
+    norm = np.linalg.norm(step)
+    if norm > g.max_step_m:
+        step *= g.max_step_m / norm
+    J = kinematics.position_jacobian(q)
+    dq = J.T @ np.linalg.solve(J @ J.T + 0.05**2 * np.eye(3), step)
+    a = np.asarray(arm_points, dtype=np.float64).reshape(-1, 3)
+    o = np.asarray(obstacle_points, dtype=np.float64).reshape(-1, 3)
+    away = a - o
+    d = np.linalg.norm(away, axis=1)
+    near = np.flatnonzero((d < g.d0_m) & (d > 1e-9))
+    if len(near):
+        di = np.maximum(d[near], 0.01)
+        n = away[near] / d[near, None]
+        magnitude = g.eta * (1.0 / di - 1.0 / g.d0_m) / di**2
+        centres, _ = kinematics.arm_spheres(q)
+        nearest = np.argmin(
+            np.linalg.norm(centres[None, :, :] - a[near, None, :], axis=2), axis=1
+        )
+        Jp = kinematics.point_jacobians(q, a[near], kinematics.SPHERE_LINKS[nearest])
+        rep = g.rep_scale * np.einsum("p,pij,pi->j", magnitude, Jp, n)
         # Ge & Cui's modified repulsion: fade it out near the goal, so that the
         # goal is not left at an equilibrium beside an obstacle (GNRON).
-        fade = min(1.0, float(np.linalg.norm(world.goal_pos - ee)) / g.goal_fade_m) ** 2
-        dq += fade * self._repulsion(world, q)
-        limit = world.config.max_dq_rad
-        return np.clip(dq, -limit, limit)
-
-    def _repulsion(self, world, q: np.ndarray) -> np.ndarray:
-        g = self.gains
-        cl = world.clearance()
-        d = np.asarray(cl.per_obstacle_m, dtype=np.float64)
-        near = np.flatnonzero(d < g.d0_m)
-        if len(near) == 0:
-            return np.zeros(6)
-        centres, _ = kinematics.arm_spheres(q)
-        Js = sphere_jacobians(q)
-        dq = np.zeros(6)
-        for i in near:
-            a, o = cl.arm_points[i], cl.obstacle_points[i]
-            di = max(float(d[i]), 0.01)
-            away = a - o
-            n = away / (np.linalg.norm(away) + 1e-9)
-            magnitude = g.eta * (1.0 / di - 1.0 / g.d0_m) / di**2
-            s = int(np.argmin(np.linalg.norm(centres - a, axis=1)))
-            dq += g.rep_scale * magnitude * (Js[s].T @ n)
-        return dq
+        fade = min(1.0, float(np.linalg.norm(np.asarray(goal) - ee)) / g.goal_fade_m) ** 2
+        dq = dq + fade * rep
+    return np.clip(dq, -max_dq_rad, max_dq_rad)

@@ -14,7 +14,9 @@ import logging
 import sys
 from collections.abc import Sequence
 
-PLANNERS = ("hrl", "sac-only", "ddpg", "astar-apf")
+PLANNERS = (
+    "hrl", "sac-only", "ddpg", "astar-apf", "hrl-nointerlock", "hrl-nolstm", "hrl-fixed"
+)
 BACKENDS = ("fixed", "float", "rtl")
 
 

@@ -1,13 +1,281 @@
-"""The HRL controller (placeholder until the learned layers are wired in)."""
+"""The HRL controller: the PPO global layer lays waypoints, the SAC local layer steers the joints.
+
+Per episode the global layer rolls its policy out on the static occupancy
+grid (:func:`armreflex.sw.global_plan.plan_with_policy`) and lays the
+waypoints ``p_1 … p_n``; the exact goal is the last one. When the roll-out
+does not reach the goal cell, the controller falls back to A* on the same
+grid and counts it (``global_fallbacks``), so a weak global policy shows in
+the numbers instead of failing silently.
+
+Every decision (``decision_period_s``) the local layer
+
+1. applies the paper's eq. 1 trigger: within ε = 0.05 m of ``p_i`` it moves on
+   to ``p_{i+1}``;
+2. builds the observation with :class:`armreflex.sw.local_obs.LocalObserver`
+   (the LSTM predicts every dynamic obstacle), exactly as in training;
+3. packs the interlock inputs (arm spheres, current and predicted centres of
+   the dynamic obstacles);
+4. asks the accelerator backend through the :class:`~armreflex.sw.backends.Watchdog`.
+
+Every ``global_period_s`` the global layer checks whether the static map has
+changed or the arm has strayed more than ``replan_distance_m`` from its
+waypoint, and replans from the end effector if so.
+"""
 
 from __future__ import annotations
 
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
-def shipped_models_present() -> bool:
-    """True when the trained HRL models ship in models/."""
-    return False
+import numpy as np
+from armreflex.hw_model.image import STATUS_OK, STATUS_SLOW, AcceleratorImage, load_image
+from armreflex.sim import kinematics as kin
+from armreflex.sw.astar_apf import EPSILON_M, PlanningError, plan_waypoints
+from armreflex.sw.backends import SafetyInput, Watchdog, make_backend
+from armreflex.sw.global_plan import GridMap, grid_from_occupancy, plan_with_policy
+from armreflex.sw.local_obs import LocalObserver
+from armreflex.sw.observation import OBS_LAYOUT_VERSION
+from armreflex.sw.policy_io import MLPPolicy
+
+logger = logging.getLogger(__name__)
+
+MODELS = Path("models")
+GLOBAL_POLICY = "global_ppo.npz"
+GLOBAL_RESOLUTION_M = 0.1  # the PPO layer's training grid
 
 
-def make_learned_planner(name: str, backend: str = "float"):
-    """Build a learned planner by name."""
-    raise ValueError(f"planner {name!r} needs trained models in models/, which are not there yet")
+@dataclass(frozen=True)
+class PlannerSpec:
+    """Which shipped files and options make up a learned planner.
+
+    Attributes
+    ----------
+    actor : str
+        Float actor file (``sw.policy_io``) under models/.
+    predictor, weights : str
+        :class:`LocalObserver` options the actor was trained with.
+    hierarchical : bool
+        True: PPO waypoints; False: the goal is the only waypoint.
+    interlock : bool
+        Apply the hardware interlock (our addition; off for the paper's DDPG baseline).
+    """
+
+    actor: str
+    predictor: str
+    weights: str
+    hierarchical: bool
+    interlock: bool = True
+
+    @property
+    def image(self) -> str:
+        """Accelerator image of the actor (``armreflex quantize`` output)."""
+        return self.actor.replace(".npz", "_image.npz")
+
+
+SPECS: dict[str, PlannerSpec] = {
+    "hrl": PlannerSpec("local_sac.npz", "lstm", "fuzzy", True),
+    "hrl-nointerlock": PlannerSpec("local_sac.npz", "lstm", "fuzzy", True, interlock=False),
+    "hrl-nolstm": PlannerSpec("local_sac_nolstm.npz", "none", "fuzzy", True),
+    "hrl-fixed": PlannerSpec("local_sac_fixed.npz", "lstm", "fixed", True),
+    "sac-only": PlannerSpec("sac_only.npz", "none", "fuzzy", False),
+    "ddpg": PlannerSpec("ddpg.npz", "none", "fuzzy", False, interlock=False),
+}
+
+
+def shipped_models_present(models: Path = MODELS) -> bool:
+    """True when the full HRL system's files are in ``models``."""
+    spec = SPECS["hrl"]
+    return all((models / f).is_file() for f in (spec.actor, spec.image, GLOBAL_POLICY))
+
+
+class HRLController:
+    """A learned planner: the evaluation loop calls :meth:`reset` and :meth:`act`.
+
+    Parameters
+    ----------
+    spec : PlannerSpec
+        Options of the planner (see :data:`SPECS`).
+    actor : MLPPolicy
+        The float actor.
+    image : AcceleratorImage or None
+        Its accelerator image (None: a default quantisation, float backend only).
+    backend : {"fixed", "float", "rtl"}
+        Accelerator backend of the local actor.
+    models : Path
+        Folder of the shipped models.
+    deadline_s : float
+        Watchdog deadline per decision, s.
+    global_period_s : float
+        Period of the global layer's map and deviation check, s.
+    replan_distance_m : float
+        Deviation from the current waypoint that triggers a replan, m.
+    """
+
+    def __init__(
+        self,
+        spec: PlannerSpec,
+        actor: MLPPolicy,
+        image: AcceleratorImage | None,
+        backend: str = "fixed",
+        models: Path = MODELS,
+        deadline_s: float = 0.04,
+        global_period_s: float = 0.4,
+        replan_distance_m: float = 0.25,
+    ) -> None:
+        self.name = "learned"
+        self.spec, self.backend_name = spec, backend
+        if image is None:  # float-only use before quantisation (calibration runs)
+            from armreflex.hw_model.image import image_from_float
+
+            image = image_from_float(actor.weights, actor.biases, OBS_LAYOUT_VERSION,
+                                     n_spheres=kin.N_SPHERES, n_obstacles=5,
+                                     action_max_rad=actor.action_scale)
+        self.image = image
+        self.watchdog = Watchdog(make_backend(backend, image, actor), deadline_s)
+        self.observer = LocalObserver(spec.predictor, spec.weights, str(models / "lstm.pt"))
+        self.global_policy = MLPPolicy.load(models / GLOBAL_POLICY) if spec.hierarchical else None
+        self.global_period_s = global_period_s
+        self.replan_distance_m = replan_distance_m
+        self.waypoints = np.zeros((0, 3))
+        self.index = 0
+        self.global_fallbacks = 0
+        self.global_plans = 0
+        self.status_counts = np.zeros(3, dtype=np.int64)
+        self.local_latency_s: list[float] = []
+        self.global_latency_s: list[float] = []
+        self.last_obs = np.zeros(0, dtype=np.float32)
+        self._grid_src: Any = None
+        self._next_global_s = 0.0
+
+    @classmethod
+    def from_parts(
+        cls, spec: PlannerSpec, actor: MLPPolicy, image: AcceleratorImage | None,
+        backend: str = "fixed", **kwargs: Any,
+    ) -> HRLController:
+        """A controller around an in-memory actor and image (quantisation, tests)."""
+        return cls(spec, actor, image, backend, **kwargs)
+
+    @classmethod
+    def shipped(cls, name: str, backend: str = "fixed", models: Path = MODELS,
+                **kwargs: Any) -> HRLController:
+        """The shipped planner ``name`` (a key of :data:`SPECS`) from ``models``."""
+        if name not in SPECS:
+            raise ValueError(f"unknown learned planner {name!r}; choose from {sorted(SPECS)}")
+        spec = SPECS[name]
+        actor = MLPPolicy.load(models / spec.actor)
+        image_path = models / spec.image
+        if not image_path.is_file():
+            raise ValueError(f"{image_path}: no accelerator image; run: armreflex quantize "
+                             f"{models / spec.actor} --out {image_path}")
+        ctl = cls(spec, actor, load_image(image_path), backend, models, **kwargs)
+        ctl.name = name
+        return ctl
+
+    # -- global layer ------------------------------------------------------------------
+
+    def _plan(self, world: Any, start: np.ndarray) -> None:
+        t0 = time.perf_counter()
+        goal = np.asarray(world.goal_pos, dtype=np.float64)
+        if self.global_policy is None:
+            self.waypoints = goal[None].copy()
+        else:
+            occ = world.static_occupancy(GLOBAL_RESOLUTION_M)
+            self._grid_src = occ
+            grid: GridMap = grid_from_occupancy(occ)
+            cells = plan_with_policy(self.global_policy, grid, start, goal)
+            reached = len(cells) > 0 and np.array_equal(grid.cell_of(cells[-1]),
+                                                        grid.cell_of(goal))
+            if not reached and not np.array_equal(grid.cell_of(start), grid.cell_of(goal)):
+                self.global_fallbacks += 1
+                try:
+                    cells = list(plan_waypoints(occ.occupied, occ.origin, occ.resolution_m,
+                                                start, goal, spacing_m=GLOBAL_RESOLUTION_M))
+                except PlanningError:
+                    cells = []
+            pts = [c for c in cells if np.linalg.norm(c - goal) > 1e-9]
+            self.waypoints = np.array([*pts, goal])
+        self.index = 0
+        self.global_plans += 1
+        self.global_latency_s.append(time.perf_counter() - t0)
+
+    def _global_check(self, world: Any) -> None:
+        if self.global_policy is None or world.time_s + 1e-9 < self._next_global_s:
+            return
+        self._next_global_s = world.time_s + self.global_period_s
+        ee = np.asarray(world.ee_pos, dtype=np.float64)
+        map_changed = world.static_occupancy(GLOBAL_RESOLUTION_M) is not self._grid_src
+        strayed = np.linalg.norm(self.waypoints[self.index] - ee) > self.replan_distance_m
+        if map_changed or strayed:
+            logger.debug("global layer: replanning (map changed=%s, strayed=%s)",
+                         map_changed, strayed)
+            self._plan(world, ee)
+
+    # -- planner interface ----------------------------------------------------------------
+
+    def reset(self, world: Any) -> None:
+        """Plan the episode's waypoints and clear the per-episode state."""
+        self.observer.reset()
+        self._next_global_s = self.global_period_s
+        self._plan(world, np.asarray(world.ee_pos, dtype=np.float64))
+
+    @property
+    def waypoint(self) -> np.ndarray:
+        """The waypoint the local layer is steering to, m."""
+        return self.waypoints[self.index]
+
+    def act(self, world: Any) -> np.ndarray:
+        """One local decision: Δq in rad (already gated by the interlock and the watchdog)."""
+        self._global_check(world)
+        t0 = time.perf_counter()
+        ee = np.asarray(world.ee_pos, dtype=np.float64)
+        while (self.index < len(self.waypoints) - 1
+               and np.linalg.norm(self.waypoints[self.index] - ee) < EPSILON_M):
+            self.index += 1  # eq. 1: the next path point
+        obs, state = self.observer.observe(world, self.waypoint)
+        self.last_obs = obs
+        decision = self.watchdog.decide(obs, self._safety(world, state))
+        self.status_counts[decision.status] += 1
+        self.local_latency_s.append(time.perf_counter() - t0)
+        return decision.dq_rad
+
+    def _safety(self, world: Any, state: Any) -> SafetyInput:
+        spheres, _ = kin.arm_spheres(np.asarray(world.q, dtype=np.float64))
+        n = self.image.n_obstacles
+        if not self.spec.interlock:
+            return SafetyInput(spheres, np.zeros((2, n, 3)), np.zeros((2, n), dtype=bool))
+        pos = np.asarray(world.obstacle_positions, dtype=np.float64)[state.dyn]
+        return SafetyInput.build(spheres, pos, pos + state.pred_disp[state.dyn], n)
+
+    def describe(self) -> str:
+        """One line on what the controller did (interlock, watchdog, global layer)."""
+        total = max(1, int(self.status_counts.sum()))
+        s = self.watchdog.stats
+        return (
+            f"interlock: {self.status_counts[STATUS_OK] / total:.0%} ok, "
+            f"{self.status_counts[STATUS_SLOW] / total:.0%} slow, "
+            f"{self.status_counts[2] / total:.0%} stop; watchdog holds: {s.held} "
+            f"(late {s.late}, errors {s.errors}, non-finite {s.non_finite}); "
+            f"global plans: {self.global_plans}, A* fallbacks: {self.global_fallbacks}; "
+            f"local decision {1e3 * np.mean(self.local_latency_s):.3f} ms mean"
+        )
+
+    def close(self) -> None:
+        """Stop the watchdog and the backend."""
+        self.watchdog.close()
+
+
+def make_learned_planner(name: str, backend: str = "fixed") -> HRLController:
+    """Build a learned planner by its CLI name (see :data:`SPECS`)."""
+    return HRLController.shipped(name, backend)
+
+
+def spec_for_actor(actor: MLPPolicy) -> PlannerSpec:
+    """The planner options an exported actor was trained with (from its ``meta.source``)."""
+    source = str(actor.meta.get("source", ""))
+    for spec in SPECS.values():
+        if spec.actor == source.replace(".zip", ".npz"):
+            return spec
+    return SPECS["hrl"]

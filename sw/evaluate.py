@@ -70,7 +70,9 @@ def make_planner(name: str, backend: str = "float") -> Planner:
 
     Parameters
     ----------
-    name : {"astar-apf", "hrl", "sac-only", "ddpg"}
+    name : str
+        ``astar-apf`` or a learned planner of :data:`armreflex.sw.controller.SPECS`
+        (``hrl``, ``hrl-nointerlock``, ``hrl-nolstm``, ``hrl-fixed``, ``sac-only``, ``ddpg``).
     backend : {"float", "fixed", "rtl"}
         Accelerator backend of the local SAC actor (learned planners only).
     """

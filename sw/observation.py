@@ -4,15 +4,14 @@ Every consumer (the training env, the HRL controller, the quantiser and the
 accelerator backends) builds observations through :func:`encode` and reads the
 layout from :data:`LAYOUT`. Nothing else rebuilds the vector by hand.
 
-Layout version 1 (``OBS_DIM`` = 69 values, ``float32``), in order:
+Layout version 2 (``OBS_DIM`` = 69 values, ``float32``), in order:
 
 ====================  =====  ======================  ========================
 field                 size   unit (raw)              normalisation
 ====================  =====  ======================  ========================
 ``q``                 6      rad                     ÷ π
 ``ee_to_waypoint``    3      m (waypoint − EE)       ÷ 0.5
-``dq_hint``           6      rad per decision        J⁺·(waypoint − EE), clipped to
-                                                     ±max_dq, ÷ max_dq
+``dq_hint``           6      rad per decision        the APF joint step, ÷ max_dq
 ``obstacles``         5×10   see below               see below
 ``clearance``         1      m                       ÷ 0.5
 ``fuzzy_weights``     3      1 (w1, w2, w3)          none
@@ -32,10 +31,17 @@ distance to the arm) contributes 10 values:
 After normalisation every value is clipped to ±``CLIP``, which the
 accelerator's input format must represent.
 
-``dq_hint`` is the damped-least-squares joint step that would move the end
-effector straight at the waypoint. It is an observation feature, not an
-action prior: the policy is free to ignore it. Computing it costs one 3×6
-Jacobian on the host, and it shortens SAC training on this CPU a great deal.
+``dq_hint`` is the artificial-potential-field joint step
+(:func:`armreflex.sw.astar_apf.apf_step`): attraction of the end effector to
+the waypoint through a damped pseudo-inverse of the Jacobian, plus Khatib
+repulsion from every obstacle within d0 = 0.5 m of the arm, at the current
+closest points. (Repelling from predicted points flips the normal when an
+obstacle's predicted position lies beyond the arm, and doubled the hint
+follower's collisions; the prediction reaches the policy through ``pred_rel``.)
+This is the paper's potential-field term given to the policy as an input, not
+only as a reward (eq. 8): the policy is free to ignore it, and warm-starting
+the actor on it makes SAC training fit this CPU's budget. Version 1 had the
+attraction only.
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-OBS_LAYOUT_VERSION = 1
+OBS_LAYOUT_VERSION = 2
 K_OBSTACLES = 5
 CLIP = 4.0
 PAD_DISTANCE_M = 2.0
@@ -110,38 +116,11 @@ FIELDS: dict[str, Field] = {f.name: f for f in LAYOUT}
 OBSTACLE_BLOCK = 10
 
 
-def dq_hint(
-    jacobian: np.ndarray, ee_to_waypoint_m: np.ndarray, max_dq_rad: float, damping: float = 0.05
-) -> np.ndarray:
-    """Damped-least-squares joint step toward the waypoint.
-
-    Parameters
-    ----------
-    jacobian : ndarray, shape (3, 6)
-        Position Jacobian of the end effector, m/rad.
-    ee_to_waypoint_m : ndarray, shape (3,)
-        Waypoint minus end-effector position, m.
-    max_dq_rad : float
-        Per-decision joint step bound, rad; the result is clipped to it.
-    damping : float
-        DLS damping λ, m.
-
-    Returns
-    -------
-    ndarray, shape (6,)
-        Joint step, rad.
-    """
-    J = np.asarray(jacobian, dtype=np.float64)
-    jjt = J @ J.T + (damping**2) * np.eye(3)
-    dq = J.T @ np.linalg.solve(jjt, np.asarray(ee_to_waypoint_m, dtype=np.float64))
-    return np.clip(dq, -max_dq_rad, max_dq_rad)
-
-
 def encode(
     q: np.ndarray,
     ee_pos: np.ndarray,
     waypoint: np.ndarray,
-    jacobian: np.ndarray,
+    dq_hint_rad: np.ndarray,
     obstacle_rel_m: np.ndarray,
     obstacle_vel_mps: np.ndarray,
     obstacle_pred_disp_m: np.ndarray,
@@ -157,8 +136,8 @@ def encode(
         Joint angles, rad.
     ee_pos, waypoint : ndarray, shape (3,)
         End-effector position and current waypoint, m, world frame.
-    jacobian : ndarray, shape (3, 6)
-        End-effector position Jacobian at ``q``.
+    dq_hint_rad : ndarray, shape (6,)
+        The APF joint step (:func:`armreflex.sw.astar_apf.apf_step`), rad.
     obstacle_rel_m : ndarray, shape (N, 3)
         Closest obstacle point minus closest arm point, per obstacle, m.
     obstacle_vel_mps : ndarray, shape (N, 3)
@@ -181,7 +160,8 @@ def encode(
     rel_wp = np.asarray(waypoint, dtype=np.float64) - np.asarray(ee_pos, dtype=np.float64)
     obs[FIELDS["q"].slice] = np.asarray(q, dtype=np.float64) * Q_SCALE
     obs[FIELDS["ee_to_waypoint"].slice] = rel_wp * POS_SCALE
-    obs[FIELDS["dq_hint"].slice] = dq_hint(jacobian, rel_wp, max_dq_rad) / max_dq_rad
+    hint = np.clip(np.asarray(dq_hint_rad, dtype=np.float64), -max_dq_rad, max_dq_rad)
+    obs[FIELDS["dq_hint"].slice] = hint / max_dq_rad
 
     rel = np.asarray(obstacle_rel_m, dtype=np.float64).reshape(-1, 3)
     vel = np.asarray(obstacle_vel_mps, dtype=np.float64).reshape(-1, 3)

@@ -2,26 +2,19 @@
 
 from __future__ import annotations
 
-import math
-
 import gymnasium as gym
 import numpy as np
 import pytest
-from armreflex.sim.scene import load_scene
 from armreflex.sw.fuzzy import FIXED_WEIGHTS
+from armreflex.sw.global_plan import MOVES, GridMap, global_observation, plan_with_policy
 from armreflex.sw.observation import FIELDS, OBS_DIM
 from armreflex.training import envs
 from armreflex.training.envs import (
     EnvConfigError,
     GlobalPlanEnv,
-    GridMap,
     LocalAvoidEnv,
     LocalEnvConfig,
-    closest_points_static,
     geodesic_distance,
-    global_observation,
-    obstacle_geometry,
-    plan_with_policy,
 )
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -164,22 +157,7 @@ def test_bad_local_config_raises(bad):
 
 def test_missing_lstm_file_raises():
     with pytest.raises(EnvConfigError, match="lstm_path"):
-        envs._make_predictor("lstm", "/nonexistent/lstm.pt")
-
-
-def test_obstacle_geometry_by_hand():
-    scene = load_scene("static")
-    box = scene.static[0]  # central pillar: axis-aligned box, no yaw
-    assert box.shape == "box" and box.yaw_rad == 0.0
-    centre = box.position + np.array([box.half_extents_m[0] + 0.3, 0.0, 0.0])
-    rel, dist = obstacle_geometry(centre[None], np.array([0.1]), [box],
-                                  np.array([[0.0, 0.0, 1.0]]), np.array([0.05]))
-    assert dist[0] == pytest.approx(0.2)
-    np.testing.assert_allclose(rel[0], [-0.2, 0.0, 0.0], atol=1e-12)
-    sphere_d = math.dist(centre, (0.0, 0.0, 1.0)) - 0.1 - 0.05
-    assert dist[1] == pytest.approx(sphere_d)
-    assert np.linalg.norm(rel[1]) == pytest.approx(sphere_d)
-    np.testing.assert_allclose(closest_points_static(box, box.position[None]), box.position[None])
+        LocalAvoidEnv({**FAST, "predictor": "lstm", "lstm_path": "/nonexistent/lstm.pt"})
 
 
 def _corridor() -> GridMap:
@@ -222,7 +200,7 @@ def test_global_env_rewards_and_oracle_policy():
     dist = geodesic_distance(grid.occupied, goal)
 
     def _dist_after(c, a):
-        n = c + envs.MOVES[a]
+        n = c + MOVES[a]
         if np.any(n < 0) or np.any(n >= grid.occupied.shape) or grid.occupied[tuple(n)]:
             return np.inf
         return dist[tuple(n)]

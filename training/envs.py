@@ -72,7 +72,10 @@ Importing this module registers three environment ids:
     shape. Action ``Discrete(6)``: one-cell increments ``+x, −x, +y, −y, +z,
     −z``. Reward: progress in geodesic (BFS) cell distance to the goal, a
     small step cost, a penalty for a move into an occupied or outside cell
-    (the move is refused), a bonus at the goal cell.
+    (the move is refused), a bonus at the goal cell. :func:`plan_with_policy`
+    turns a trained policy into waypoints (cell centres) with a no-revisit
+    decoding; :func:`global_observation` is the one definition of the
+    observation (the HRL controller must build it the same way).
 """
 
 from __future__ import annotations
@@ -81,14 +84,20 @@ import logging
 import math
 from collections import deque
 from dataclasses import asdict, dataclass, field, fields
-from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from armreflex.sim import kinematics as kin
 from armreflex.sw import observation as obsmod
-from armreflex.sw.fuzzy import FIXED_WEIGHTS, FuzzyWeights
+from armreflex.sw.global_plan import (
+    MOVES,
+    GridMap,
+    global_obs_dim,
+    global_observation,
+    grid_from_occupancy,
+)
+from armreflex.sw.local_obs import PREDICTORS, WEIGHT_MODES, LocalObserver, ObserverConfigError
 from armreflex.training import rewards as rw
 
 log = logging.getLogger(__name__)
@@ -98,8 +107,6 @@ GLOBAL_ENV_ID = "armreflex/GlobalPlan-v0"
 END_TO_END_ENV_ID = "armreflex/EndToEnd-v0"
 
 ALL_SCENES = ("static", "dynamic", "assembly", "warehouse", "narrow", "welding")
-PREDICTORS = ("lstm", "cv", "none")
-WEIGHT_MODES = ("fuzzy", "fixed")
 WAYPOINT_MODES = ("line", "astar", "goal")
 PREDICTION_HORIZON_S = 0.5
 
@@ -227,124 +234,12 @@ class LocalEnvConfig:
         return d
 
 
-def closest_points_static(obstacle: Any, points: np.ndarray) -> np.ndarray:
-    """Closest point of a static obstacle (box with yaw, or vertical cylinder) to points.
-
-    Parameters
-    ----------
-    obstacle : armreflex.sim.scene.StaticObstacle
-    points : ndarray, shape (P, 3)
-        Query points, m (inside the obstacle a point is its own closest point).
-
-    Returns
-    -------
-    ndarray, shape (P, 3)
-    """
-    pts = np.asarray(points, dtype=np.float64)
-    d = pts - np.asarray(obstacle.position, dtype=np.float64)
-    if obstacle.shape == "cylinder":
-        rn = np.hypot(d[:, 0], d[:, 1])
-        scale = np.minimum(1.0, obstacle.radius_m / np.maximum(rn, 1e-12))
-        half_h = obstacle.height_m / 2
-        out = np.stack([d[:, 0] * scale, d[:, 1] * scale, np.clip(d[:, 2], -half_h, half_h)], 1)
-        return out + obstacle.position
-    c, s = math.cos(obstacle.yaw_rad), math.sin(obstacle.yaw_rad)
-    local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], 1)
-    h = np.asarray(obstacle.half_extents_m, dtype=np.float64)
-    cl = np.clip(local, -h, h)
-    back = np.stack([c * cl[:, 0] - s * cl[:, 1], s * cl[:, 0] + c * cl[:, 1], cl[:, 2]], 1)
-    return back + obstacle.position
-
-
-def obstacle_geometry(
-    arm_centres: np.ndarray,
-    arm_radii: np.ndarray,
-    static_obstacles: Any,
-    sphere_pos: np.ndarray,
-    sphere_radii: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Closest-point vectors and surface distances between the arm and each obstacle.
-
-    The arm is its collision-sphere model (``kinematics.arm_spheres``); the
-    obstacles are the scene's static boxes / cylinders followed by the moving
-    spheres (the world's obstacle order).
-
-    Parameters
-    ----------
-    arm_centres : ndarray, shape (S, 3)
-    arm_radii : ndarray, shape (S,)
-    static_obstacles : sequence of armreflex.sim.scene.StaticObstacle
-    sphere_pos : ndarray, shape (M, 3)
-        Moving sphere centres, m.
-    sphere_radii : ndarray, shape (M,)
-
-    Returns
-    -------
-    rel : ndarray, shape (N, 3)
-        Closest obstacle point minus closest arm point, m (N = statics +
-        spheres); its norm is the surface distance (zero vector in
-        penetration).
-    dist : ndarray, shape (N,)
-        Signed surface distance, m (negative in penetration).
-    """
-    c = np.asarray(arm_centres, dtype=np.float64)
-    r = np.asarray(arm_radii, dtype=np.float64)
-    sp = np.asarray(sphere_pos, dtype=np.float64).reshape(-1, 3)
-    sr = np.asarray(sphere_radii, dtype=np.float64).reshape(-1)
-    cores = [closest_points_static(o, c) for o in static_obstacles]  # each (S, 3)
-    cores += [np.broadcast_to(p, c.shape) for p in sp]
-    n = len(cores)
-    if n == 0:
-        return np.zeros((0, 3)), np.zeros(0)
-    vec = np.stack(cores) - c[None]  # (N, S, 3): sphere centre -> obstacle core point
-    norm = np.linalg.norm(vec, axis=2)
-    extra = np.concatenate([np.zeros(len(cores) - len(sp)), sr])
-    surf = norm - r[None, :] - extra[:, None]
-    k = np.argmin(surf, axis=1)
-    idx = np.arange(n)
-    dist = surf[idx, k]
-    unit = vec[idx, k] / np.maximum(norm[idx, k], 1e-9)[:, None]
-    return unit * np.maximum(dist, 0.0)[:, None], dist
-
-
 def line_waypoints(start: np.ndarray, goal: np.ndarray, spacing_m: float) -> list[np.ndarray]:
     """Waypoints every ``spacing_m`` on the segment start→goal; the last is the goal."""
     start = np.asarray(start, dtype=np.float64)
     goal = np.asarray(goal, dtype=np.float64)
     n = max(1, math.ceil(float(np.linalg.norm(goal - start)) / spacing_m))
     return [start + (goal - start) * (i / n) for i in range(1, n + 1)]
-
-
-class _Tracker:
-    """Per-episode obstacle tracking with ``armreflex.sw.predictor`` (dynamic obstacles only)."""
-
-    def __init__(self, kind: str, lstm_path: str) -> None:
-        from armreflex.sw import predictor as pred
-
-        if kind == "lstm":
-            path = Path(lstm_path)
-            if not path.is_file():
-                raise EnvConfigError(
-                    f"env.lstm_path={lstm_path!r}: no such file (train it: armreflex train lstm)"
-                )
-            predictor: Any = pred.LSTMPredictor.load(path)
-        else:
-            predictor = pred.ConstantVelocityPredictor()
-        self._tracker = pred.ObstacleTracker(predictor)
-
-    def reset(self) -> None:
-        self._tracker.reset()
-
-    def update(self, positions: np.ndarray, time_s: float) -> np.ndarray:
-        """Record the positions (M, 3) at ``time_s``; the predicted displacement (M, 3)."""
-        if len(positions) == 0:
-            return np.zeros((0, 3))
-        self._tracker.update(time_s, positions)
-        return np.asarray(self._tracker.predicted_displacement(), dtype=np.float64)
-
-
-def _make_predictor(kind: str, lstm_path: str) -> _Tracker | None:
-    return None if kind == "none" else _Tracker(kind, lstm_path)
 
 
 def _default_world(max_dq_rad: float) -> Any:
@@ -383,8 +278,11 @@ class LocalAvoidEnv(gym.Env):
             -obsmod.CLIP, obsmod.CLIP, (obsmod.OBS_DIM,), np.float32
         )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
-        self._fuzzy = FuzzyWeights()
-        self._predictor = _make_predictor(config.predictor, config.lstm_path)
+        try:
+            self._observer = LocalObserver(config.predictor, config.weights, config.lstm_path,
+                                           config.max_dq_rad)
+        except ObserverConfigError as exc:
+            raise EnvConfigError(f"env.{exc}") from None
         self._waypoints: list[np.ndarray] = []
         self._wp_index = 0
         self._tail_m = np.zeros(0)
@@ -456,33 +354,12 @@ class LocalAvoidEnv(gym.Env):
         self._wp_index = 0
         self._advance(ee)
         self._set_tail()
-        if self._predictor is not None:
-            self._predictor.reset()
+        self._observer.reset()
         obs, self._state = self._observe()
         info = {"scene": scene, "episode_seed": int(ep_seed), "n_waypoints": len(self._waypoints)}
         return obs, info
 
     # -- world reads ----------------------------------------------------------
-
-    def _obstacle_pos(self) -> np.ndarray:
-        return np.asarray(self.world.obstacle_positions, dtype=np.float64).reshape(-1, 3)
-
-    def _geometry(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per obstacle: closest obstacle point − closest arm point (m) and the distance (m)."""
-        w = self.world
-        clearance = getattr(w, "clearance", None)
-        if clearance is not None:
-            cl = clearance()
-            if hasattr(cl, "arm_points") and hasattr(cl, "obstacle_points"):
-                dist = np.asarray(cl.per_obstacle_m, dtype=np.float64).reshape(-1)
-                rel = (np.asarray(cl.obstacle_points, dtype=np.float64).reshape(-1, 3)
-                       - np.asarray(cl.arm_points, dtype=np.float64).reshape(-1, 3))
-                return rel, dist
-        dyn = np.asarray(w.dynamic_mask, dtype=bool).reshape(-1)
-        centres, radii = kin.arm_spheres(np.asarray(w.q, dtype=np.float64))
-        return obstacle_geometry(centres, radii, w.static_obstacles,
-                                 self._obstacle_pos()[dyn],
-                                 np.asarray(w.obstacle_radii, dtype=np.float64)[dyn])
 
     def _advance(self, ee: np.ndarray) -> int:
         """Eq. 1: move on while within ε of the current waypoint; returns waypoints passed."""
@@ -495,33 +372,9 @@ class LocalAvoidEnv(gym.Env):
         return passed
 
     def _observe(self) -> tuple[np.ndarray, dict[str, Any]]:
-        w = self.world
-        q = np.asarray(w.q, dtype=np.float64)
-        ee = np.asarray(w.ee_pos, dtype=np.float64)
-        rel, dist = self._geometry()
-        pos = self._obstacle_pos()
-        vel = np.asarray(w.obstacle_velocities, dtype=np.float64).reshape(-1, 3)
-        dyn = np.asarray(w.dynamic_mask, dtype=bool).reshape(-1)
-        disp = np.zeros_like(pos)
-        if self._predictor is not None and dyn.any():
-            disp[dyn] = self._predictor.update(pos[dyn], float(w.time_s))
-        d_min = float(dist.min()) if len(dist) else math.inf
-        goal = np.asarray(w.goal_pos, dtype=np.float64)
-        dist_goal = float(np.linalg.norm(goal - ee))
-        if self.config.weights == "fixed":
-            weights = np.asarray(FIXED_WEIGHTS, dtype=np.float64)
-        else:
-            n_dyn = int(dyn.sum())
-            speed = float(np.linalg.norm(vel[dyn], axis=1).mean()) if n_dyn else 0.0
-            weights = self._fuzzy.weights(n_dyn, speed, dist_goal)
-        wp = self._waypoints[self._wp_index]
-        obs = obsmod.encode(
-            q, ee, wp, kin.position_jacobian(q), rel, vel, disp,
-            d_min if math.isfinite(d_min) else obsmod.PAD_DISTANCE_M, weights,
-            max_dq_rad=self.config.max_dq_rad,
-        )
-        state = {"ee": ee, "d_min": d_min, "dist": dist, "dyn": dyn, "weights": weights,
-                 "dist_goal": dist_goal}
+        obs, st = self._observer.observe(self.world, self._waypoints[self._wp_index])
+        state = {"ee": st.ee, "d_min": st.d_min, "dist": st.dist, "dyn": st.dyn,
+                 "weights": st.weights, "dist_goal": st.dist_goal}
         return obs, state
 
     # -- step -------------------------------------------------------------------
@@ -597,61 +450,6 @@ class EndToEndEnv(LocalAvoidEnv):
 # Global layer (PPO) grid environment
 # ---------------------------------------------------------------------------
 
-MOVES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
-
-
-@dataclass(frozen=True)
-class GridMap:
-    """A static occupancy grid.
-
-    Parameters
-    ----------
-    occupied : ndarray of bool, shape (X, Y, Z)
-        True where a cell is blocked.
-    origin_m : ndarray, shape (3,)
-        World position of the centre of cell (0, 0, 0), m.
-    resolution_m : float
-        Cell size, m.
-    """
-
-    occupied: np.ndarray
-    origin_m: np.ndarray
-    resolution_m: float
-
-    def cell_of(self, xyz: np.ndarray) -> np.ndarray:
-        """Nearest cell index of a world point (clipped into the grid)."""
-        idx = np.rint((np.asarray(xyz, dtype=np.float64) - self.origin_m) / self.resolution_m)
-        return np.clip(idx.astype(int), 0, np.array(self.occupied.shape) - 1)
-
-    def centre_of(self, cell: np.ndarray) -> np.ndarray:
-        """World position of a cell centre, m."""
-        return self.origin_m + np.asarray(cell, dtype=np.float64) * self.resolution_m
-
-
-def grid_from_occupancy(grid: Any) -> GridMap:
-    """Convert ``World.static_occupancy(...)``'s result into a :class:`GridMap`."""
-    if isinstance(grid, GridMap):
-        return grid
-    occ = None
-    for name in ("occupied", "occupancy", "grid", "cells", "data"):
-        if hasattr(grid, name):
-            occ = np.asarray(getattr(grid, name), dtype=bool)
-            break
-    if occ is None or occ.ndim != 3:
-        raise EnvConfigError("static occupancy: expected a (X, Y, Z) boolean grid")
-    res = float(getattr(grid, "resolution_m", getattr(grid, "resolution", 0.1)))
-    origin = None
-    for name in ("origin_m", "origin", "min_corner_m", "lower_m"):
-        if hasattr(grid, name):
-            origin = np.asarray(getattr(grid, name), dtype=np.float64).reshape(3)
-            break
-    if origin is None:
-        raise EnvConfigError("static occupancy: no origin")
-    if hasattr(grid, "centre_of"):
-        origin = np.asarray(grid.centre_of((0, 0, 0)), dtype=np.float64).reshape(3)
-    return GridMap(occ, origin, res)
-
-
 def geodesic_distance(occupied: np.ndarray, goal: np.ndarray) -> np.ndarray:
     """BFS cell distance to ``goal`` through free 6-connected cells (inf: unreachable)."""
     dist = np.full(occupied.shape, np.inf)
@@ -671,30 +469,6 @@ def geodesic_distance(occupied: np.ndarray, goal: np.ndarray) -> np.ndarray:
                 dist[n] = d
                 queue.append(n)
     return dist
-
-
-def global_obs_dim(crop: int) -> int:
-    """Length of :func:`global_observation`'s vector."""
-    return crop**3 + 6
-
-
-def global_observation(grid: GridMap, cell: np.ndarray, goal_cell: np.ndarray,
-                       crop: int = 5) -> np.ndarray:
-    """The global layer's observation (GlobalPlan-v0 and the HRL controller).
-
-    Layout (float32): the ``crop³`` occupancy window centred on ``cell``
-    (x-major, 1 = occupied or outside the grid), then (goal − cell centre)
-    in m ÷ 0.5 clipped to ±4, then the cell centre in m (world frame).
-    """
-    half = crop // 2
-    padded = np.pad(grid.occupied, half, constant_values=True)
-    c = np.asarray(cell, dtype=int)
-    window = padded[c[0]:c[0] + crop, c[1]:c[1] + crop, c[2]:c[2] + crop]
-    rel = (np.asarray(goal_cell) - c) * grid.resolution_m / 0.5
-    pos = grid.centre_of(c)
-    return np.concatenate([window.reshape(-1).astype(np.float32),
-                           np.clip(rel, -4.0, 4.0).astype(np.float32),
-                           np.clip(pos, -4.0, 4.0).astype(np.float32)])
 
 
 @dataclass(frozen=True)
@@ -908,80 +682,6 @@ class GlobalPlanEnv(gym.Env):
     def grid(self) -> GridMap | None:
         """The current episode's map."""
         return self._grid
-
-
-def _action_scores(policy: Any, obs: np.ndarray) -> np.ndarray:
-    """Per-action preference (higher is better) of a global policy at one observation."""
-    if hasattr(policy, "logits"):  # armreflex.sw.policy_io.MLPPolicy
-        return np.asarray(policy.logits(obs), dtype=np.float64).reshape(6)
-    if hasattr(policy, "policy") and hasattr(policy.policy, "get_distribution"):  # SB3 PPO
-        import torch as th
-
-        with th.no_grad():
-            o = policy.policy.obs_to_tensor(obs)[0]
-            probs = policy.policy.get_distribution(o).distribution.probs
-        return probs.cpu().numpy().reshape(6)
-    action, _ = policy.predict(obs, deterministic=True)
-    scores = np.zeros(6)
-    scores[int(action)] = 1.0
-    return scores
-
-
-def plan_with_policy(policy: Any, grid: GridMap, start_xyz: np.ndarray, goal_xyz: np.ndarray,
-                     crop: int = 5, max_steps: int = 200,
-                     avoid_revisits: bool = True) -> list[np.ndarray]:
-    """Roll a trained global policy out on a grid; returns the waypoint cell centres.
-
-    Greedy decoding takes the policy's best move. A deterministic policy on
-    an egocentric window can oscillate between two cells whose windows look
-    alike; with ``avoid_revisits`` the decoder takes the best-scoring move
-    into a free cell not visited yet in this plan (falling back to the best
-    free move when every neighbour was visited). Moves into occupied or
-    outside cells are never taken.
-
-    Parameters
-    ----------
-    policy : object
-        An ``armreflex.sw.policy_io.MLPPolicy`` (argmax head), an SB3 PPO
-        model, or anything with SB3's ``predict``.
-    grid : GridMap
-    start_xyz, goal_xyz : ndarray, shape (3,)
-        World positions, m.
-    crop : int
-        Crop of the policy's observation.
-    max_steps : int
-        Move limit.
-    avoid_revisits : bool
-        Use the no-revisit decoding (else greedy).
-
-    Returns
-    -------
-    list of ndarray
-        Cell centres visited after the start; the goal cell is last when reached.
-    """
-    cell, goal = grid.cell_of(start_xyz), grid.cell_of(goal_xyz)
-    shape = np.array(grid.occupied.shape)
-    visited = {tuple(cell)}
-    out: list[np.ndarray] = []
-    for _ in range(max_steps):
-        if np.array_equal(cell, goal):
-            break
-        scores = _action_scores(policy, global_observation(grid, cell, goal, crop))
-        order = np.argsort(-scores, kind="stable")
-        if not avoid_revisits:
-            order = order[:1]
-        free = []
-        for a in order:
-            new = cell + MOVES[int(a)]
-            if np.all(new >= 0) and np.all(new < shape) and not grid.occupied[tuple(new)]:
-                free.append(new)
-        if not free:
-            continue  # greedy decoding into a wall: stay (the env refuses the move too)
-        fresh = [n for n in free if tuple(n) not in visited]
-        cell = fresh[0] if fresh else free[0]
-        visited.add(tuple(cell))
-        out.append(grid.centre_of(cell))
-    return out
 
 
 def _register() -> None:

@@ -1,0 +1,160 @@
+"""``armreflex quantize``: a trained SAC (or DDPG) actor → an accelerator image.
+
+1. The float actor is read from its exported ``.npz`` (``sw.policy_io``; for
+   an SB3 ``.zip`` the ``.npz`` written beside it at training time).
+2. Calibration observations come from seeded closed-loop episodes of the
+   float actor in the kinematic world (the same encoder as training), so the
+   hidden-layer formats are chosen on the inputs the actor really sees.
+3. :func:`armreflex.hw_model.image.image_from_float` quantises it, with the
+   interlock thresholds below and the UR5's arm-sphere count.
+4. Two measurements on the same seeds: the action error between float and
+   fixed point over the calibration and held-out observations, and the
+   closed-loop success of the float and the fixed backend (dynamic physics).
+
+The image and a JSON report beside it (``<image>.json``) are written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+from armreflex.hw_model import mlp as hwm
+from armreflex.hw_model.image import AcceleratorImage, image_from_float
+from armreflex.sim import kinematics as kin
+from armreflex.sw.observation import OBS_LAYOUT_VERSION
+from armreflex.sw.policy_io import MLPPolicy
+
+logger = logging.getLogger(__name__)
+
+# Interlock thresholds, centre-to-centre (they include the radii): the largest
+# arm sphere (0.10 m) plus the largest moving obstacle (0.07 m) plus a margin.
+STOP_DISTANCE_M = 0.19
+SLOW_DISTANCE_M = 0.26
+PRED_SLOW_DISTANCE_M = 0.22
+SLOW_FACTOR = 0.5
+N_INTERLOCK_OBSTACLES = 5
+CALIBRATION_SCENES = ("static", "dynamic", "assembly", "warehouse", "narrow", "welding")
+
+
+class QuantizeError(ValueError):
+    """The model file cannot be quantised."""
+
+
+def load_float_actor(model: str | Path) -> MLPPolicy:
+    """The float actor of an SB3 ``.zip`` (via its exported ``.npz``) or a policy ``.npz``."""
+    path = Path(model)
+    npz = path if path.suffix == ".npz" else path.with_suffix(".npz")
+    if not path.exists():
+        raise QuantizeError(f"{path}: no such model file")
+    if not npz.is_file():
+        raise QuantizeError(f"{path}: no exported actor {npz.name} beside it (retrain or export)")
+    actor = MLPPolicy.load(npz)
+    if actor.head != "tanh":
+        raise QuantizeError(f"{npz}: head {actor.head!r} is not a continuous tanh actor")
+    return actor
+
+
+def calibration_observations(actor: MLPPolicy, episodes: int, seed: int) -> np.ndarray:
+    """Observations met by the float actor in seeded kinematic episodes over all scenes."""
+    from armreflex.sim.world import World, WorldConfig
+    from armreflex.sw.controller import HRLController, spec_for_actor
+
+    spec = spec_for_actor(actor)
+    world = World(WorldConfig(kinematic=True))
+    ctl = HRLController.from_parts(spec, actor, None, backend="float")
+    out: list[np.ndarray] = []
+    try:
+        for k in range(episodes):
+            world.reset(CALIBRATION_SCENES[k % len(CALIBRATION_SCENES)], seed + k)
+            ctl.reset(world)
+            while not world.done:
+                world.step(ctl.act(world))
+                out.append(ctl.last_obs)
+    finally:
+        world.close()
+        ctl.close()
+    return np.array(out)
+
+
+def quantize(actor: MLPPolicy, calibration_x: np.ndarray, description: str) -> AcceleratorImage:
+    """Quantise a float actor with the project's interlock settings."""
+    return image_from_float(
+        actor.weights, actor.biases, OBS_LAYOUT_VERSION,
+        n_spheres=kin.N_SPHERES, n_obstacles=N_INTERLOCK_OBSTACLES,
+        stop_distance_m=STOP_DISTANCE_M, slow_distance_m=SLOW_DISTANCE_M,
+        pred_stop_distance_m=0.0, pred_slow_distance_m=PRED_SLOW_DISTANCE_M,
+        slow_factor=SLOW_FACTOR, action_max_rad=actor.action_scale,
+        calibration_x=calibration_x, description=description,
+    )
+
+
+def action_error(actor: MLPPolicy, image: AcceleratorImage, x: np.ndarray) -> dict[str, float]:
+    """Float vs fixed-point actor output over observations ``x`` (rad)."""
+    fixed = hwm.dequantize_action(image, hwm.forward_int(image, hwm.quantize_input(image, x)))
+    err = np.abs(fixed - actor(x.astype(np.float32)))
+    return {"max_abs_rad": float(err.max()), "mean_abs_rad": float(err.mean()),
+            "p99_abs_rad": float(np.percentile(err, 99)), "n_vectors": len(x)}
+
+
+def main(args: argparse.Namespace) -> int:
+    """Entry point of ``armreflex quantize``."""
+    from armreflex.sw.evaluate import write_json
+
+    t0 = time.perf_counter()
+    actor = load_float_actor(args.model)
+    print(f"calibrating on {max(6, args.episodes)} seeded kinematic episodes …")
+    calib = calibration_observations(actor, max(6, args.episodes), args.seed)
+    held = calibration_observations(actor, 6, args.seed + 10_000)
+    image = quantize(actor, calib, f"quantised from {args.model}")
+    out = image.save(args.out)
+    report = {
+        "model": str(args.model), "image": str(out), "sha256": image.sha256(),
+        "layer_sizes": list(image.layer_sizes), "total_macs": image.total_macs,
+        "action_error_calibration": action_error(actor, image, calib),
+        "action_error_heldout": action_error(actor, image, held),
+    }
+    print(f"wrote {out}  ({'→'.join(map(str, image.layer_sizes))}, {image.total_macs} MACs)")
+    e = report["action_error_heldout"]
+    print(f"action error on {e['n_vectors']} held-out observations: max {e['max_abs_rad']:.2e} "
+          f"rad, mean {e['mean_abs_rad']:.2e} rad")
+    if args.episodes > 0:
+        report["closed_loop"] = closed_loop(args.model, actor, image, args.episodes, args.seed)
+        c = report["closed_loop"]
+        print(f"closed loop, dynamic scene, {args.episodes} episodes: success float "
+              f"{c['float']['success_rate']:.1%}, fixed {c['fixed']['success_rate']:.1%} "
+              f"(difference {100 * c['success_difference']:+.1f} points)")
+    report["wall_time_s"] = round(time.perf_counter() - t0, 1)
+    write_json(Path(out).with_suffix(".json"), report)
+    return 0
+
+
+def closed_loop(model: str, actor: MLPPolicy, image: AcceleratorImage, episodes: int,
+                seed: int) -> dict:
+    """Success of the float and fixed backends on the same seeded dynamic-scene episodes."""
+    from armreflex.sim.metrics import aggregate
+    from armreflex.sim.scene import load_scene
+    from armreflex.sim.world import World, WorldConfig
+    from armreflex.sw.controller import HRLController, spec_for_actor
+    from armreflex.sw.evaluate import run_episode
+
+    spec = spec_for_actor(actor)
+    scene = load_scene("dynamic")
+    out = {}
+    world = World(WorldConfig())
+    try:
+        for backend in ("float", "fixed"):
+            ctl = HRLController.from_parts(spec, actor, image, backend=backend)
+            ms = [run_episode(world, ctl, scene, seed + k).metrics for k in range(episodes)]
+            ctl.close()
+            agg = aggregate(ms)
+            out[backend] = {k: agg[k] for k in ("success_rate", "collision_rate")}
+    finally:
+        world.close()
+    out["success_difference"] = out["fixed"]["success_rate"] - out["float"]["success_rate"]
+    out["episodes"], out["seed"], out["scene"] = episodes, seed, "dynamic"
+    return out
+
