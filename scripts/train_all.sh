@@ -33,6 +33,7 @@ run() {  # run NAME ARGS... : one training, logged
 
 queue_a() {
     run local_sac local --config "$FULL_CONFIG" --steps "$FULL_STEPS" --out models/local_sac.zip
+    run local_sac_fixed local --variant fixed --steps "$ABL_STEPS" --out models/local_sac_fixed.zip
 }
 
 queue_b() {
@@ -40,7 +41,6 @@ queue_b() {
     run local_sac_nolstm local --variant nolstm --steps "$ABL_STEPS" --out models/local_sac_nolstm.zip
     run sac_only local --variant sac_only --steps "$ABL_STEPS" --out models/sac_only.zip
     run ddpg ddpg --steps "$ABL_STEPS" --out models/ddpg.zip
-    run local_sac_fixed local --variant fixed --steps "$ABL_STEPS" --out models/local_sac_fixed.zip
 }
 
 case "${1:-all}" in

@@ -20,7 +20,6 @@ import threading
 from pathlib import Path
 
 import numpy as np
-
 from armreflex.hw_model import interlock as hwi
 from armreflex.hw_model import mlp as hwm
 from armreflex.hw_model.image import AcceleratorImage
@@ -73,8 +72,8 @@ class RTLBackend(Backend):
 
         self._thread = threading.Thread(target=serve, name="icarus", daemon=True)
         self._thread.start()
-        self._req = open(req, "wb")  # noqa: SIM115 - held for the session
-        self._resp = open(resp, "rb")  # noqa: SIM115
+        self._req = open(req, "wb")
+        self._resp = open(resp, "rb")
         self.decisions = 0
         logger.info("rtl backend: Icarus session started (%d lanes, %s)", lanes, bdir)
 

@@ -454,7 +454,7 @@ def evaluate_global(model: Any, cfg: dict[str, Any], episodes: int, seed: int) -
     with the same move limit. Both report the success rate (goal cell
     reached) and the moves over the BFS optimum for successes.
     """
-    from armreflex.training.envs import plan_with_policy
+    from armreflex.sw.global_plan import plan_with_policy
 
     env = make_env(cfg, evaluation=True)
     crop = env.config.crop

@@ -1,4 +1,4 @@
-"""The rtl backend (Icarus in the loop) agrees bit for bit with the fixed backend over an episode."""
+"""The rtl backend (Icarus in the loop) matches the fixed backend bit for bit over an episode."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ import shutil
 
 import numpy as np
 import pytest
-
 from armreflex.hw_model.image import random_image
 from armreflex.sim import kinematics as kin
 from armreflex.sim.world import World, WorldConfig
