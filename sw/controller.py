@@ -36,7 +36,7 @@ from armreflex.sim import kinematics as kin
 from armreflex.sw.astar_apf import EPSILON_M, PlanningError, plan_waypoints
 from armreflex.sw.backends import SafetyInput, Watchdog, make_backend
 from armreflex.sw.global_plan import GridMap, grid_from_occupancy, plan_with_policy
-from armreflex.sw.local_obs import LocalObserver
+from armreflex.sw.local_obs import LocalObserver, LocalState
 from armreflex.sw.observation import OBS_LAYOUT_VERSION
 from armreflex.sw.policy_io import MLPPolicy
 
@@ -147,6 +147,7 @@ class HRLController:
         self.local_latency_s: list[float] = []
         self.global_latency_s: list[float] = []
         self.last_obs = np.zeros(0, dtype=np.float32)
+        self.last_state: LocalState | None = None
         self._grid_src: Any = None
         self._next_global_s = 0.0
 
@@ -235,7 +236,7 @@ class HRLController:
                and np.linalg.norm(self.waypoints[self.index] - ee) < EPSILON_M):
             self.index += 1  # eq. 1: the next path point
         obs, state = self.observer.observe(world, self.waypoint)
-        self.last_obs = obs
+        self.last_obs, self.last_state = obs, state
         decision = self.watchdog.decide(obs, self._safety(world, state))
         self.status_counts[decision.status] += 1
         self.local_latency_s.append(time.perf_counter() - t0)
