@@ -56,16 +56,11 @@ class CosimResult:
     want: dict = field(repr=False)
 
 
-def _config_key(image: AcceleratorImage, lanes: int) -> str:
-    h = hashlib.sha256(f"{image.sha256()}|{lanes}".encode())
-    src = Path(__file__).parent
-    for name in ("mlp.py", "interlock.py", "top.py", "schedule.py", "export.py"):
-        h.update((src / name).read_bytes())
-    return h.hexdigest()[:16]
-
-
 def build(image: AcceleratorImage, lanes: int, build_root: Path = DEFAULT_BUILD_ROOT) -> Path:
-    """Export Verilog and compile it with Icarus once per configuration.
+    """Export Verilog and compile it with Icarus once per distinct Verilog text.
+
+    The cache key is the SHA-256 of the generated Verilog itself, so a stale
+    build can never be reused.
 
     Returns
     -------
@@ -76,11 +71,13 @@ def build(image: AcceleratorImage, lanes: int, build_root: Path = DEFAULT_BUILD_
 
     if shutil.which("iverilog") is None:
         raise CosimError("Icarus Verilog (iverilog) is not installed: apt-get install iverilog")
-    bdir = Path(build_root).resolve() / f"{TOP_NAME}_{lanes}_{_config_key(image, lanes)}"
+    text = verilog_text(image, lanes, for_icarus=True)
+    key = hashlib.sha256(text.encode()).hexdigest()[:16]
+    bdir = Path(build_root).resolve() / f"{TOP_NAME}_{lanes}_{key}"
     vfile = bdir / f"{TOP_NAME}.v"
     if not (bdir / "sim.vvp").exists():
         bdir.mkdir(parents=True, exist_ok=True)
-        vfile.write_text(verilog_text(image, lanes, for_icarus=True))
+        vfile.write_text(text)
         runner = get_runner("icarus")
         runner.build(sources=[vfile], hdl_toplevel=TOP_NAME, build_dir=bdir,
                      timescale=("1ns", "1ps"), always=True, log_file=bdir / "build.log")

@@ -18,7 +18,7 @@ Pipeline (every stage advances every cycle; only the issue stage stalls):
 After the last pass of a layer the engine waits ``5 + G`` cycles for the
 write-back (and the split-mode reduction), then starts the next layer.
 After the last layer the G·D_out accumulators go through the LUT one per cycle
-and out of the ``act`` stream.
+and out of the ``act`` stream (LUT read, output register, clip).
 """
 
 from __future__ import annotations
@@ -362,18 +362,23 @@ class MlpEngine(wiring.Component):
         m.d.sync += [rd_v.eq(rd < d_out), rd_i.eq(rd)]
         with m.If(rd < d_out):
             m.d.sync += rd.eq(rd + 1)
+        # the EBR output is registered before the clip (its clock-to-out is ~5.6 ns)
+        lut_q = Signal(ACT)
+        rd_v2 = Signal()
+        rd_i2 = Signal.like(rd_i)
+        m.d.sync += [lut_q.eq(lut_rd.data), rd_v2.eq(rd_v), rd_i2.eq(rd_i)]
         lim = img.action_limit
         clipped = Signal(ACT)
-        with m.If(lut_rd.data > lim):
+        with m.If(lut_q > lim):
             m.d.comb += clipped.eq(lim)
-        with m.Elif(lut_rd.data < -lim):
+        with m.Elif(lut_q < -lim):
             m.d.comb += clipped.eq(-lim)
         with m.Else():
-            m.d.comb += clipped.eq(lut_rd.data)
-        with m.If(rd_v):
-            m.d.sync += filled.eq(rd_i + 1)
+            m.d.comb += clipped.eq(lut_q)
+        with m.If(rd_v2):
+            m.d.sync += filled.eq(rd_i2 + 1)
             for o in range(d_out):
-                with m.If(rd_i == o):
+                with m.If(rd_i2 == o):
                     m.d.sync += outreg[o].eq(clipped)
         m.d.comb += [
             self.act.valid.eq(sent < filled),
@@ -383,7 +388,7 @@ class MlpEngine(wiring.Component):
             m.d.sync += sent.eq(sent + 1)
             with m.If(sent == d_out - 1):
                 m.d.sync += [
-                    rd.eq(0), rd_v.eq(0), filled.eq(0), sent.eq(0),
+                    rd.eq(0), rd_v.eq(0), rd_v2.eq(0), filled.eq(0), sent.eq(0),
                     lyr.eq(0), waddr.eq(0), gpass.eq(0),
                     self.cycles.eq(count + 1), running.eq(0),
                     self.decisions.eq(self.decisions + 1),

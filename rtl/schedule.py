@@ -144,7 +144,7 @@ def latency_cycles(image: AcceleratorImage, lanes: int) -> int:
     issue = sum(lp.passes * lp.issues for lp in plans)
     drains = sum(lp.drain for lp in plans[:-1])
     last = plans[-1]
-    return issue + drains + last.drain + 2 + last.d_out
+    return issue + drains + last.drain + 3 + last.d_out
 
 
 def ideal_cycles(image: AcceleratorImage, lanes: int) -> float:
