@@ -57,12 +57,15 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
+from armreflex.sw.observation import FIELDS
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecNormalize
+from torch.nn import functional as fn
 
+PRIOR_SLICE = FIELDS["dq_hint"].slice  # the APF prior action, already in the unit action box
 log = logging.getLogger(__name__)
 
 ALPHA = 0.6
@@ -391,10 +394,27 @@ class PERSAC(SAC):
     Takes SAC's arguments. Without ``replay_buffer_class`` it uses
     :class:`PrioritizedReplayBuffer` (eq. 10 by default; pass
     ``replay_buffer_kwargs={"mode": "td"}`` for TD-PER). ``train()`` is SB3
-    2.9's ``SAC.train`` with the changes marked ``# PER:``.
+    2.9's ``SAC.train`` with the changes marked ``# PER:`` and one marked
+    ``# PRIOR:``.
+
+    Parameters
+    ----------
+    prior_alpha : float
+        0 (default): plain SAC actor loss. > 0: the actor loss becomes
+        ``λ·L_SAC + ‖a_π − a_prior‖²`` with ``λ = prior_alpha / mean|Q|``,
+        the behaviour-cloning regulariser of TD3+BC (Fujimoto & Gu 2021,
+        α = 2.5 there) applied to SAC, where ``a_prior`` is the observation's
+        ``dq_hint`` (the APF step, in the unit action box). It keeps the
+        fine-tuned actor near the potential-field prior it was warm-started
+        on, except where the critic clearly prefers a deviation; without it,
+        short SAC runs on this CPU drifted from the prior into self and table
+        collisions.
     """
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, prior_alpha: float = 0.0, **kwargs: Any) -> None:
+        if not (isinstance(prior_alpha, int | float) and prior_alpha >= 0):
+            raise PERConfigError(f"PERSAC: prior_alpha={prior_alpha!r} must be a number >= 0")
+        self.prior_alpha = float(prior_alpha)
         if kwargs.get("replay_buffer_class") is None:
             kwargs["replay_buffer_class"] = PrioritizedReplayBuffer
         if not issubclass(kwargs["replay_buffer_class"], PrioritizedReplayBuffer):
@@ -476,6 +496,11 @@ class PERSAC(SAC):
             q_values_pi = th.cat(self.critic(replay_data.observations, actions_pi), dim=1)
             min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
             actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
+            # PRIOR: SAC+BC regulariser toward the observation's APF step.
+            if self.prior_alpha > 0:
+                prior = replay_data.observations[:, PRIOR_SLICE].clamp(-1.0, 1.0)
+                lam = self.prior_alpha / min_qf_pi.abs().mean().detach().clamp_min(1e-6)
+                actor_loss = lam * actor_loss + fn.mse_loss(actions_pi, prior)
             actor_losses.append(actor_loss.item())
 
             self.actor.optimizer.zero_grad()
