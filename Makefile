@@ -4,7 +4,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
-.PHONY: all install demo test lint bench hw-report clean iverilog
+.PHONY: all install demo test lint bench bench-kinematic hw-report clean iverilog
 
 all: test
 
@@ -32,6 +32,15 @@ demo: $(STAMP)
 test: $(STAMP) iverilog
 	$(VENV)/bin/ruff check .
 	$(VPY) -m pytest -q -x --timeout=900
+
+bench: $(STAMP) iverilog
+	$(VENV)/bin/armreflex bench --episodes $${EPISODES:-20} --workers $${WORKERS:-2}
+
+bench-kinematic: $(STAMP)
+	$(VPY) benchmarks/bench_kinematic.py
+
+hw-report: $(STAMP)
+	$(VENV)/bin/armreflex hw report
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

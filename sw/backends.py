@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import logging
 import queue
+import signal
 import threading
-import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
@@ -211,14 +211,26 @@ class WatchdogStats:
         return self.late + self.errors + self.non_finite
 
 
+class DeadlineExceeded(Exception):  # noqa: N818 - an event, not an error of the caller
+    """Raised inside a backend call by the watchdog's timer when the deadline passes."""
+
+
 class Watchdog:
     """Deadline and fault guard around a backend: when in doubt, hold the arm.
 
-    The backend runs on one worker thread. A decision that is not back within
-    ``deadline_s`` is replaced by a hold (Δq = 0, status stop); while a late
-    call is still running, later decisions hold at once rather than queue.
-    An exception or a non-finite Δq is also replaced by a hold. The interlock
-    status of a good decision passes through unchanged.
+    A decision that is not back within ``deadline_s`` is replaced by a hold
+    (Δq = 0, status stop); so is one whose backend raises or returns a
+    non-finite Δq. The interlock status of a good decision passes through.
+
+    Two mechanisms, chosen per call:
+
+    * **main thread** (the control loop, the evaluation workers): the backend
+      runs inline under a one-shot ``ITIMER_REAL`` timer whose ``SIGALRM``
+      handler raises :class:`DeadlineExceeded` inside the late call (also
+      inside a blocking read or sleep). Costs two system calls per decision.
+    * **other threads**: the backend runs on a worker thread and the caller
+      waits with a timeout; while a late call is still running, later
+      decisions hold at once rather than queue.
 
     Parameters
     ----------
@@ -234,12 +246,17 @@ class Watchdog:
         self.backend = backend
         self.deadline_s = float(deadline_s)
         self.stats = WatchdogStats()
-        self._jobs: queue.Queue = queue.Queue()
+        self._jobs: queue.Queue | None = None
         self._busy = threading.Event()
-        self._thread = threading.Thread(target=self._worker, name="watchdog", daemon=True)
-        self._thread.start()
+
+    # -- worker-thread mode -------------------------------------------------------------
+
+    def _start_worker(self) -> None:
+        self._jobs = queue.Queue()
+        threading.Thread(target=self._worker, name="watchdog", daemon=True).start()
 
     def _worker(self) -> None:
+        assert self._jobs is not None
         while True:
             job = self._jobs.get()
             if job is None:
@@ -253,6 +270,40 @@ class Watchdog:
                 self._busy.clear()
                 done.set()
 
+    def _decide_threaded(self, obs: np.ndarray, safety: SafetyInput) -> Decision | Exception:
+        if self._jobs is None:
+            self._start_worker()
+        assert self._jobs is not None
+        if self._busy.is_set():
+            return DeadlineExceeded("previous decision still running")
+        box: list = []
+        done = threading.Event()
+        self._busy.set()
+        self._jobs.put((obs, safety, box, done))
+        if not done.wait(self.deadline_s):
+            return DeadlineExceeded(f"> {self.deadline_s * 1e3:.1f} ms")
+        return box[0]
+
+    # -- main-thread mode -----------------------------------------------------------------
+
+    def _decide_inline(self, obs: np.ndarray, safety: SafetyInput) -> Decision | Exception:
+        def expire(signum, frame):
+            raise DeadlineExceeded(f"> {self.deadline_s * 1e3:.1f} ms")
+
+        previous = signal.signal(signal.SIGALRM, expire)
+        try:
+            signal.setitimer(signal.ITIMER_REAL, self.deadline_s)
+            try:
+                return self.backend.decide(obs, safety)
+            finally:
+                signal.setitimer(signal.ITIMER_REAL, 0.0)
+        except Exception as exc:  # DeadlineExceeded or any backend fault
+            return exc
+        finally:
+            signal.signal(signal.SIGALRM, previous)
+
+    # -- interface --------------------------------------------------------------------------
+
     def _hold(self, reason: str) -> Decision:
         logger.warning("watchdog: holding the arm (%s)", reason)
         return Decision(np.zeros(6), STATUS_STOP, np.zeros(6), held=True, reason=reason)
@@ -260,28 +311,23 @@ class Watchdog:
     def decide(self, obs: np.ndarray, safety: SafetyInput) -> Decision:
         """Return the backend's decision, or a hold if it is late or faulty."""
         self.stats.decisions += 1
-        if self._busy.is_set():
+        inline = hasattr(signal, "setitimer") and threading.current_thread() is \
+            threading.main_thread()
+        result = self._decide_inline(obs, safety) if inline else \
+            self._decide_threaded(obs, safety)
+        if isinstance(result, DeadlineExceeded):
             self.stats.late += 1
-            return self._hold("late (previous decision still running)")
-        box: list = []
-        done = threading.Event()
-        self._busy.set()
-        t0 = time.perf_counter()
-        self._jobs.put((obs, safety, box, done))
-        if not done.wait(self.deadline_s):
-            self.stats.late += 1
-            return self._hold(f"late (> {self.deadline_s * 1e3:.1f} ms)")
-        result = box[0]
+            return self._hold(f"late ({result})")
         if isinstance(result, Exception):
             self.stats.errors += 1
             return self._hold(f"error: {type(result).__name__}: {result}")
         if not np.all(np.isfinite(result.dq_rad)):
             self.stats.non_finite += 1
             return self._hold("non-finite action")
-        logger.debug("decision in %.3f ms", (time.perf_counter() - t0) * 1e3)
         return result
 
     def close(self) -> None:
-        """Stop the worker thread (it exits after any running call) and close the backend."""
-        self._jobs.put(None)
+        """Stop the worker thread, if one was started, and close the backend."""
+        if self._jobs is not None:
+            self._jobs.put(None)
         self.backend.close()

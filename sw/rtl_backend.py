@@ -75,10 +75,13 @@ class RTLBackend(Backend):
         self._req = open(req, "wb")
         self._resp = open(resp, "rb")
         self.decisions = 0
+        self._pending = False
         logger.info("rtl backend: Icarus session started (%d lanes, %s)", lanes, bdir)
 
     def decide(self, obs: np.ndarray, safety: SafetyInput) -> Decision:
         """Run one decision on the simulated hardware."""
+        if self._pending:  # a watchdog timeout interrupted the last exchange
+            raise RuntimeError("rtl backend: an interrupted decision left the session out of step")
         img = self.image
         x = hwm.quantize_input(img, np.asarray(obs, dtype=np.float64)[None])[0]
         s = hwi.quantize_positions(img, safety.spheres_m)
@@ -87,10 +90,12 @@ class RTLBackend(Backend):
 
         geo = np.asarray(geometry_words(img, s, o, safety.valid), dtype="<i8")
         msg = np.concatenate([[len(x), len(geo)], x, geo]).astype("<i8")
+        self._pending = True
         self._req.write(msg.tobytes())
         self._req.flush()
         n = 8 * (3 + img.act_dim)
         raw = self._resp.read(n)
+        self._pending = False
         if len(raw) != n:
             raise RuntimeError(f"rtl backend: simulator stopped ({self._error or 'no reply'})")
         out = np.frombuffer(raw, dtype="<i8")

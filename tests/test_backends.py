@@ -108,22 +108,36 @@ class _Faulty(Backend):
         return Decision(dq, 0, dq)
 
 
+def _in_thread(fn):
+    """Run ``fn`` on a worker thread (the watchdog's threaded mode) and return its result."""
+    box = []
+    t = threading.Thread(target=lambda: box.append(fn()))
+    t.start()
+    t.join(10)
+    return box[0]
+
+
+@pytest.mark.parametrize("threaded", [False, True], ids=["main-thread", "worker-thread"])
 @pytest.mark.parametrize(
     ("mode", "counter"), [("stall", "late"), ("raise", "errors"), ("nan", "non_finite")]
 )
-def test_watchdog_holds_on_fault(actor_and_image, mode, counter):
+def test_watchdog_holds_on_fault(actor_and_image, mode, counter, threaded):
     _, image = actor_and_image
     inner = _Faulty(image, mode)
     dog = Watchdog(inner, deadline_s=0.05)
     safety = _far_safety(image)
     obs = np.zeros(OBS_DIM, dtype=np.float32)
-    d = dog.decide(obs, safety)
+    call = (lambda: _in_thread(lambda: dog.decide(obs, safety))) if threaded else (
+        lambda: dog.decide(obs, safety))
+    d = call()
     assert d.held and d.status == hwi.STATUS_STOP
     np.testing.assert_array_equal(d.dq_rad, np.zeros(6))
     assert getattr(dog.stats, counter) == 1
     if mode == "stall":
-        # the stalled call is still running: the next decision holds at once
-        assert dog.decide(obs, safety).held
+        # still stalled: the next decision holds too (at once in the threaded mode,
+        # where the late call is still running; after the deadline in the main thread,
+        # where the timer aborted it)
+        assert call().held
         assert dog.stats.late == 2
         inner.release.set()
     dog.close()
