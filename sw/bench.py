@@ -11,6 +11,7 @@ where they differ, the report says so rather than hiding it.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import logging
 import math
@@ -19,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from armreflex.sim.metrics import EpisodeMetrics, aggregate
 from armreflex.sw.evaluate import evaluate, write_json
 
 logger = logging.getLogger(__name__)
@@ -51,7 +53,8 @@ LABELS = {
     "hrl-fixed": "HRL, fixed-weight reward",
     "sac-only": "SAC only (single layer)",
 }
-TABLES = ("static", "dynamic", "latency", "ablation", "industrial", "welding", "prediction")
+TABLES = ("static", "dynamic", "latency", "ablation", "industrial", "welding", "prediction",
+          "targets")
 
 
 def rating(success_rate: float, collision_rate: float) -> str:
@@ -89,21 +92,45 @@ class Bench:
         Output folder.
     """
 
-    def __init__(self, episodes: int, seed: int, workers: int, out: Path) -> None:
+    def __init__(self, episodes: int, seed: int, workers: int, out: Path,
+                 target_episodes: int = 0, fresh: bool = False) -> None:
         self.episodes, self.seed, self.workers, self.out = episodes, seed, workers, out
+        self.target_episodes = max(target_episodes, episodes)
+        self.fresh = fresh
         self.cells: dict[str, dict[str, Any]] = {}
         self.sections: list[str] = []
-        self.data: dict[str, Any] = {"episodes": episodes, "seed": seed}
+        self.data: dict[str, Any] = {"episodes": episodes, "seed": seed,
+                                     "target_episodes": self.target_episodes}
 
-    def cell(self, planner: str, scene: str, backend: str = "fixed") -> dict[str, Any]:
-        """Evaluate (or reuse) one cell."""
-        key = f"{planner}@{scene}/{backend}"
-        if key not in self.cells:
-            self.cells[key] = evaluate(
-                planner, scene, episodes=self.episodes, seed=self.seed,
-                backend=backend, workers=self.workers, progress=True,
-            )
-        return self.cells[key]
+    def cell(self, planner: str, scene: str, backend: str = "fixed",
+             episodes: int | None = None) -> dict[str, Any]:
+        """Evaluate one cell, or reuse it from this run or the cell cache.
+
+        The cache (``<out>/cells/``) is keyed by planner, scene, backend,
+        episodes, seed and the SHA-256 of the code and model files involved,
+        so an interrupted bench resumes and a retrained model is re-measured.
+        """
+        n = episodes or self.episodes
+        key = f"{planner}@{scene}/{backend}/{n}/{self.seed}/{_fingerprint(planner)}"
+        if key in self.cells:
+            return self.cells[key]
+        path = self.out / "cells" / (hashlib.sha256(key.encode()).hexdigest()[:20] + ".json")
+        if path.is_file() and not self.fresh:
+            res = json.loads(path.read_text())
+        else:
+            res = evaluate(planner, scene, episodes=n, seed=self.seed, backend=backend,
+                           workers=self.workers, progress=True)
+            res["cell_key"] = key
+            write_json(path, res)
+        self.cells[key] = res
+        return res
+
+    def first(self, planner: str, scene: str, backend: str = "fixed") -> dict[str, Any]:
+        """A cell's aggregate over its first ``episodes`` seeds (same seeds as every method)."""
+        big = self.cell(planner, scene, backend, self.target_episodes
+                        if planner == "hrl" and scene in ("static", "dynamic") else None)
+        eps = big["per_episode"][: self.episodes]
+        return aggregate([EpisodeMetrics(**e) for e in eps])
 
     # -- tables ------------------------------------------------------------------
 
@@ -118,7 +145,7 @@ class Bench:
         ]
         out = {}
         for m in methods:
-            agg = self.cell(m, scene)["aggregate"]
+            agg = self.first(m, scene)
             paper = PAPER_TABLE1.get(m) if scene == "static" else None
             ptxt = (f"{_pct(paper[0])} / {paper[1]:.2f} m / {_pct(paper[2])} / {paper[3]:.2f} kJ"
                     if paper else "—")
@@ -138,7 +165,8 @@ class Bench:
     def table_latency(self, methods: tuple[str, ...], backends: tuple[str, ...]) -> None:
         """Table 2: decision latency per method and per backend, plus the histogram."""
         rows = [
-            f"### Table 2 — decision latency, dynamic scene ({self.episodes} episodes per row)",
+            f"### Table 2 — decision latency, dynamic scene ({self.episodes} episodes per row, "
+            f"{self.target_episodes} for HRL-SAC-PPO)",
             "",
             "Host time of one full decision (prediction, encoding, actor, interlock; A* "
             "replans included for A*+APF), measured with `time.perf_counter` around the "
@@ -150,7 +178,9 @@ class Bench:
         out = {}
         for m in methods:
             for b in backends if m != "astar-apf" else ("—",):
-                res = self.cell(m, "dynamic", "fixed" if b == "—" else b)
+                backend = "fixed" if b == "—" else b
+                n = self.target_episodes if m == "hrl" else None
+                res = self.cell(m, "dynamic", backend, n)
                 agg = res["aggregate"]
                 paper = PAPER_TABLE2.get(m)
                 ptxt = f"{paper[0]} / {paper[1]:.0f}" if paper and b in ("—", "fixed") else "—"
@@ -179,18 +209,43 @@ class Bench:
             "collision |", "|---|---|---|---|---|",
         ]
         out = {}
-        for m in ("hrl", "hrl-nolstm", "hrl-fixed", "sac-only"):
-            agg = self.cell(m, "dynamic")["aggregate"]
-            p = PAPER_TABLE3[m]
+        for m in ("hrl", "hrl-nolstm", "hrl-fixed", "sac-only", "hrl-nointerlock"):
+            agg = self.first(m, "dynamic")
+            p = PAPER_TABLE3.get(m, (float("nan"), float("nan"), float("nan")))
             rows.append(
                 f"| {LABELS[m]} | {_pct(agg['success_rate'])} | "
                 f"{_num(agg['path_length_m_mean_success'])} | {_pct(agg['collision_rate'])} | "
-                f"{_pct(p[0])} / {p[1]:.2f} m / {_pct(p[2])} |"
+                + (f"{_pct(p[0])} / {p[1]:.2f} m / {_pct(p[2])} |" if m in PAPER_TABLE3
+                   else "— (our interlock; not in the paper) |")
             )
             out[m] = agg
         rows.append("")
         self.sections.append("\n".join(rows))
         self.data["table_ablation"] = out
+
+    def targets(self) -> None:
+        """The project's targets, over ``target_episodes`` seeded episodes (fixed vs float)."""
+        rows = [
+            f"### Targets ({self.target_episodes} episodes per row)", "",
+            "| scene | backend | success | collision rate | target |", "|---|---|---|---|---|",
+        ]
+        out: dict[str, Any] = {}
+        goals = {"dynamic": "≥ 95 % success (issue 4), ≥ 98 % (issue 5), ≤ 1–2 % collisions",
+                 "static": "≥ 99 % success, 0 collisions"}
+        for scene in ("dynamic", "static"):
+            for backend in ("fixed", "float"):
+                agg = self.cell("hrl", scene, backend, self.target_episodes)["aggregate"]
+                rows.append(f"| {scene} | {backend} | {_pct(agg['success_rate'])} | "
+                            f"{_pct(agg['collision_rate'])} | {goals[scene]} |")
+                out[f"{scene}/{backend}"] = {k: agg[k] for k in ("success_rate",
+                                                                 "collision_rate")}
+            diff = out[f"{scene}/fixed"]["success_rate"] - out[f"{scene}/float"]["success_rate"]
+            out[f"{scene}/fixed_minus_float_pp"] = 100 * diff
+        rows += ["", "Fixed point vs float (target: within 1 percentage point): "
+                 + ", ".join(f"{s} {out[f'{s}/fixed_minus_float_pp']:+.1f} pp"
+                             for s in ("dynamic", "static")), ""]
+        self.sections.append("\n".join(rows))
+        self.data["targets"] = out
 
     def table_industrial(self, methods: tuple[str, ...]) -> None:
         """Table 4: the three industrial scenes, with the paper's marks beside ours."""
@@ -205,7 +260,7 @@ class Bench:
         for scene in ("assembly", "warehouse", "narrow"):
             cells = []
             for m in methods:
-                agg = self.cell(m, scene)["aggregate"]
+                agg = self.first(m, scene)
                 mark = rating(agg["success_rate"], agg["collision_rate"])
                 cells.append(f"{_pct(agg['success_rate'])} / {_pct(agg['collision_rate'])} "
                              f"{mark} (paper {PAPER_TABLE4[scene][m]})")
@@ -308,6 +363,29 @@ class Bench:
         write_json(self.out / "bench.json", self.data)
 
 
+def _fingerprint(planner: str) -> str:
+    """SHA-256 over the source of the packages and the model files a planner uses."""
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent.parent
+    files = sorted((root / "sim").rglob("*.py")) + sorted((root / "sim").rglob("*.toml"))
+    files += [root / "sw" / f for f in ("astar_apf.py", "evaluate.py")]
+    if planner != "astar-apf":
+        files += sorted((root / "hw_model").glob("*.py"))
+        files += [root / "sw" / f for f in (
+            "controller.py", "local_obs.py", "observation.py", "backends.py", "predictor.py",
+            "fuzzy.py", "global_plan.py", "policy_io.py")]
+    for f in files:
+        h.update(f.read_bytes())
+    if planner != "astar-apf":
+        from armreflex.sw.controller import GLOBAL_POLICY, MODELS, SPECS
+
+        spec = SPECS[planner]
+        for name in (spec.actor, spec.image, GLOBAL_POLICY, "lstm.pt"):
+            f = MODELS / name
+            h.update(f.read_bytes() if f.is_file() else b"missing")
+    return h.hexdigest()[:16]
+
+
 def _hw_latency() -> str:
     path = Path("reports/hw/report.json")
     if not path.is_file():
@@ -371,7 +449,8 @@ def main(args: argparse.Namespace) -> int:
     unknown = only - set(TABLES)
     if unknown:
         raise ValueError(f"--only: unknown table(s) {sorted(unknown)}; choose from {TABLES}")
-    bench = Bench(args.episodes, args.seed, args.workers, Path(args.out))
+    bench = Bench(args.episodes, args.seed, args.workers, Path(args.out),
+                  target_episodes=args.target_episodes, fresh=args.fresh)
     t0 = time.perf_counter()
     if "static" in only:
         bench.table_scene("static", ("astar-apf", "ddpg", "hrl"))
@@ -388,6 +467,8 @@ def main(args: argparse.Namespace) -> int:
         bench.welding()
     if "prediction" in only:
         bench.prediction()
+    if "targets" in only:
+        bench.targets()
     bench.write(time.perf_counter() - t0)
     print(f"wrote {bench.out / 'bench.md'} and {bench.out / 'bench.json'}")
     return 0

@@ -124,6 +124,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=_positive_int, default=1)
     p.add_argument("--out", default="reports")
     p.add_argument("--only", default=None, help="comma-separated table names to run")
+    p.add_argument("--target-episodes", type=_non_negative_int, default=0,
+                   help="episodes of the HRL static/dynamic cells behind the targets "
+                   "(default: --episodes)")
+    p.add_argument("--fresh", action="store_true", help="ignore cached cells under OUT/cells")
     p.set_defaults(func=_cmd_lazy("armreflex.sw.bench", "main"))
 
     p = sub.add_parser("quantize", help="turn a trained SAC actor into an accelerator image")
