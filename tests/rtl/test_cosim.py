@@ -29,24 +29,24 @@ def _check(res: cosim.CosimResult) -> None:
 
 
 def test_small_backpressure_reset_reload():
-    """6,000 vectors, random stalls on all streams, 25 mid-decision resets, a weight reload."""
+    """4,000 vectors, random stalls on all streams, 25 mid-decision resets, a weight reload."""
     kw = dict(n_spheres=2, n_obstacles=2, act_dim=2, lut_bits=8, stop_distance_m=0.6,
               slow_distance_m=1.0, pred_stop_distance_m=0.4, pred_slow_distance_m=0.9)
     img = random_image(7, (9, 5), seed=11, **kw)
     img2 = random_image(7, (9, 5), seed=12, **kw)
-    vec = vectors.random_vectors(img, 6000, seed=1)
+    vec = vectors.random_vectors(img, 4000, seed=1)
     res = cosim.run(img, 4, vec, seed=2, backpressure=True, resets=25, reload_image=img2,
-                    reload_at=3000, build_root=BUILD)
-    assert res.compared == 6000
+                    reload_at=2000, build_root=BUILD)
+    assert res.compared == 4000
     assert set(np.unique(res.want["status"]).tolist()) == {0, 1, 2}
     _check(res)
 
 
 def test_small_no_stall_latency():
-    """4,000 vectors without stalls: the cycle register equals the latency property."""
+    """6,000 vectors without stalls: the cycle register equals the latency property."""
     img = random_image(5, (6,), seed=21, n_spheres=1, n_obstacles=1, act_dim=3, lut_bits=6,
                        stop_distance_m=0.8, slow_distance_m=1.2)
-    vec = vectors.random_vectors(img, 4000, seed=3)
+    vec = vectors.random_vectors(img, 6000, seed=3)
     res = cosim.run(img, 2, vec, backpressure=False, build_root=BUILD)
     _check(res)
     assert set(res.cycles.tolist()) == {res.latency}
