@@ -42,6 +42,8 @@ class CosimResult:
         Decisions with any differing action word, status or min_d2.
     cycles : ndarray
         ``cycles`` register after every decision.
+    resets : int
+        Resets the testbench asserted in the middle of a decision.
     latency : int
         The top's ``latency`` property.
     got, want : dict of ndarray
@@ -52,6 +54,7 @@ class CosimResult:
     mismatched: int
     cycles: np.ndarray
     latency: int
+    resets: int
     got: dict = field(repr=False)
     want: dict = field(repr=False)
 
@@ -170,7 +173,8 @@ def run(
     bad = np.any(got["action"] != want["action"], axis=1)
     bad |= got["status"] != want["status"]
     bad |= got["min_d2"] != want["min_d2"]
-    return CosimResult(n, int(bad.sum()), got["cycles"], int(latency), got, want)
+    resets_done = int(got.pop("resets_done", 0))
+    return CosimResult(n, int(bad.sum()), got["cycles"], int(latency), resets_done, got, want)
 
 
 def clean(build_root: Path = DEFAULT_BUILD_ROOT) -> None:

@@ -66,6 +66,7 @@ async def run_vectors(dut):
     cycles = np.zeros(n, dtype=np.int64)
     p_in, p_out = (0.75, 0.7) if bp else (1.0, 1.0)
 
+    resets_done = 0
     b = 0
     while b < n:
         if b == reload_at and cfg_writes is not None:
@@ -79,7 +80,7 @@ async def run_vectors(dut):
         ow, gw = obs[b], geo[b]
         io = ig = 0
         got: list[int] = []
-        reset_cycle = int(rng.integers(1, 2 * meta["latency"])) if b in reset_at else -1
+        reset_cycle = int(rng.integers(1, meta["latency"])) if b in reset_at else -1
         reset_at.discard(b)
         start = get_sim_time("ns")
         interrupted = False
@@ -94,6 +95,7 @@ async def run_vectors(dut):
                 for _ in range(3):
                     await FallingEdge(h["clk"])
                 put("rst", 0)
+                resets_done += 1
                 interrupted = True
                 break
             act_valid = int(h["act__valid"].value)
@@ -137,5 +139,6 @@ async def run_vectors(dut):
         b += 1
 
     tmp = os.environ["ARMREFLEX_COSIM_OUT"] + ".tmp.npz"
-    np.savez(tmp, action=actions, status=status, min_d2=min_d2, cycles=cycles)
+    np.savez(tmp, action=actions, status=status, min_d2=min_d2, cycles=cycles,
+             resets_done=np.array(resets_done))
     os.replace(tmp, os.environ["ARMREFLEX_COSIM_OUT"])

@@ -38,6 +38,7 @@ def test_small_backpressure_reset_reload():
     res = cosim.run(img, 4, vec, seed=2, backpressure=True, resets=25, reload_image=img2,
                     reload_at=2000, build_root=BUILD)
     assert res.compared == 4000
+    assert res.resets == 25  # every reset lands inside its decision
     assert set(np.unique(res.want["status"]).tolist()) == {0, 1, 2}
     _check(res)
 
@@ -58,6 +59,7 @@ def test_shipped_shape():
     vec = vectors.random_vectors(img, 200, seed=4)
     res = cosim.run(img, 24, vec, seed=5, backpressure=True, resets=1, build_root=BUILD)
     assert res.compared == 200
+    assert res.resets == 1
     _check(res)
 
 
