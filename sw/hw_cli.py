@@ -1,7 +1,7 @@
 """``armreflex hw …``: export the accelerator's Verilog, co-simulate it, report synthesis.
 
 Register with :func:`add_hw_parser`; every subcommand sets ``func`` (returns
-an exit code). Without ``--image`` the commands use ``models/actor_image.npz``
+an exit code). Without ``--image`` the commands use ``models/local_sac_image.npz``
 when it exists, else a seeded random image of the shipped shape, and say which.
 """
 
@@ -16,7 +16,7 @@ from armreflex.hw_model.image import AcceleratorImage, ImageError, load_image, r
 from armreflex.sw.observation import OBS_DIM, OBS_LAYOUT_VERSION
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-SHIPPED_IMAGE = REPO_ROOT / "models" / "actor_image.npz"
+SHIPPED_IMAGE = REPO_ROOT / "models" / "local_sac_image.npz"
 SHIPPED_HIDDEN = (96, 96)
 DEFAULT_LANES = 24
 REPORT_LANES = (16, 24)

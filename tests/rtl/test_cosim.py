@@ -70,9 +70,9 @@ def test_recorded_episode_vectors():
 
     They run on a 69-16-6 actor with the recorded interlock sizes (the
     shipped input layout; a narrow hidden layer keeps make test fast), and on
-    the shipped image as well when models/actor_image.npz exists.
+    the shipped image as well when models/local_sac_image.npz exists.
     """
-    shipped = ROOT / "models" / "actor_image.npz"
+    shipped = ROOT / "models" / "local_sac_image.npz"
     for path in sorted(VECTOR_DIR.glob("*.npz")):
         d, s, m = vectors.recorded_shapes(path)
         configs = [(random_image(d, (16,), seed=0, n_spheres=s, n_obstacles=m), 16)]
