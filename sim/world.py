@@ -65,6 +65,17 @@ FLANGE_LINK = 6
 CLEARANCE_QUERY_M = 2.0
 """``getClosestPoints`` search distance, m: beyond it an obstacle reports this value."""
 _CONTACT_TOL_M = 1e-4
+SELF_COLLISION_IGNORE = frozenset({
+    frozenset({"forearm_link", "wrist_2_link"}),
+    frozenset({"wrist_1_link", "wrist_3_link"}),
+    frozenset({"base_link", "upper_arm_link"}),
+})
+"""Link pairs one joint housing apart whose primitive capsules touch (0.1–3 mm) in the
+UR5's ordinary wrist-down posture although the real links cannot meet: the wrist-1
+housing sits between forearm and wrist 2, wrist 2 between wrist 1 and wrist 3, the
+shoulder between base and upper arm. As in cuRobo's self-collision ignore lists,
+they are not self-collisions. (The table check still catches an upper arm driven
+into the table.) Without this list nearly every wrist motion counted as a collision."""
 _PARK = (0.0, 0.0, -20.0)  # where inactive moving obstacles wait, m
 _STATIC_RGBA = (0.55, 0.55, 0.6, 1.0)
 _DYNAMIC_RGBA = (0.9, 0.3, 0.2, 1.0)
@@ -625,6 +636,8 @@ class World:
                     continue
                 kind, other = "table", "table"
             elif b == self._arm:
+                if frozenset({names.get(la), names.get(lb)}) in SELF_COLLISION_IGNORE:
+                    continue
                 kind, other = "self", names.get(lb, str(lb))
             elif b in self._obs_index:
                 kind, other = "obstacle", f"obstacle {self._obs_index[b]}"
