@@ -80,11 +80,11 @@ def make_planner(name: str, backend: str = "float") -> Planner:
         from armreflex.sw.astar_apf import AStarAPFPlanner
 
         return AStarAPFPlanner()
-    if name in ("hrl", "sac-only", "ddpg", "hrl-nolstm", "hrl-fixed"):
-        from armreflex.sw.controller import make_learned_planner
+    from armreflex.sw.controller import SPECS, make_learned_planner
 
+    if name in SPECS:
         return make_learned_planner(name, backend=backend)
-    raise ValueError(f"unknown planner {name!r}; choose astar-apf, hrl, sac-only or ddpg")
+    raise ValueError(f"unknown planner {name!r}; choose astar-apf or one of {sorted(SPECS)}")
 
 
 def run_episode(
