@@ -700,7 +700,11 @@ def train(
     else:
         model = build_model(cfg, env, seed)
         if cfg["run"]["algo"] in ("sac", "ddpg") and cfg["warmstart"]:
+            t_ws = time.monotonic()
             state["warm_start"] = warm_start(model, env, cfg, seed)
+            # the warm start is part of the training's wall time
+            state["warm_start"]["wall_s"] = round(time.monotonic() - t_ws, 1)
+            state["wall_s"] += state["warm_start"]["wall_s"]
     state.setdefault("sessions", []).append(
         {"config_file": cfg["path"], "start_steps": int(model.num_timesteps),
          "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
