@@ -112,6 +112,9 @@ class HRLController:
         Period of the global layer's map and deviation check, s.
     replan_distance_m : float
         Deviation from the current waypoint that triggers a replan, m.
+    stall_s : float
+        Time without progress after which an intermediate waypoint within 2ε
+        counts as reached, s (see :meth:`_stall_check`).
     """
 
     def __init__(
@@ -124,6 +127,7 @@ class HRLController:
         deadline_s: float = 0.04,
         global_period_s: float = 0.4,
         replan_distance_m: float = 0.25,
+        stall_s: float = 0.8,
     ) -> None:
         self.name = "learned"
         self.spec, self.backend_name = spec, backend
@@ -139,6 +143,8 @@ class HRLController:
         self.global_policy = MLPPolicy.load(models / GLOBAL_POLICY) if spec.hierarchical else None
         self.global_period_s = global_period_s
         self.replan_distance_m = replan_distance_m
+        self.stall_s = stall_s
+        self.stall_skips = 0
         self.waypoints = np.zeros((0, 3))
         self.index = 0
         self.global_fallbacks = 0
@@ -150,6 +156,8 @@ class HRLController:
         self.last_state: LocalState | None = None
         self._grid_src: Any = None
         self._next_global_s = 0.0
+        self._best_wp_dist = np.inf
+        self._best_wp_time = 0.0
 
     @classmethod
     def from_parts(
@@ -199,6 +207,7 @@ class HRLController:
             pts = [c for c in cells if np.linalg.norm(c - goal) > 1e-9]
             self.waypoints = np.array([*pts, goal])
         self.index = 0
+        self._best_wp_dist, self._best_wp_time = np.inf, float(world.time_s)
         self.global_plans += 1
         self.global_latency_s.append(time.perf_counter() - t0)
 
@@ -234,13 +243,36 @@ class HRLController:
         ee = np.asarray(world.ee_pos, dtype=np.float64)
         while (self.index < len(self.waypoints) - 1
                and np.linalg.norm(self.waypoints[self.index] - ee) < EPSILON_M):
-            self.index += 1  # eq. 1: the next path point
+            self._advance(world)  # eq. 1: the next path point
+        self._stall_check(world, ee)
         obs, state = self.observer.observe(world, self.waypoint)
         self.last_obs, self.last_state = obs, state
         decision = self.watchdog.decide(obs, self._safety(world, state))
         self.status_counts[decision.status] += 1
         self.local_latency_s.append(time.perf_counter() - t0)
         return decision.dq_rad
+
+    def _advance(self, world: Any) -> None:
+        self.index += 1
+        self._best_wp_dist, self._best_wp_time = np.inf, float(world.time_s)
+
+    def _stall_check(self, world: Any, ee: np.ndarray) -> None:
+        """Move past an intermediate waypoint the arm hovers beside but cannot reach.
+
+        A waypoint laid next to an obstacle can sit inside the potential
+        field's equilibrium, a few centimetres beyond ε. When the end effector
+        is within ``2ε`` of an intermediate waypoint and has not come 1 cm
+        closer for ``stall_s``, the waypoint counts as reached. The goal (the
+        last waypoint) is never skipped.
+        """
+        if self.index >= len(self.waypoints) - 1:
+            return
+        d = float(np.linalg.norm(self.waypoints[self.index] - ee))
+        if d < self._best_wp_dist - 0.01:
+            self._best_wp_dist, self._best_wp_time = d, float(world.time_s)
+        elif d < 2 * EPSILON_M and world.time_s - self._best_wp_time > self.stall_s:
+            self.stall_skips += 1
+            self._advance(world)
 
     def _safety(self, world: Any, state: Any) -> SafetyInput:
         spheres, _ = kin.arm_spheres(np.asarray(world.q, dtype=np.float64))
@@ -259,7 +291,8 @@ class HRLController:
             f"{self.status_counts[STATUS_SLOW] / total:.0%} slow, "
             f"{self.status_counts[2] / total:.0%} stop; watchdog holds: {s.held} "
             f"(late {s.late}, errors {s.errors}, non-finite {s.non_finite}); "
-            f"global plans: {self.global_plans}, A* fallbacks: {self.global_fallbacks}; "
+            f"global plans: {self.global_plans}, A* fallbacks: {self.global_fallbacks}, "
+            f"stalled waypoints passed: {self.stall_skips}; "
             f"local decision {1e3 * np.mean(self.local_latency_s):.3f} ms mean"
         )
 

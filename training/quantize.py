@@ -30,11 +30,19 @@ from armreflex.sw.policy_io import MLPPolicy
 
 logger = logging.getLogger(__name__)
 
-# Interlock thresholds, centre-to-centre (they include the radii): the largest
-# arm sphere (0.10 m) plus the largest moving obstacle (0.07 m) plus a margin.
-STOP_DISTANCE_M = 0.19
-SLOW_DISTANCE_M = 0.26
-PRED_SLOW_DISTANCE_M = 0.22
+# Interlock thresholds, centre to centre (they include both radii; arm spheres are
+# 0.064-0.100 m, moving obstacles 0.05-0.07 m). Chosen on a 20-episode probe of the
+# dynamic scene (seeds 0-19, the full HRL, fixed backend):
+#   no interlock                          85 % success, 5 % collisions
+#   stop 0.19, slow 0.26, pred-slow 0.22  70 % / 25 % (holding still lets obstacles hit)
+#   slow 0.20 only                        90 % / 0 %
+#   stop 0.12, slow 0.20                  90 % / 0 %   <- shipped
+#   stop 0.12, slow 0.20, pred-slow 0.20  85 % / 0 %
+# "Stop" holds the arm, which cannot dodge an obstacle that keeps coming, so it is
+# kept for near contact only; "slow" halves every joint step near an obstacle.
+STOP_DISTANCE_M = 0.12
+SLOW_DISTANCE_M = 0.20
+PRED_SLOW_DISTANCE_M = 0.0
 SLOW_FACTOR = 0.5
 N_INTERLOCK_OBSTACLES = 5
 CALIBRATION_SCENES = ("static", "dynamic", "assembly", "warehouse", "narrow", "welding")
