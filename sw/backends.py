@@ -305,7 +305,11 @@ class Watchdog:
     # -- interface --------------------------------------------------------------------------
 
     def _hold(self, reason: str) -> Decision:
-        logger.warning("watchdog: holding the arm (%s)", reason)
+        if self.stats.held == 1:  # counted by the caller just before
+            logger.warning("watchdog: holding the arm (%s); further holds are counted, "
+                           "not logged", reason)
+        else:
+            logger.debug("watchdog: holding the arm (%s)", reason)
         return Decision(np.zeros(6), STATUS_STOP, np.zeros(6), held=True, reason=reason)
 
     def decide(self, obs: np.ndarray, safety: SafetyInput) -> Decision:

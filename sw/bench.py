@@ -52,9 +52,11 @@ LABELS = {
     "hrl-nolstm": "HRL, no LSTM prediction",
     "hrl-fixed": "HRL, fixed-weight reward",
     "sac-only": "SAC only (single layer)",
+    "hrl-nointerlock": "HRL, no interlock",
+    "astar-attract": "A* + attraction only",
 }
 TABLES = ("static", "dynamic", "latency", "ablation", "industrial", "welding", "prediction",
-          "targets")
+          "apf", "targets")
 
 
 def rating(success_rate: float, collision_rate: float) -> str:
@@ -223,6 +225,30 @@ class Bench:
         self.sections.append("\n".join(rows))
         self.data["table_ablation"] = out
 
+    def apf(self) -> None:
+        """Safe distance with and without the potential field's repulsion (dynamic scene)."""
+        with_rep = self.first("astar-apf", "dynamic")
+        without = self.first("astar-attract", "dynamic")
+        gain = with_rep["min_clearance_m_mean"] / without["min_clearance_m_mean"] - 1.0
+        rows = [
+            f"### Safe distance from the APF term (dynamic scene, {self.episodes} episodes)", "",
+            "| tracker | success | collision rate | mean min clearance (m) | mean clearance (m) |",
+            "|---|---|---|---|---|",
+        ]
+        for name, agg in (("A* + attraction only", without), ("A* + APF (repulsion)", with_rep)):
+            rows.append(f"| {name} | {_pct(agg['success_rate'])} | "
+                        f"{_pct(agg['collision_rate'])} | "
+                        f"{_num(agg['min_clearance_m_mean'], '{:.3f}')} | "
+                        f"{_num(agg['mean_clearance_m_mean'], '{:.3f}')} |")
+        rows += ["", f"The repulsion term raises the mean minimum clearance by {100 * gain:+.0f} % "
+                 "(paper: +35 % from the potential-field reward correction of its SAC layer). "
+                 "This is measured on the tracker that computes the term (the same "
+                 "`apf_step` the SAC layer sees as `dq_hint`); a SAC layer retrained without "
+                 "eq. 8 was not part of this run.", ""]
+        self.sections.append("\n".join(rows))
+        self.data["apf"] = {"with_repulsion": with_rep, "attraction_only": without,
+                            "min_clearance_gain": gain}
+
     def targets(self) -> None:
         """The project's targets, over ``target_episodes`` seeded episodes (fixed vs float)."""
         rows = [
@@ -251,8 +277,8 @@ class Bench:
         """Table 4: the three industrial scenes, with the paper's marks beside ours."""
         rows = [
             f"### Table 4 — industrial scenes ({self.episodes} episodes per cell)", "",
-            "Each cell: success / collision rate, then our mark (" + rating.__doc__.split(
-                "\n\n")[1].replace("\n", " ").strip() + ") and the paper's.", "",
+            "Each cell: success / collision rate, then our mark ("
+            + " ".join(rating.__doc__.split("\n\n")[1].split()) + ") and the paper's.", "",
             "| scene | " + " | ".join(LABELS[m] for m in methods) + " |",
             "|---|" + "---|" * len(methods),
         ]
@@ -351,8 +377,8 @@ class Bench:
             f"{self.episodes} seeded episodes per cell, seeds {self.seed}…"
             f"{self.seed + self.episodes - 1}, the same for every method; dynamic PyBullet "
             f"physics at 200 Hz, decisions every 40 ms. Wall time {wall_s / 60:.1f} min.", "",
-            f"Rerun: `armreflex bench --episodes {self.episodes} --seed {self.seed} "
-            f"--workers {self.workers}`", "",
+            f"Rerun: `armreflex bench --episodes {self.episodes} --target-episodes "
+            f"{self.target_episodes} --seed {self.seed} --workers {self.workers}`", "",
         ]
         md = "\n".join(head + self.sections) + "\n"
         self.out.mkdir(parents=True, exist_ok=True)
@@ -369,14 +395,15 @@ def _fingerprint(planner: str) -> str:
     root = Path(__file__).resolve().parent.parent
     files = sorted((root / "sim").rglob("*.py")) + sorted((root / "sim").rglob("*.toml"))
     files += [root / "sw" / f for f in ("astar_apf.py", "evaluate.py")]
-    if planner != "astar-apf":
+    learned = not planner.startswith("astar-")
+    if learned:
         files += sorted((root / "hw_model").glob("*.py"))
         files += [root / "sw" / f for f in (
             "controller.py", "local_obs.py", "observation.py", "backends.py", "predictor.py",
             "fuzzy.py", "global_plan.py", "policy_io.py")]
     for f in files:
         h.update(f.read_bytes())
-    if planner != "astar-apf":
+    if learned:
         from armreflex.sw.controller import GLOBAL_POLICY, MODELS, SPECS
 
         spec = SPECS[planner]
@@ -467,6 +494,8 @@ def main(args: argparse.Namespace) -> int:
         bench.welding()
     if "prediction" in only:
         bench.prediction()
+    if "apf" in only:
+        bench.apf()
     if "targets" in only:
         bench.targets()
     bench.write(time.perf_counter() - t0)

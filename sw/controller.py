@@ -45,6 +45,7 @@ logger = logging.getLogger(__name__)
 MODELS = Path("models")
 GLOBAL_POLICY = "global_ppo.npz"
 GLOBAL_RESOLUTION_M = 0.1  # the PPO layer's training grid
+RTL_SIM_DEADLINE_S = 30.0  # watchdog deadline in wall time while the RTL is simulated
 
 
 @dataclass(frozen=True)
@@ -138,6 +139,10 @@ class HRLController:
                                      n_spheres=kin.N_SPHERES, n_obstacles=5,
                                      action_max_rad=actor.action_scale)
         self.image = image
+        if backend == "rtl":
+            # Icarus simulates ~5000 cycles/s, so one decision of the simulated hardware
+            # takes ~0.15 s of wall time; the hardware's own time is its cycle count.
+            deadline_s = max(deadline_s, RTL_SIM_DEADLINE_S)
         self.watchdog = Watchdog(make_backend(backend, image, actor), deadline_s)
         self.observer = LocalObserver(spec.predictor, spec.weights, str(models / "lstm.pt"))
         self.global_policy = MLPPolicy.load(models / GLOBAL_POLICY) if spec.hierarchical else None
@@ -150,6 +155,7 @@ class HRLController:
         self.global_fallbacks = 0
         self.global_plans = 0
         self.status_counts = np.zeros(3, dtype=np.int64)
+        self.cycles: list[int] = []
         self.local_latency_s: list[float] = []
         self.global_latency_s: list[float] = []
         self.last_obs = np.zeros(0, dtype=np.float32)
@@ -249,6 +255,8 @@ class HRLController:
         self.last_obs, self.last_state = obs, state
         decision = self.watchdog.decide(obs, self._safety(world, state))
         self.status_counts[decision.status] += 1
+        if decision.cycles is not None:
+            self.cycles.append(decision.cycles)
         self.local_latency_s.append(time.perf_counter() - t0)
         return decision.dq_rad
 
@@ -294,6 +302,8 @@ class HRLController:
             f"global plans: {self.global_plans}, A* fallbacks: {self.global_fallbacks}, "
             f"stalled waypoints passed: {self.stall_skips}; "
             f"local decision {1e3 * np.mean(self.local_latency_s):.3f} ms mean"
+            + (f"; simulated accelerator: {len(self.cycles)} decisions, "
+               f"{int(np.mean(self.cycles))} cycles each" if self.cycles else "")
         )
 
     def close(self) -> None:

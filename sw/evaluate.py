@@ -71,14 +71,17 @@ def make_planner(name: str, backend: str = "float") -> Planner:
     Parameters
     ----------
     name : str
-        ``astar-apf`` or a learned planner of :data:`armreflex.sw.controller.SPECS`
-        (``hrl``, ``hrl-nointerlock``, ``hrl-nolstm``, ``hrl-fixed``, ``sac-only``, ``ddpg``).
+        ``astar-apf``, ``astar-attract`` (A* without repulsion) or a learned
+        planner of :data:`armreflex.sw.controller.SPECS` (``hrl``,
+        ``hrl-nointerlock``, ``hrl-nolstm``, ``hrl-fixed``, ``sac-only``, ``ddpg``).
     backend : {"float", "fixed", "rtl"}
         Accelerator backend of the local SAC actor (learned planners only).
     """
-    if name == "astar-apf":
-        from armreflex.sw.astar_apf import AStarAPFPlanner
+    if name in ("astar-apf", "astar-attract"):
+        from armreflex.sw.astar_apf import APFGains, AStarAPFPlanner
 
+        if name == "astar-attract":  # the APF ablation: no repulsion
+            return AStarAPFPlanner(gains=APFGains(rep_scale=0.0))
         return AStarAPFPlanner()
     from armreflex.sw.controller import SPECS, make_learned_planner
 
