@@ -21,7 +21,6 @@ import time
 
 import numpy as np
 import torch
-
 from armreflex.sim.scene import load_scene
 from armreflex.sim.world import World, WorldConfig
 from armreflex.sw.controller import HRLController
