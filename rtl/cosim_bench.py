@@ -26,6 +26,27 @@ def _s16(v: int) -> int:
     return v - (1 << 16) if v >= 1 << 15 else v
 
 
+async def start_dut(dut) -> dict:
+    """Drive every input from time 0, start the clock, reset for three cycles.
+
+    Returns the DUT's handles by port name. Reset is released on a falling
+    edge (Amaranth's Verilog starts with X under Icarus ``-g2012``).
+    """
+    h = {name: getattr(dut, name) for name in (
+        "clk", "rst", "obs__valid", "obs__payload", "obs__ready", "geo__valid", "geo__payload",
+        "geo__ready", "act__valid", "act__payload", "act__ready", "cfg__en", "cfg__addr",
+        "cfg__data", "status", "min_d2", "cycles")}
+    for name in ("obs__valid", "obs__payload", "geo__valid", "geo__payload", "act__ready",
+                 "cfg__en", "cfg__addr", "cfg__data"):
+        h[name].value = 0
+    h["rst"].value = 1
+    cocotb.start_soon(Clock(h["clk"], PERIOD_NS, unit="ns", impl="gpi").start())
+    for _ in range(3):
+        await FallingEdge(h["clk"])
+    h["rst"].value = 0
+    return h
+
+
 @cocotb.test()
 async def run_vectors(dut):
     """Feed all vectors, write the outputs."""
@@ -39,18 +60,7 @@ async def run_vectors(dut):
     act_dim = meta["act_dim"]
     n = len(obs)
 
-    h = {name: getattr(dut, name) for name in (
-        "clk", "rst", "obs__valid", "obs__payload", "obs__ready", "geo__valid", "geo__payload",
-        "geo__ready", "act__valid", "act__payload", "act__ready", "cfg__en", "cfg__addr",
-        "cfg__data", "status", "min_d2", "cycles")}
-    for name in ("obs__valid", "obs__payload", "geo__valid", "geo__payload", "act__ready",
-                 "cfg__en", "cfg__addr", "cfg__data"):
-        h[name].value = 0
-    h["rst"].value = 1
-    cocotb.start_soon(Clock(h["clk"], PERIOD_NS, unit="ns", impl="gpi").start())
-    for _ in range(3):
-        await FallingEdge(h["clk"])
-    h["rst"].value = 0
+    h = await start_dut(dut)
 
     shadow: dict[str, int] = {}
 

@@ -17,11 +17,10 @@ import os
 
 import cocotb
 import numpy as np
-from cocotb.clock import Clock
+from armreflex.rtl.cosim_bench import start_dut
 from cocotb.handle import Immediate
 from cocotb.triggers import FallingEdge, RisingEdge
 
-PERIOD_NS = 10
 HEADER = 2
 
 
@@ -39,18 +38,7 @@ def _read_exact(f, n_bytes: int) -> bytes:
 async def serve(dut):
     """Answer decision requests until the host says stop."""
     act_dim = int(os.environ["ARMREFLEX_RTL_ACT_DIM"])
-    h = {name: getattr(dut, name) for name in (
-        "clk", "rst", "obs__valid", "obs__payload", "obs__ready", "geo__valid", "geo__payload",
-        "geo__ready", "act__valid", "act__payload", "act__ready", "cfg__en", "cfg__addr",
-        "cfg__data", "status", "min_d2", "cycles")}
-    for name in ("obs__valid", "obs__payload", "geo__valid", "geo__payload", "act__ready",
-                 "cfg__en", "cfg__addr", "cfg__data"):
-        h[name].value = 0
-    h["rst"].value = 1
-    cocotb.start_soon(Clock(h["clk"], PERIOD_NS, unit="ns", impl="gpi").start())
-    for _ in range(3):
-        await FallingEdge(h["clk"])
-    h["rst"].value = 0
+    h = await start_dut(dut)
 
     with open(os.environ["ARMREFLEX_RTL_REQ"], "rb") as req, \
             open(os.environ["ARMREFLEX_RTL_RESP"], "wb") as resp:
