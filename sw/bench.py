@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from armreflex.sim.metrics import EpisodeMetrics, aggregate
-from armreflex.sw.evaluate import evaluate, write_json
+from armreflex.sim.metrics import aggregate
+from armreflex.sw.evaluate import episode_metrics, evaluate, write_json
 
 logger = logging.getLogger(__name__)
 
@@ -131,8 +131,8 @@ class Bench:
         """A cell's aggregate over its first ``episodes`` seeds (same seeds as every method)."""
         big = self.cell(planner, scene, backend, self.target_episodes
                         if planner == "hrl" and scene in ("static", "dynamic") else None)
-        eps = big["per_episode"][: self.episodes]
-        return aggregate([EpisodeMetrics(**e) for e in eps])
+        first = set(range(self.seed, self.seed + self.episodes))
+        return aggregate([episode_metrics(e) for e in big["per_episode"] if e["seed"] in first])
 
     # -- tables ------------------------------------------------------------------
 

@@ -125,6 +125,11 @@ def run_episode(
     )
 
 
+def episode_metrics(row: dict[str, Any]) -> EpisodeMetrics:
+    """An :class:`EpisodeMetrics` from one ``per_episode`` row (which also holds its seed)."""
+    return EpisodeMetrics(**{k: v for k, v in row.items() if k != "seed"})
+
+
 def _run_chunk(planner_name: str, backend: str, scene_src: str, seeds: Sequence[int]) -> list[dict]:
     import torch
 
@@ -135,7 +140,8 @@ def _run_chunk(planner_name: str, backend: str, scene_src: str, seeds: Sequence[
     out = []
     try:
         for s in seeds:
-            out.append(asdict(run_episode(world, planner, scene, int(s)).metrics))
+            metrics = run_episode(world, planner, scene, int(s)).metrics
+            out.append({"seed": int(s), **asdict(metrics)})
     finally:
         world.close()
     return out
@@ -178,7 +184,10 @@ def evaluate(
     from tqdm import tqdm
 
     src = load_scene(scene)  # validate before forking workers
-    make_planner(planner, backend)  # fail fast on missing models
+    probe = make_planner(planner, backend)  # fail fast on missing models
+    close = getattr(probe, "close", None)
+    if close is not None:
+        close()
     seeds = list(range(seed, seed + episodes))
     t0 = time.perf_counter()
     results: list[dict] = []
@@ -197,9 +206,9 @@ def evaluate(
                 part = fut.result()
                 results.extend(part)
                 bar.update(len(part))
-        results.sort(key=lambda m: seeds.index(m["seed"]) if "seed" in m else 0)
     bar.close()
-    metrics = [EpisodeMetrics(**m) for m in results]
+    results.sort(key=lambda m: m["seed"])  # workers finish out of order
+    metrics = [episode_metrics(m) for m in results]
     return {
         "planner": planner,
         "scene": src.name,

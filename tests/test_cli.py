@@ -66,3 +66,4 @@ def test_eval_writes_json(capsys, tmp_path):
     assert data["episodes"] == 1 and data["scene"] == "static"
     assert 0.0 <= data["aggregate"]["success_rate"] <= 1.0
     assert data["per_episode"][0]["n_decisions"] > 0
+    assert data["per_episode"][0]["seed"] == 2
