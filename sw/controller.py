@@ -166,14 +166,6 @@ class HRLController:
         self._best_wp_time = 0.0
 
     @classmethod
-    def from_parts(
-        cls, spec: PlannerSpec, actor: MLPPolicy, image: AcceleratorImage | None,
-        backend: str = "fixed", **kwargs: Any,
-    ) -> HRLController:
-        """A controller around an in-memory actor and image (quantisation, tests)."""
-        return cls(spec, actor, image, backend, **kwargs)
-
-    @classmethod
     def shipped(cls, name: str, backend: str = "fixed", models: Path = MODELS,
                 **kwargs: Any) -> HRLController:
         """The shipped planner ``name`` (a key of :data:`SPECS`) from ``models``."""

@@ -73,7 +73,7 @@ def calibration_observations(actor: MLPPolicy, episodes: int, seed: int) -> np.n
 
     spec = spec_for_actor(actor)
     world = World(WorldConfig(kinematic=True))
-    ctl = HRLController.from_parts(spec, actor, None, backend="float")
+    ctl = HRLController(spec, actor, None, backend="float")
     out: list[np.ndarray] = []
     try:
         for k in range(episodes):
@@ -155,7 +155,7 @@ def closed_loop(model: str, actor: MLPPolicy, image: AcceleratorImage, episodes:
     world = World(WorldConfig())
     try:
         for backend in ("float", "fixed"):
-            ctl = HRLController.from_parts(spec, actor, image, backend=backend)
+            ctl = HRLController(spec, actor, image, backend=backend)
             ms = [run_episode(world, ctl, scene, seed + k).metrics for k in range(episodes)]
             ctl.close()
             agg = aggregate(ms)
