@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from armreflex.sim import kinematics
+from armreflex.sw.global_plan import eq1_advance
 
 logger = logging.getLogger(__name__)
 
-EPSILON_M = 0.05  # paper eq. 1: waypoint reached / replan trigger
 D0_M = 0.5  # paper: influence radius of the potential field
 
 _NEIGHBOURS = np.array(
@@ -282,11 +282,7 @@ class AStarAPFPlanner:
     def act(self, world) -> np.ndarray:
         """One APF decision: a joint step Δq in rad, clipped to ±max_dq."""
         ee = world.ee_pos
-        while (
-            self.index < len(self.waypoints) - 1
-            and np.linalg.norm(self.waypoints[self.index] - ee) < EPSILON_M
-        ):
-            self.index += 1
+        self.index = eq1_advance(self.waypoints, self.index, ee)
         cl = world.clearance()
         return apf_step(world.q, ee, self.waypoint, world.goal_pos, cl.arm_points,
                         cl.obstacle_points, self.gains, world.config.max_dq_rad)

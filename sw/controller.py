@@ -33,9 +33,15 @@ from typing import Any
 import numpy as np
 from armreflex.hw_model.image import STATUS_OK, STATUS_SLOW, AcceleratorImage, load_image
 from armreflex.sim import kinematics as kin
-from armreflex.sw.astar_apf import EPSILON_M, PlanningError, plan_waypoints
+from armreflex.sw.astar_apf import PlanningError, plan_waypoints
 from armreflex.sw.backends import SafetyInput, Watchdog, make_backend
-from armreflex.sw.global_plan import GridMap, grid_from_occupancy, plan_with_policy
+from armreflex.sw.global_plan import (
+    EPSILON_M,
+    GridMap,
+    eq1_advance,
+    grid_from_occupancy,
+    plan_with_policy,
+)
 from armreflex.sw.local_obs import LocalObserver, LocalState
 from armreflex.sw.observation import OBS_LAYOUT_VERSION
 from armreflex.sw.policy_io import MLPPolicy
@@ -239,9 +245,9 @@ class HRLController:
         self._global_check(world)
         t0 = time.perf_counter()
         ee = np.asarray(world.ee_pos, dtype=np.float64)
-        while (self.index < len(self.waypoints) - 1
-               and np.linalg.norm(self.waypoints[self.index] - ee) < EPSILON_M):
-            self._advance(world)  # eq. 1: the next path point
+        index = eq1_advance(self.waypoints, self.index, ee)
+        if index != self.index:
+            self._advance(world, index)
         self._stall_check(world, ee)
         obs, state = self.observer.observe(world, self.waypoint)
         self.last_obs, self.last_state = obs, state
@@ -252,8 +258,8 @@ class HRLController:
         self.local_latency_s.append(time.perf_counter() - t0)
         return decision.dq_rad
 
-    def _advance(self, world: Any) -> None:
-        self.index += 1
+    def _advance(self, world: Any, index: int) -> None:
+        self.index = index
         self._best_wp_dist, self._best_wp_time = np.inf, float(world.time_s)
 
     def _stall_check(self, world: Any, ee: np.ndarray) -> None:
@@ -272,7 +278,7 @@ class HRLController:
             self._best_wp_dist, self._best_wp_time = d, float(world.time_s)
         elif d < 2 * EPSILON_M and world.time_s - self._best_wp_time > self.stall_s:
             self.stall_skips += 1
-            self._advance(world)
+            self._advance(world, self.index + 1)
 
     def _safety(self, world: Any, state: Any) -> SafetyInput:
         spheres, _ = kin.arm_spheres(np.asarray(world.q, dtype=np.float64))

@@ -10,10 +10,40 @@ waypoints (:func:`plan_with_policy`); the training env
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+EPSILON_M = 0.05  # paper eq. 1: a waypoint counts as reached within this distance, m
+
+
+def eq1_advance(
+    waypoints: Sequence[np.ndarray] | np.ndarray, index: int, ee: np.ndarray,
+    eps_m: float = EPSILON_M,
+) -> int:
+    """The paper's eq. 1 trigger: move past every waypoint the end effector is within ε of.
+
+    Parameters
+    ----------
+    waypoints : sequence of ndarray (3,)
+        The path; the last one (the goal) is never passed.
+    index : int
+        Current waypoint index.
+    ee : ndarray (3,)
+        End-effector position, m.
+    eps_m : float
+        Trigger distance ε, m.
+
+    Returns
+    -------
+    int
+        The new current waypoint index (≥ ``index``).
+    """
+    while index < len(waypoints) - 1 and np.linalg.norm(waypoints[index] - ee) < eps_m:
+        index += 1
+    return index
 
 
 class GridError(ValueError):

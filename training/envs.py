@@ -93,6 +93,7 @@ from armreflex.sw import observation as obsmod
 from armreflex.sw.global_plan import (
     MOVES,
     GridMap,
+    eq1_advance,
     global_obs_dim,
     global_observation,
     grid_from_occupancy,
@@ -363,13 +364,9 @@ class LocalAvoidEnv(gym.Env):
 
     def _advance(self, ee: np.ndarray) -> int:
         """Eq. 1: move on while within ε of the current waypoint; returns waypoints passed."""
-        passed = 0
-        eps = self.config.waypoint_eps_m
-        while (self._wp_index < len(self._waypoints) - 1
-               and np.linalg.norm(self._waypoints[self._wp_index] - ee) < eps):
-            self._wp_index += 1
-            passed += 1
-        return passed
+        before = self._wp_index
+        self._wp_index = eq1_advance(self._waypoints, before, ee, self.config.waypoint_eps_m)
+        return self._wp_index - before
 
     def _observe(self) -> tuple[np.ndarray, dict[str, Any]]:
         obs, st = self._observer.observe(self.world, self._waypoints[self._wp_index])
