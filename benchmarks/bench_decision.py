@@ -24,7 +24,7 @@ import torch
 from armreflex.sim.scene import load_scene
 from armreflex.sim.world import World, WorldConfig
 from armreflex.sw.controller import HRLController
-from armreflex.sw.evaluate import run_episode
+from armreflex.sw.episode import run_episode
 
 PAPER_MS = (11.3, 23.0)  # the paper's HRL-SAC-PPO mean and peak decision delay
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import platform
 import sys
@@ -141,10 +140,9 @@ def main(argv: list[str] | None = None) -> int:
             "ratio": ratio,
             "pinning": pin,
         }
-        tmp = args.json + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(out, f, indent=2)
-        os.replace(tmp, args.json)
+        from armreflex.common.files import write_json
+
+        write_json(args.json, out)
     return 0
 
 

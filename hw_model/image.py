@@ -23,12 +23,12 @@ import hashlib
 import io
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from armreflex.common.files import write_atomic
 from armreflex.hw_model import formats as fmt
 
 FORMAT_VERSION = 1
@@ -203,17 +203,11 @@ class AcceleratorImage:
         arrays = self._arrays()
         header["sha256"] = _digest(header, arrays)
         blob = np.frombuffer(json.dumps(header, sort_keys=True).encode(), dtype=np.uint8)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as fh:
                 np.savez(fh, header=blob, **arrays)
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        return path
+
+        return write_atomic(path, write)
 
     @staticmethod
     def load(path: str | os.PathLike) -> AcceleratorImage:

@@ -9,14 +9,13 @@ does not pull them in. Files are written atomically (temporary file, then
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pybullet as pb
+from armreflex.common.files import write_atomic
 
 if TYPE_CHECKING:
     from armreflex.sim.scene import Scene
@@ -24,14 +23,6 @@ if TYPE_CHECKING:
 
 FRAME_SIZE = (320, 240)
 """Default GIF frame (width, height), px."""
-
-
-def _atomic_target(path: str | Path) -> tuple[Path, str]:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=p.suffix)
-    os.close(fd)
-    return p, tmp
 
 
 def render_frame(
@@ -95,22 +86,10 @@ def render_gif(path: str | Path, frames: Sequence[np.ndarray], fps: float = 10.0
     if not fps > 0:
         raise ValueError(f"render_gif: fps must be > 0, got {fps}")
     imgs = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-    out, tmp = _atomic_target(path)
-    try:
-        imgs[0].save(
-            tmp,
-            format="GIF",
-            save_all=True,
-            append_images=imgs[1:],
-            duration=round(1000 / fps),
-            loop=0,
-            optimize=False,
-        )
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return out
+    return write_atomic(path, lambda tmp: imgs[0].save(
+        tmp, format="GIF", save_all=True, append_images=imgs[1:],
+        duration=round(1000 / fps), loop=0, optimize=False,
+    ))
 
 
 def _box_edges(centre: np.ndarray, half: np.ndarray, yaw: float) -> list[np.ndarray]:
@@ -218,14 +197,10 @@ def plot_trajectory_png(
     if title:
         ax.set_title(title, fontsize=10)
     ax.legend(loc="upper left", fontsize=7)
-    out, tmp = _atomic_target(path)
     try:
-        fig.savefig(tmp, format="png")
-        os.replace(tmp, out)
+        out = write_atomic(path, lambda tmp: fig.savefig(tmp, format="png"))
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return out
 
 
@@ -286,12 +261,8 @@ def plot_heatmap_png(
     ax.set_ylabel("y [m]")
     if title:
         ax.set_title(title, fontsize=10)
-    out, tmp = _atomic_target(path)
     try:
-        fig.savefig(tmp, format="png")
-        os.replace(tmp, out)
+        out = write_atomic(path, lambda tmp: fig.savefig(tmp, format="png"))
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return out

@@ -32,11 +32,10 @@ Modelling choices
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+from armreflex.common.files import write_atomic
 from armreflex.sim import kinematics as kin
 
 ASSETS_DIR = Path(__file__).resolve().parent / "assets"
@@ -223,18 +222,13 @@ def table_urdf() -> str:
     )
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def write_assets() -> None:
     """(Re)write ``ur5.urdf`` and ``table.urdf`` under ``sim/assets``."""
     ASSETS_DIR.mkdir(exist_ok=True)
-    _write_atomic(UR5_URDF, ur5_urdf())
-    _write_atomic(TABLE_URDF, table_urdf())
+    write_atomic(UR5_URDF, ur5_urdf())
+    write_atomic(TABLE_URDF, table_urdf())
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from armreflex.common.files import models_dir
 from armreflex.hw_model.image import STATUS_OK, STATUS_SLOW, AcceleratorImage, load_image
 from armreflex.sim import kinematics as kin
 from armreflex.sw.astar_apf import PlanningError, plan_waypoints
@@ -48,7 +49,6 @@ from armreflex.sw.policy_io import MLPPolicy
 
 logger = logging.getLogger(__name__)
 
-MODELS = Path("models")
 GLOBAL_POLICY = "global_ppo.npz"
 GLOBAL_RESOLUTION_M = 0.1  # the PPO layer's training grid
 RTL_SIM_DEADLINE_S = 30.0  # watchdog deadline in wall time while the RTL is simulated
@@ -92,8 +92,9 @@ SPECS: dict[str, PlannerSpec] = {
 }
 
 
-def shipped_models_present(models: Path = MODELS) -> bool:
-    """True when the full HRL system's files are in ``models``."""
+def shipped_models_present(models: Path | None = None) -> bool:
+    """True when the full HRL system's files are in ``models`` (default :func:`models_dir`)."""
+    models = models_dir(models)
     spec = SPECS["hrl"]
     return all((models / f).is_file() for f in (spec.actor, spec.image, GLOBAL_POLICY))
 
@@ -111,8 +112,8 @@ class HRLController:
         Its accelerator image (None: a default quantisation, float backend only).
     backend : {"fixed", "float", "rtl"}
         Accelerator backend of the local actor.
-    models : Path
-        Folder of the shipped models.
+    models : Path, optional
+        Folder of the shipped models (default :func:`~armreflex.common.files.models_dir`).
     deadline_s : float
         Watchdog deadline per decision, s.
     global_period_s : float
@@ -130,7 +131,7 @@ class HRLController:
         actor: MLPPolicy,
         image: AcceleratorImage | None,
         backend: str = "fixed",
-        models: Path = MODELS,
+        models: Path | None = None,
         deadline_s: float = 0.04,
         global_period_s: float = 0.4,
         replan_distance_m: float = 0.25,
@@ -150,6 +151,7 @@ class HRLController:
             # takes ~0.15 s of wall time; the hardware's own time is its cycle count.
             deadline_s = max(deadline_s, RTL_SIM_DEADLINE_S)
         self.watchdog = Watchdog(make_backend(backend, image, actor), deadline_s)
+        models = models_dir(models)
         self.observer = LocalObserver(spec.predictor, spec.weights, str(models / "lstm.pt"))
         self.global_policy = MLPPolicy.load(models / GLOBAL_POLICY) if spec.hierarchical else None
         self.global_period_s = global_period_s
@@ -172,9 +174,10 @@ class HRLController:
         self._best_wp_time = 0.0
 
     @classmethod
-    def shipped(cls, name: str, backend: str = "fixed", models: Path = MODELS,
+    def shipped(cls, name: str, backend: str = "fixed", models: Path | None = None,
                 **kwargs: Any) -> HRLController:
         """The shipped planner ``name`` (a key of :data:`SPECS`) from ``models``."""
+        models = models_dir(models)
         if name not in SPECS:
             raise ValueError(f"unknown learned planner {name!r}; choose from {sorted(SPECS)}")
         spec = SPECS[name]

@@ -16,13 +16,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from armreflex.common.files import models_dir
 from armreflex.sw import observation as obsmod
 from armreflex.sw.astar_apf import apf_step
 from armreflex.sw.fuzzy import FIXED_WEIGHTS, FuzzyWeights
 
 PREDICTORS = ("lstm", "cv", "none")
 WEIGHT_MODES = ("fuzzy", "fixed")
-DEFAULT_LSTM_PATH = "models/lstm.pt"
 
 
 class ObserverConfigError(ValueError):
@@ -71,8 +71,9 @@ class LocalObserver:
     weights : {"fuzzy", "fixed"}
         Reward weights shown to the policy: the fuzzy controller or the
         fixed-weight ablation.
-    lstm_path : str
-        LSTM weights for ``predictor="lstm"``.
+    lstm_path : str, optional
+        LSTM weights for ``predictor="lstm"`` (default ``lstm.pt`` in
+        :func:`~armreflex.common.files.models_dir`).
     max_dq_rad : float
         Per-decision joint step bound, rad (scales ``dq_hint``).
     """
@@ -81,7 +82,7 @@ class LocalObserver:
         self,
         predictor: str = "lstm",
         weights: str = "fuzzy",
-        lstm_path: str = DEFAULT_LSTM_PATH,
+        lstm_path: str | None = None,
         max_dq_rad: float = 0.1,
     ) -> None:
         if predictor not in PREDICTORS:
@@ -138,16 +139,16 @@ class LocalObserver:
         return obs, LocalState(ee, d_min, dist, dyn, weights, dist_goal, disp)
 
 
-def _make_tracker(kind: str, lstm_path: str):
+def _make_tracker(kind: str, lstm_path: str | None):
     if kind == "none":
         return None
     from armreflex.sw import predictor as pred
 
     if kind == "lstm":
-        path = Path(lstm_path)
+        path = Path(lstm_path) if lstm_path else models_dir() / "lstm.pt"
         if not path.is_file():
             raise ObserverConfigError(
-                f"lstm_path={lstm_path!r}: no such file (train it: armreflex train lstm)"
+                f"lstm_path={str(path)!r}: no such file (train it: armreflex train lstm)"
             )
         return pred.ObstacleTracker(pred.LSTMPredictor.load(path))
     return pred.ObstacleTracker(pred.ConstantVelocityPredictor())

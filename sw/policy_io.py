@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +24,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from armreflex.common.files import write_atomic
 
 POLICY_FORMAT_VERSION = 1
 HEADS = ("tanh", "argmax", "linear")
@@ -108,15 +108,7 @@ class MLPPolicy:
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             arrays[f"W{i}"] = np.asarray(w, dtype=np.float32)
             arrays[f"b{i}"] = np.asarray(b, dtype=np.float32)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
-        os.close(fd)
-        try:
-            np.savez(tmp, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return write_atomic(path, lambda tmp: np.savez(tmp, **arrays))
 
     @staticmethod
     def load(path: str | os.PathLike) -> MLPPolicy:

@@ -51,6 +51,7 @@ from typing import Protocol
 
 import numpy as np
 import torch
+from armreflex.common.files import models_dir
 from torch import nn
 
 log = logging.getLogger(__name__)
@@ -59,8 +60,8 @@ PREDICTION_DT_S = 0.1
 HORIZON_STEPS = 5
 HORIZON_S = PREDICTION_DT_S * HORIZON_STEPS
 N_FEATURES = 9
-DEFAULT_MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "lstm.pt"
-"""The shipped model in a source checkout (the repo's models/ folder)."""
+LSTM_FILE = "lstm.pt"
+"""The shipped model's file name in :func:`~armreflex.common.files.models_dir`."""
 
 
 class PredictorError(ValueError):
@@ -235,15 +236,20 @@ class LSTMPredictor:
         self.history_len = net.config.history_len
 
     @classmethod
-    def load(cls, path: str | Path = DEFAULT_MODEL_PATH) -> LSTMPredictor:
+    def load(cls, path: str | Path | None = None) -> LSTMPredictor:
         """Load a model file written by ``armreflex.training.lstm``.
+
+        Parameters
+        ----------
+        path : path-like, optional
+            Default: ``lstm.pt`` in :func:`~armreflex.common.files.models_dir`.
 
         Raises
         ------
         PredictorError
             If the file is missing or not a valid LSTM model file.
         """
-        path = Path(path)
+        path = Path(path) if path is not None else models_dir() / LSTM_FILE
         if not path.is_file():
             raise PredictorError(f"{path}: LSTM model file not found")
         try:

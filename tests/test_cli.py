@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from armreflex.sw.cli import main
+from armreflex.app.cli import main
 
 
 def _run(capsys, argv):

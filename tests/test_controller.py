@@ -13,7 +13,7 @@ from armreflex.sim import kinematics as kin
 from armreflex.sim.scene import load_scene
 from armreflex.sim.world import World, WorldConfig
 from armreflex.sw.controller import GLOBAL_POLICY, HRLController, PlannerSpec
-from armreflex.sw.evaluate import run_episode
+from armreflex.sw.episode import run_episode
 from armreflex.sw.global_plan import global_obs_dim
 from armreflex.sw.observation import OBS_DIM, OBS_LAYOUT_VERSION
 from armreflex.sw.policy_io import MLPPolicy

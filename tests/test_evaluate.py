@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from armreflex.sw.evaluate import evaluate
+from armreflex.app.evaluate import evaluate
 
 
 def test_parallel_evaluation_keeps_seed_order_and_results():

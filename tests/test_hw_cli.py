@@ -1,4 +1,4 @@
-"""`armreflex hw …` subcommands (through add_hw_parser, as sw/cli.py wires them)."""
+"""`armreflex hw …` subcommands (through add_hw_parser, as app/cli.py wires them)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import argparse
 import shutil
 
 import pytest
+from armreflex.app.hw_cli import add_hw_parser
 from armreflex.hw_model.image import random_image
-from armreflex.sw.hw_cli import add_hw_parser
 
 
 def _run(argv):

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 from armreflex.sw.predictor import (
-    DEFAULT_MODEL_PATH,
     ConstantVelocityPredictor,
     LSTMConfig,
     LSTMNet,
@@ -116,9 +115,9 @@ def test_load_rejects_bad_files(tmp_path: Path) -> None:
 
 
 def test_shipped_lstm_beats_constant_velocity() -> None:
-    lstm = LSTMPredictor.load(DEFAULT_MODEL_PATH)
+    lstm = LSTMPredictor.load(REPO / "models" / "lstm.pt")
     assert lstm.config.hidden == 64 and lstm.config.horizon_steps == 5
-    assert DEFAULT_MODEL_PATH.stat().st_size < 1_000_000
+    assert (REPO / "models" / "lstm.pt").stat().st_size < 1_000_000
     cv = ConstantVelocityPredictor()
     H = lstm.history_len
     for kind in ("turning", "stop_and_go", "conveyor"):

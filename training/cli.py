@@ -19,6 +19,8 @@ import argparse
 import logging
 from pathlib import Path
 
+from armreflex.common.files import models_dir
+
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 LOCAL_VARIANTS: dict[str, str] = {
@@ -103,7 +105,7 @@ def run_train(args: argparse.Namespace) -> int:
         if args.train_target == "lstm":
             from armreflex.training.lstm import train_lstm
 
-            out = args.out or Path("models") / "lstm.pt"
+            out = args.out or models_dir() / "lstm.pt"
             lstm_config = config if (args.config is not None or config.is_file()) else None
             train_lstm(lstm_config, 0 if args.seed is None else args.seed, out,
                        resume=args.resume, progress=not args.no_progress)

@@ -150,7 +150,8 @@ class LocalEnvConfig:
         Obstacle predictor feeding ``pred_rel``; ``"none"`` gives zero
         predicted displacement (the no-LSTM ablation).
     lstm_path : str
-        Weights of the LSTM predictor (``predictor = "lstm"``).
+        Weights of the LSTM predictor (``predictor = "lstm"``); empty: ``lstm.pt``
+        in :func:`~armreflex.common.files.models_dir`.
     weights : {"fuzzy", "fixed"}
         Reward weights of eq. 2: the fuzzy controller or the fixed ablation.
     waypoints : {"line", "astar", "goal"}
@@ -182,7 +183,7 @@ class LocalEnvConfig:
 
     scenes: tuple[str, ...] = ALL_SCENES
     predictor: str = "cv"
-    lstm_path: str = "models/lstm.pt"
+    lstm_path: str = ""
     weights: str = "fuzzy"
     waypoints: str = "line"
     waypoint_spacing_m: float = 0.1
@@ -280,8 +281,8 @@ class LocalAvoidEnv(gym.Env):
         )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
         try:
-            self._observer = LocalObserver(config.predictor, config.weights, config.lstm_path,
-                                           config.max_dq_rad)
+            self._observer = LocalObserver(config.predictor, config.weights,
+                                           config.lstm_path or None, config.max_dq_rad)
         except ObserverConfigError as exc:
             raise EnvConfigError(f"env.{exc}") from None
         self._waypoints: list[np.ndarray] = []

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from armreflex.common.files import models_dir
 
 log = logging.getLogger(__name__)
 
@@ -685,7 +686,7 @@ def train(
     total = run["total_steps"] if steps is None else int(steps)
     if total < 1:
         raise TrainConfigError(f"--steps {total}: must be >= 1")
-    out = Path(out_path) if out_path else Path("models") / f"{run['name']}.zip"
+    out = Path(out_path) if out_path else models_dir() / f"{run['name']}.zip"
     ckpt_dir = out.with_name(out.stem + ".ckpt")
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(run["torch_threads"])

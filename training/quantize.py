@@ -110,7 +110,7 @@ def action_error(actor: MLPPolicy, image: AcceleratorImage, x: np.ndarray) -> di
 
 def main(args: argparse.Namespace) -> int:
     """Entry point of ``armreflex quantize``."""
-    from armreflex.sw.evaluate import write_json
+    from armreflex.common.files import write_json
 
     t0 = time.perf_counter()
     actor = load_float_actor(args.model)
@@ -147,7 +147,7 @@ def closed_loop(model: str, actor: MLPPolicy, image: AcceleratorImage, episodes:
     from armreflex.sim.scene import load_scene
     from armreflex.sim.world import World, WorldConfig
     from armreflex.sw.controller import HRLController, spec_for_actor
-    from armreflex.sw.evaluate import run_episode
+    from armreflex.sw.episode import run_episode
 
     spec = spec_for_actor(actor)
     scene = load_scene("dynamic")

@@ -5,11 +5,12 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+from armreflex.app.evaluate import format_table
 from armreflex.sim.metrics import aggregate
 from armreflex.sim.render import plot_trajectory_png, render_gif
 from armreflex.sim.scene import load_scene
 from armreflex.sim.world import World, WorldConfig
-from armreflex.sw.evaluate import format_table, make_planner, run_episode
+from armreflex.sw.episode import make_planner, run_episode
 
 logger = logging.getLogger(__name__)
 

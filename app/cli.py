@@ -49,7 +49,8 @@ def _cmd_scenes(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from armreflex.sw.evaluate import evaluate, format_table, write_json
+    from armreflex.app.evaluate import evaluate, format_table
+    from armreflex.common.files import write_json
 
     summary = evaluate(
         args.planner,
@@ -68,7 +69,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from armreflex.sw.demo import run_demo
+    from armreflex.app.demo import run_demo
 
     return run_demo(
         scene=args.scene, seed=args.seed, planner=args.planner, backend=args.backend, out=args.out
@@ -128,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="episodes of the HRL static/dynamic cells behind the targets "
                    "(default: --episodes)")
     p.add_argument("--fresh", action="store_true", help="ignore cached cells under OUT/cells")
-    p.set_defaults(func=_cmd_lazy("armreflex.sw.bench", "main"))
+    p.set_defaults(func=_cmd_lazy("armreflex.app.bench", "main"))
 
     p = sub.add_parser("quantize", help="turn a trained SAC actor into an accelerator image")
     p.add_argument("model", help="SB3 SAC .zip")
@@ -146,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
         add_train_parser(sub)
 
     try:
-        from armreflex.sw.hw_cli import add_hw_parser
+        from armreflex.app.hw_cli import add_hw_parser
     except ImportError:
         add_hw_parser = None
     if add_hw_parser is not None:

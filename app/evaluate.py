@@ -1,128 +1,27 @@
-"""Seeded closed-loop evaluation of any planner on any scene.
+"""Seeded closed-loop evaluation of any planner on any scene, over many episodes.
 
 Episode ``i`` of an evaluation with seed ``K`` uses seed ``K + i``, for every
 planner, so methods are compared on the same starts, goals and obstacle
-motions. Metrics come from :mod:`armreflex.sim.metrics` only.
+motions. Each episode runs through :func:`armreflex.sw.episode.run_episode`;
+metrics come from :mod:`armreflex.sim.metrics` only.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import os
-import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
-from typing import Any, Protocol
+from dataclasses import asdict
+from typing import Any
 
-import numpy as np
 from armreflex.sim.metrics import EpisodeMetrics, aggregate
-from armreflex.sim.scene import Scene, load_scene
+from armreflex.sim.scene import load_scene
 from armreflex.sim.world import World, WorldConfig
+from armreflex.sw.episode import make_planner, run_episode
 
 logger = logging.getLogger(__name__)
-
-
-class Planner(Protocol):
-    """What the evaluation loop drives: reset once per episode, act once per decision."""
-
-    name: str
-
-    def reset(self, world: World) -> None:
-        """Prepare for the world's freshly reset episode."""
-
-    def act(self, world: World) -> np.ndarray:
-        """Return the joint step Δq (rad, shape (6,)) for the current state."""
-
-
-@dataclass
-class EpisodeResult:
-    """One episode's metrics and, when recorded, its trajectories.
-
-    Attributes
-    ----------
-    metrics : EpisodeMetrics
-    ee_path : ndarray, shape (T, 3)
-        End-effector positions at each decision, m.
-    obstacle_paths : ndarray, shape (T, N, 3)
-        Obstacle centres at each decision, m.
-    waypoints : ndarray, shape (W, 3)
-        The waypoints the planner laid, if it has any.
-    frames : list of ndarray
-        RGB frames for a GIF (only with ``frame_every > 0``).
-    """
-
-    metrics: EpisodeMetrics
-    ee_path: np.ndarray
-    obstacle_paths: np.ndarray
-    start_pos: np.ndarray
-    goal_pos: np.ndarray
-    waypoints: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    frames: list[np.ndarray] = field(default_factory=list)
-
-
-def make_planner(name: str, backend: str = "float") -> Planner:
-    """Build a planner by its CLI name.
-
-    Parameters
-    ----------
-    name : str
-        ``astar-apf``, ``astar-attract`` (A* without repulsion) or a learned
-        planner of :data:`armreflex.sw.controller.SPECS` (``hrl``,
-        ``hrl-nointerlock``, ``hrl-nolstm``, ``hrl-fixed``, ``sac-only``, ``ddpg``).
-    backend : {"float", "fixed", "rtl"}
-        Accelerator backend of the local SAC actor (learned planners only).
-    """
-    if name in ("astar-apf", "astar-attract"):
-        from armreflex.sw.astar_apf import APFGains, AStarAPFPlanner
-
-        if name == "astar-attract":  # the APF ablation: no repulsion
-            return AStarAPFPlanner(gains=APFGains(rep_scale=0.0))
-        return AStarAPFPlanner()
-    from armreflex.sw.controller import SPECS, make_learned_planner
-
-    if name in SPECS:
-        return make_learned_planner(name, backend=backend)
-    raise ValueError(f"unknown planner {name!r}; choose astar-apf or one of {sorted(SPECS)}")
-
-
-def run_episode(
-    world: World,
-    planner: Planner,
-    scene: Scene,
-    seed: int,
-    *,
-    frame_every: int = 0,
-    on_step: Callable[[World], None] | None = None,
-) -> EpisodeResult:
-    """Run one seeded episode closed loop and return its metrics and paths."""
-    world.reset(scene, seed)
-    planner.reset(world)
-    ee, obs, frames = [world.ee_pos.copy()], [world.obstacle_positions.copy()], []
-    while not world.done:
-        t0 = time.perf_counter()
-        dq = planner.act(world)
-        latency_s = time.perf_counter() - t0
-        world.step(dq, latency_s=latency_s)
-        ee.append(world.ee_pos.copy())
-        obs.append(world.obstacle_positions.copy())
-        if frame_every and world.n_decisions % frame_every == 0:
-            frames.append(world.render_frame())
-        if on_step is not None:
-            on_step(world)
-    return EpisodeResult(
-        metrics=world.episode_metrics(),
-        ee_path=np.array(ee),
-        obstacle_paths=np.array(obs),
-        start_pos=ee[0],
-        goal_pos=world.goal_pos.copy(),
-        waypoints=np.asarray(getattr(planner, "waypoints", np.zeros((0, 3)))),
-        frames=frames,
-    )
 
 
 def episode_metrics(row: dict[str, Any]) -> EpisodeMetrics:
@@ -251,26 +150,3 @@ def format_table(summaries: dict[str, dict[str, Any]], title: str = "") -> str:
         cells += [_fmt(agg.get(key), spec) for key, _, spec in _TABLE_COLUMNS]
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows)
-
-
-def write_json(path: str | os.PathLike, obj: Any) -> None:
-    """Write JSON atomically (temporary file in the same folder, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=2, default=_json_default)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -1,7 +1,7 @@
 """``armreflex bench``: the paper's experiments, rerun on our simulator.
 
 Every cell runs ``--episodes`` seeded episodes with seeds ``seed … seed+N−1``,
-the same seeds for every method, through :func:`armreflex.sw.evaluate.evaluate`
+the same seeds for every method, through :func:`armreflex.app.evaluate.evaluate`
 (dynamic PyBullet physics, metrics from :mod:`armreflex.sim.metrics`).
 Results go under ``--out`` (default ``reports/``) as ``bench.md``,
 ``bench.json`` and PNG plots. Each table prints the paper's figure beside ours;
@@ -20,8 +20,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from armreflex.app.evaluate import episode_metrics, evaluate
+from armreflex.common.files import write_atomic, write_json
 from armreflex.sim.metrics import aggregate
-from armreflex.sw.evaluate import episode_metrics, evaluate, write_json
 
 logger = logging.getLogger(__name__)
 
@@ -351,7 +352,7 @@ class Bench:
         from armreflex.sim.render import plot_trajectory_png
         from armreflex.sim.scene import load_scene
         from armreflex.sim.world import World, WorldConfig
-        from armreflex.sw.evaluate import make_planner, run_episode
+        from armreflex.sw.episode import make_planner, run_episode
 
         scene = load_scene("dynamic")
         world = World(WorldConfig())
@@ -382,9 +383,7 @@ class Bench:
         ]
         md = "\n".join(head + self.sections) + "\n"
         self.out.mkdir(parents=True, exist_ok=True)
-        tmp = self.out / ".bench.md.tmp"
-        tmp.write_text(md)
-        tmp.replace(self.out / "bench.md")
+        write_atomic(self.out / "bench.md", md)
         self.data["wall_time_s"] = round(wall_s, 1)
         write_json(self.out / "bench.json", self.data)
 
@@ -393,22 +392,19 @@ def _fingerprint(planner: str) -> str:
     """SHA-256 over the source of the packages and the model files a planner uses."""
     h = hashlib.sha256()
     root = Path(__file__).resolve().parent.parent
-    files = sorted((root / "sim").rglob("*.py")) + sorted((root / "sim").rglob("*.toml"))
-    files += [root / "sw" / f for f in ("astar_apf.py", "evaluate.py")]
+    files = sorted((root / "sim").rglob("*.toml"))
+    for package in ("common", "hw_model", "sim", "sw"):
+        files += sorted((root / package).rglob("*.py"))
     learned = not planner.startswith("astar-")
-    if learned:
-        files += sorted((root / "hw_model").glob("*.py"))
-        files += [root / "sw" / f for f in (
-            "controller.py", "local_obs.py", "observation.py", "backends.py", "predictor.py",
-            "fuzzy.py", "global_plan.py", "policy_io.py")]
     for f in files:
         h.update(f.read_bytes())
     if learned:
-        from armreflex.sw.controller import GLOBAL_POLICY, MODELS, SPECS
+        from armreflex.common.files import models_dir
+        from armreflex.sw.controller import GLOBAL_POLICY, SPECS
 
         spec = SPECS[planner]
         for name in (spec.actor, spec.image, GLOBAL_POLICY, "lstm.pt"):
-            f = MODELS / name
+            f = models_dir() / name
             h.update(f.read_bytes() if f.is_file() else b"missing")
     return h.hexdigest()[:16]
 
@@ -455,7 +451,7 @@ def _welding_heatmap(path: Path, seed: int, episodes: int) -> None:
     from armreflex.sim.render import plot_heatmap_png
     from armreflex.sim.scene import load_scene
     from armreflex.sim.world import World, WorldConfig
-    from armreflex.sw.evaluate import make_planner, run_episode
+    from armreflex.sw.episode import make_planner, run_episode
 
     scene = load_scene("welding")
     world = World(WorldConfig())

@@ -12,11 +12,11 @@ import json
 import sys
 from pathlib import Path
 
+from armreflex.common.files import models_dir
 from armreflex.hw_model.image import AcceleratorImage, ImageError, load_image, random_image
 from armreflex.sw.observation import OBS_DIM, OBS_LAYOUT_VERSION
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-SHIPPED_IMAGE = REPO_ROOT / "models" / "local_sac_image.npz"
+SHIPPED_IMAGE = "local_sac_image.npz"
 SHIPPED_HIDDEN = (96, 96)
 DEFAULT_LANES = 24
 REPORT_LANES = (16, 24)
@@ -33,11 +33,12 @@ def default_image(path: str | None) -> tuple[AcceleratorImage, str]:
     """
     if path:
         return load_image(path), f"image {path}"
-    if SHIPPED_IMAGE.exists():
-        return load_image(SHIPPED_IMAGE), f"shipped image {SHIPPED_IMAGE.relative_to(REPO_ROOT)}"
+    shipped = models_dir() / SHIPPED_IMAGE
+    if shipped.exists():
+        return load_image(shipped), f"shipped image {shipped}"
     img = random_image(OBS_DIM, SHIPPED_HIDDEN, RANDOM_SEED,
                        obs_layout_version=OBS_LAYOUT_VERSION)
-    note = (f"no {SHIPPED_IMAGE.relative_to(REPO_ROOT)}: seeded random image "
+    note = (f"no {shipped}: seeded random image "
             f"{OBS_DIM}-96-96-6 (seed {RANDOM_SEED})")
     return img, note
 
@@ -155,7 +156,7 @@ def add_hw_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry point (``python -m armreflex.sw.hw_cli hw …``)."""
+    """Stand-alone entry point (``python -m armreflex.app.hw_cli hw …``)."""
     parser = argparse.ArgumentParser(prog="armreflex")
     add_hw_parser(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)

@@ -1,0 +1,1 @@
+"""Helpers every layer may import: file writes and project locations (standard library only)."""

@@ -1,0 +1,118 @@
+"""One seeded closed-loop episode of any planner, and the planner factory.
+
+:func:`run_episode` is the loop every evaluation, the demo, the quantiser's
+closed-loop check and the latency benchmark run: reset the world and the
+planner, then ``act`` and ``step`` until the episode ends. Metrics come from
+:mod:`armreflex.sim.metrics` only. The multi-episode driver (seeds, worker
+processes, tables) is :mod:`armreflex.app.evaluate`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from armreflex.sim.metrics import EpisodeMetrics
+from armreflex.sim.scene import Scene
+from armreflex.sim.world import World
+
+
+class Planner(Protocol):
+    """What the evaluation loop drives: reset once per episode, act once per decision."""
+
+    name: str
+
+    def reset(self, world: World) -> None:
+        """Prepare for the world's freshly reset episode."""
+
+    def act(self, world: World) -> np.ndarray:
+        """Return the joint step Δq (rad, shape (6,)) for the current state."""
+
+
+@dataclass
+class EpisodeResult:
+    """One episode's metrics and, when recorded, its trajectories.
+
+    Attributes
+    ----------
+    metrics : EpisodeMetrics
+    ee_path : ndarray, shape (T, 3)
+        End-effector positions at each decision, m.
+    obstacle_paths : ndarray, shape (T, N, 3)
+        Obstacle centres at each decision, m.
+    waypoints : ndarray, shape (W, 3)
+        The waypoints the planner laid, if it has any.
+    frames : list of ndarray
+        RGB frames for a GIF (only with ``frame_every > 0``).
+    """
+
+    metrics: EpisodeMetrics
+    ee_path: np.ndarray
+    obstacle_paths: np.ndarray
+    start_pos: np.ndarray
+    goal_pos: np.ndarray
+    waypoints: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    frames: list[np.ndarray] = field(default_factory=list)
+
+
+def make_planner(name: str, backend: str = "float") -> Planner:
+    """Build a planner by its CLI name.
+
+    Parameters
+    ----------
+    name : str
+        ``astar-apf``, ``astar-attract`` (A* without repulsion) or a learned
+        planner of :data:`armreflex.sw.controller.SPECS` (``hrl``,
+        ``hrl-nointerlock``, ``hrl-nolstm``, ``hrl-fixed``, ``sac-only``, ``ddpg``).
+    backend : {"float", "fixed", "rtl"}
+        Accelerator backend of the local SAC actor (learned planners only).
+    """
+    if name in ("astar-apf", "astar-attract"):
+        from armreflex.sw.astar_apf import APFGains, AStarAPFPlanner
+
+        if name == "astar-attract":  # the APF ablation: no repulsion
+            return AStarAPFPlanner(gains=APFGains(rep_scale=0.0))
+        return AStarAPFPlanner()
+    from armreflex.sw.controller import SPECS, make_learned_planner
+
+    if name in SPECS:
+        return make_learned_planner(name, backend=backend)
+    raise ValueError(f"unknown planner {name!r}; choose astar-apf or one of {sorted(SPECS)}")
+
+
+def run_episode(
+    world: World,
+    planner: Planner,
+    scene: Scene,
+    seed: int,
+    *,
+    frame_every: int = 0,
+    on_step: Callable[[World], None] | None = None,
+) -> EpisodeResult:
+    """Run one seeded episode closed loop and return its metrics and paths."""
+    world.reset(scene, seed)
+    planner.reset(world)
+    ee, obs, frames = [world.ee_pos.copy()], [world.obstacle_positions.copy()], []
+    while not world.done:
+        t0 = time.perf_counter()
+        dq = planner.act(world)
+        latency_s = time.perf_counter() - t0
+        world.step(dq, latency_s=latency_s)
+        ee.append(world.ee_pos.copy())
+        obs.append(world.obstacle_positions.copy())
+        if frame_every and world.n_decisions % frame_every == 0:
+            frames.append(world.render_frame())
+        if on_step is not None:
+            on_step(world)
+    return EpisodeResult(
+        metrics=world.episode_metrics(),
+        ee_path=np.array(ee),
+        obstacle_paths=np.array(obs),
+        start_pos=ee[0],
+        goal_pos=world.goal_pos.copy(),
+        waypoints=np.asarray(getattr(planner, "waypoints", np.zeros((0, 3)))),
+        frames=frames,
+    )
