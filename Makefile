@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	@test -x $(VPY) || $(PY) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip setuptools wheel
 	$(VPY) -m pip install -q torch==2.13.0
-	$(VPY) -m pip install -q -e ".[dev,bench]"
+	$(VPY) -m pip install -q -e ".[dev,bench,cluster]"
 	@touch $(STAMP)
 
 install: $(STAMP)

@@ -1,11 +1,31 @@
-"""``armreflex bench``: the paper's experiments, rerun on our simulator.
+"""``armreflex bench``: the paper's experiments on our simulator, with a floor and fair baselines.
 
-Every cell runs ``--episodes`` seeded episodes with seeds ``seed … seed+N−1``,
-the same seeds for every method, through :func:`armreflex.app.evaluate.evaluate`
-(dynamic PyBullet physics, metrics from :mod:`armreflex.sim.metrics`).
-Results go under ``--out`` (default ``reports/``) as ``bench.md``,
-``bench.json`` and PNG plots. Each table prints the paper's figure beside ours;
-where they differ, the report says so rather than hiding it.
+Every cell runs seeded episodes with seeds ``seed … seed+N−1``, the same seeds
+for every method, through :func:`armreflex.app.evaluate.evaluate` (dynamic
+PyBullet physics, metrics from :mod:`armreflex.sim.metrics`). Every scene
+table carries:
+
+* the **prior-only floor** (``apf``: the HRL controller with the APF step as
+  the action, same waypoints, stall rule and interlock), which every learned
+  layer must beat;
+* each **baseline at its documented best**: A*+APF with the shared Task
+  (waypoint advance and stall rule) and swept repulsion gains, OMPL
+  RRT-Connect, DDPG with the interlock;
+* the learned rows (SAC only, the full HRL);
+* 95 % Wilson intervals on every rate, and collisions split into *arm moving*
+  (the planner's fault, the headline safety figure) and *arm stopped, struck*.
+
+The headline scenes (static, dynamic and the three hard ones) run
+``--target-episodes`` episodes per cell (at least ``--episodes``); the rest run
+``--episodes``. Results go under ``--out`` (default ``reports/``) as
+``bench.md``, ``bench.json`` and PNG plots, embedded in the Markdown. Each
+table prints the paper's figure beside ours where the paper has one; where
+the learned layers lose, the report says so.
+
+Evaluation is a measurement, not a race: no decision is held because of wall
+time (the watchdog counts late decisions instead, outside ``--realtime``), so
+the same command gives the same rows on a busy machine as on an idle one;
+only the latency columns are timings of this machine.
 """
 
 from __future__ import annotations
@@ -21,67 +41,48 @@ from typing import Any
 
 import numpy as np
 from armreflex.app.evaluate import episode_metrics, evaluate
+from armreflex.app.paper import (
+    LABELS,
+    PAPER_TABLE1,
+    PAPER_TABLE2,
+    PAPER_TABLE3,
+    PAPER_TABLE4,
+    PAPER_WELDING,
+    rating,
+)
 from armreflex.common.files import write_atomic, write_json
 from armreflex.sim.metrics import aggregate
 
 logger = logging.getLogger(__name__)
 
-# The paper's published figures, for side-by-side reporting only.
-PAPER_TABLE1 = {  # static scene: success, path m, collision, energy kJ
-    "astar-apf": (0.92, 2.67, 0.08, 1.48),
-    "ddpg": (0.85, 2.81, 0.15, 1.62),
-    "hrl": (1.00, 2.13, 0.00, 1.12),
-}
-PAPER_TABLE2 = {"astar-apf": (46.2, 127.0), "ddpg": (28.5, 65.0), "hrl": (11.3, 23.0)}
-PAPER_TABLE3 = {  # dynamic scene: success, path m, collision
-    "hrl": (0.98, 2.51, 0.01),
-    "hrl-nolstm": (0.83, 2.87, 0.17),
-    "hrl-fixed": (0.91, 2.73, 0.09),
-    "sac-only": (0.76, 3.12, 0.24),
-}
-PAPER_TABLE4 = {
-    "assembly": {"astar-apf": "●●○", "ddpg": "●●○", "hrl": "●●●"},
-    "warehouse": {"astar-apf": "●○○", "ddpg": "●●○", "hrl": "●●●"},
-    "narrow": {"astar-apf": "○○○", "ddpg": "●○○", "hrl": "●●●"},
-}
-PAPER_WELDING = {"success": 0.953, "path_m": 3.41, "path_std_m": 0.23, "max_acc": 0.87}
-
-LABELS = {
-    "astar-apf": "A*+APF",
-    "ddpg": "DDPG (end-to-end)",
-    "hrl": "HRL-SAC-PPO",
-    "hrl-nolstm": "HRL, no LSTM prediction",
-    "hrl-fixed": "HRL, fixed-weight reward",
-    "sac-only": "SAC only (single layer)",
-    "hrl-nointerlock": "HRL, no interlock",
-    "astar-attract": "A* + attraction only",
-}
-TABLES = ("static", "dynamic", "latency", "ablation", "industrial", "welding", "prediction",
-          "apf", "targets")
+METHODS = ("apf", "astar-apf", "ompl", "ddpg", "sac-only", "hrl")
+"""Rows of every scene table: the floor, the baselines, then the learned planners."""
+HEADLINE_SCENES = ("static", "dynamic", "dynamic-fast", "goal-blocked", "cluttered")
+HARD_SCENES = ("dynamic-fast", "goal-blocked", "cluttered")
+INDUSTRIAL_SCENES = ("assembly", "warehouse", "narrow")
+ABLATIONS = ("hrl", "hrl-nolstm", "hrl-fixed", "sac-only", "hrl-nointerlock", "apf")
+TABLES = ("static", "dynamic", "hard", "latency", "ablation", "industrial", "welding",
+          "prediction", "apf", "targets")
+FLOOR = "apf"
+COUNTERS = (("late_decisions", "late"), ("holds", "holds"), ("interlock_stops", "stops"),
+            ("replans", "replans"))
+"""Per-episode counters summed in the tables (key in the row, column label)."""
 
 
-def rating(success_rate: float, collision_rate: float) -> str:
-    """Map measured rates onto the paper's Table-4 marks.
-
-    ●●● fully satisfied: success ≥ 95 % and collisions ≤ 2 %; ●●○ basic:
-    success ≥ 80 %; ●○○ partial: success ≥ 50 %; ○○○ otherwise. The paper
-    gives no definition; this one is ours.
-    """
-    if success_rate >= 0.95 and collision_rate <= 0.02:
-        return "●●●"
-    if success_rate >= 0.80:
-        return "●●○"
-    if success_rate >= 0.50:
-        return "●○○"
-    return "○○○"
+def _pct(x: float | None) -> str:
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f} %"
 
 
-def _pct(x: float) -> str:
-    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}%"
-
-
-def _num(x: float, spec: str = "{:.2f}") -> str:
+def _num(x: float | None, spec: str = "{:.2f}") -> str:
     return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else spec.format(x)
+
+
+def _rate_ci(agg: dict[str, Any], key: str) -> str:
+    """``96.0 % [92.3, 98.1]``: a rate with its 95 % Wilson interval."""
+    ci = agg.get(f"{key}_ci95")
+    if not ci:
+        return _pct(agg.get(key))
+    return f"{_pct(agg.get(key))} [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
 
 
 class Bench:
@@ -93,17 +94,30 @@ class Bench:
         Episodes per cell, first seed, processes.
     out : Path
         Output folder.
+    target_episodes : int
+        Episodes of every headline cell (static, dynamic, the hard scenes);
+        at least ``episodes``.
+    fresh : bool
+        Ignore the cell cache.
+    ray : str, optional
+        Run the cells' episodes as Ray tasks (see :mod:`armreflex.app.distributed`).
     """
 
     def __init__(self, episodes: int, seed: int, workers: int, out: Path,
-                 target_episodes: int = 0, fresh: bool = False) -> None:
+                 target_episodes: int = 0, fresh: bool = False,
+                 ray: str | None = None) -> None:
         self.episodes, self.seed, self.workers, self.out = episodes, seed, workers, out
+        self.ray = ray
         self.target_episodes = max(target_episodes, episodes)
         self.fresh = fresh
         self.cells: dict[str, dict[str, Any]] = {}
         self.sections: list[str] = []
         self.data: dict[str, Any] = {"episodes": episodes, "seed": seed,
                                      "target_episodes": self.target_episodes}
+
+    def episodes_for(self, scene: str) -> int:
+        """Episodes of a cell in ``scene``: the headline count for headline scenes."""
+        return self.target_episodes if scene in HEADLINE_SCENES else self.episodes
 
     def cell(self, planner: str, scene: str, backend: str = "fixed",
              episodes: int | None = None) -> dict[str, Any]:
@@ -113,7 +127,7 @@ class Bench:
         episodes, seed and the SHA-256 of the code and model files involved,
         so an interrupted bench resumes and a retrained model is re-measured.
         """
-        n = episodes or self.episodes
+        n = episodes or self.episodes_for(scene)
         key = f"{planner}@{scene}/{backend}/{n}/{self.seed}/{_fingerprint(planner)}"
         if key in self.cells:
             return self.cells[key]
@@ -122,68 +136,101 @@ class Bench:
             res = json.loads(path.read_text())
         else:
             res = evaluate(planner, scene, episodes=n, seed=self.seed, backend=backend,
-                           workers=self.workers, progress=True)
+                           workers=self.workers, progress=True, ray_address=self.ray)
             res["cell_key"] = key
             write_json(path, res)
         self.cells[key] = res
         return res
 
-    def first(self, planner: str, scene: str, backend: str = "fixed") -> dict[str, Any]:
-        """A cell's aggregate over its first ``episodes`` seeds (same seeds as every method)."""
-        big = self.cell(planner, scene, backend, self.target_episodes
-                        if planner == "hrl" and scene in ("static", "dynamic") else None)
-        first = set(range(self.seed, self.seed + self.episodes))
-        return aggregate([episode_metrics(e) for e in big["per_episode"] if e["seed"] in first])
+    def agg(self, planner: str, scene: str, backend: str = "fixed") -> dict[str, Any]:
+        """A cell's aggregate, plus the per-episode counters summed over its episodes."""
+        res = self.cell(planner, scene, backend)
+        out = dict(aggregate([episode_metrics(e) for e in res["per_episode"]]))
+        for key, _ in COUNTERS:
+            vals = [e[key] for e in res["per_episode"] if key in e]
+            out[f"{key}_total"] = int(sum(vals)) if vals else None
+        return out
 
     # -- tables ------------------------------------------------------------------
 
-    def table_scene(self, scene: str, methods: tuple[str, ...]) -> None:
-        """Table 1 (static) or its dynamic twin: success, path, collisions, energy."""
+    def table_scene(self, scene: str, methods: tuple[str, ...] = METHODS,
+                    title: str = "") -> dict[str, Any]:
+        """One scene: every method's success, collision classes, path, energy and counters."""
+        n = self.episodes_for(scene)
         rows = [
-            f"### {'Table 1 — static scene' if scene == 'static' else 'Dynamic scene'} "
-            f"({self.episodes} episodes per method)", "",
-            "| method | success | path length (m) | collision rate | energy (J) "
-            "| min clearance (m) | paper: success / path / collision / energy |",
-            "|---|---|---|---|---|---|---|",
+            f"### {title or scene} ({n} episodes per method, seeds {self.seed}–"
+            f"{self.seed + n - 1})", "",
+            "| method | success [95 % CI] | collisions, arm moving [95 % CI] | struck while "
+            "stopped | path (m) | energy (J) | min clearance (m) | "
+            + " | ".join(label for _, label in COUNTERS) + " |",
+            "|---|---|---|---|---|---|---|" + "---|" * len(COUNTERS),
         ]
-        out = {}
+        out: dict[str, Any] = {}
         for m in methods:
-            agg = self.first(m, scene)
-            paper = PAPER_TABLE1.get(m) if scene == "static" else None
-            ptxt = (f"{_pct(paper[0])} / {paper[1]:.2f} m / {_pct(paper[2])} / {paper[3]:.2f} kJ"
-                    if paper else "—")
+            a = self.agg(m, scene)
+            counters = " | ".join("—" if a[f"{k}_total"] is None else str(a[f"{k}_total"])
+                                  for k, _ in COUNTERS)
             rows.append(
-                f"| {LABELS[m]} | {_pct(agg['success_rate'])} | "
-                f"{_num(agg['path_length_m_mean_success'])} | {_pct(agg['collision_rate'])} | "
-                f"{_num(agg['energy_j_mean_success'], '{:.1f}')} | "
-                f"{_num(agg['min_clearance_m_mean'], '{:.3f}')} | {ptxt} |"
+                f"| {LABELS[m]} | {_rate_ci(a, 'success_rate')} | "
+                f"{_rate_ci(a, 'collision_moving_rate')} | "
+                f"{_pct(a.get('collision_stopped_rate'))} | "
+                f"{_num(a['path_length_m_mean_success'])} | "
+                f"{_num(a['energy_j_mean_success'], '{:.1f}')} | "
+                f"{_num(a['min_clearance_m_mean'], '{:.3f}')} | {counters} |"
             )
-            out[m] = agg
-        rows += ["", "Path length and energy are means over successful episodes. Energy is "
-                 "mechanical work Σ|τ·q̇|·dt in joules; the paper's 1.12 kJ cannot be the arm's "
-                 "mechanical work for a ~2 m motion (see `armreflex.sim.metrics`).", ""]
+            out[m] = a
+        rows += ["", *self._verdict(scene, out), ""]
         self.sections.append("\n".join(rows))
-        self.data[f"table_{scene}"] = out
+        self.data.setdefault("scenes", {})[scene] = out
+        return out
+
+    def _verdict(self, scene: str, out: dict[str, Any]) -> list[str]:
+        """Plain sentences on where the learned rows stand against the floor and baselines."""
+        if FLOOR not in out:
+            return []
+        floor = out[FLOOR]
+        lines = [f"Prior-only floor: {_pct(floor['success_rate'])} success, "
+                 f"{_pct(floor.get('collision_moving_rate'))} moving-arm collisions."]
+        for m in ("hrl", "sac-only"):
+            if m not in out:
+                continue
+            d = 100 * (out[m]["success_rate"] - floor["success_rate"])
+            word = "above" if d > 0 else ("level with" if d == 0 else "**below**")
+            lines.append(f"{LABELS[m]} is {word} the floor ({d:+.1f} points).")
+        best = max((m for m in out if m not in ("hrl", "sac-only")),
+                   key=lambda m: out[m]["success_rate"])
+        if "hrl" in out and out[best]["success_rate"] > out["hrl"]["success_rate"]:
+            lines.append(f"The best hand-made planner here is {LABELS[best]} "
+                         f"({_pct(out[best]['success_rate'])}); the learned hierarchy "
+                         "**loses** to it on this scene.")
+        paper = PAPER_TABLE1 if scene == "static" else {}
+        if paper:
+            lines.append("Paper (Table 1, success / path / collisions / energy): " + "; ".join(
+                f"{LABELS[m]} {_pct(p[0])} / {p[1]:.2f} m / {_pct(p[2])} / {p[3]:.2f} kJ"
+                for m, p in paper.items()) + ".")
+        lines.append("Path length and energy are means over successful episodes; energy is "
+                     "mechanical work Σ|τ·q̇|·dt in joules (the paper's kJ cannot be the arm's "
+                     "mechanical work for a ~2 m motion, see `armreflex.sim.metrics`).")
+        return [" ".join(lines)]
 
     def table_latency(self, methods: tuple[str, ...], backends: tuple[str, ...]) -> None:
         """Table 2: decision latency per method and per backend, plus the histogram."""
         rows = [
-            f"### Table 2 — decision latency, dynamic scene ({self.episodes} episodes per row, "
-            f"{self.target_episodes} for HRL-SAC-PPO)",
-            "",
-            "Host time of one full decision (prediction, encoding, actor, interlock; A* "
-            "replans included for A*+APF), measured with `time.perf_counter` around the "
-            "planner call on this machine.", "",
+            f"### Table 2 — decision latency, dynamic scene "
+            f"({self.episodes_for('dynamic')} episodes per row)", "",
+            "Host time of one full decision (prediction, encoding, actor, interlock; the "
+            "global layer's replans included), measured with `time.perf_counter` around the "
+            "planner call on this machine; the only columns of the bench that depend on "
+            "the machine's load.", "",
             "| method | backend | mean (ms) | p99 (ms) | peak (ms) | paper mean / peak (ms) |",
             "|---|---|---|---|---|---|",
         ]
         hist: dict[str, list[float]] = {}
         out = {}
         for m in methods:
-            for b in backends if m != "astar-apf" else ("—",):
+            for b in backends if m not in ("astar-apf", "ompl") else ("—",):
                 backend = "fixed" if b == "—" else b
-                n = self.target_episodes if m == "hrl" else None
-                res = self.cell(m, "dynamic", backend, n)
+                res = self.cell(m, "dynamic", backend)
                 agg = res["aggregate"]
                 paper = PAPER_TABLE2.get(m)
                 ptxt = f"{paper[0]} / {paper[1]:.0f}" if paper and b in ("—", "fixed") else "—"
@@ -199,98 +246,113 @@ class Bench:
         hw = _hw_latency()
         if hw:
             rows += ["", f"Accelerator (RTL, from `reports/hw/report.json`): {hw}"]
-        rows.append("")
+        rows += ["", "![latency histogram](latency_hist.png)", ""]
         self.sections.append("\n".join(rows))
         self.data["table_latency"] = out
         _latency_histogram(self.out / "latency_hist.png", hist)
 
-    def table_ablation(self) -> None:
-        """Table 3: full system vs no LSTM, fixed weights, SAC only (dynamic scene)."""
-        rows = [
-            f"### Table 3 — ablation, dynamic scene ({self.episodes} episodes per row)", "",
-            "| variant | success | path length (m) | collision rate | paper: success / path / "
-            "collision |", "|---|---|---|---|---|",
-        ]
-        out = {}
-        for m in ("hrl", "hrl-nolstm", "hrl-fixed", "sac-only", "hrl-nointerlock"):
-            agg = self.first(m, "dynamic")
-            p = PAPER_TABLE3.get(m, (float("nan"), float("nan"), float("nan")))
-            rows.append(
-                f"| {LABELS[m]} | {_pct(agg['success_rate'])} | "
-                f"{_num(agg['path_length_m_mean_success'])} | {_pct(agg['collision_rate'])} | "
-                + (f"{_pct(p[0])} / {p[1]:.2f} m / {_pct(p[2])} |" if m in PAPER_TABLE3
-                   else "— (our interlock; not in the paper) |")
-            )
-            out[m] = agg
-        rows.append("")
-        self.sections.append("\n".join(rows))
+    def table_ablation(self, scenes: tuple[str, ...] = ("dynamic", "dynamic-fast")) -> None:
+        """Table 3: the full system vs its ablations and the floor, per dynamic scene."""
+        out: dict[str, Any] = {}
+        for scene in scenes:
+            rows = [
+                f"### Table 3 — ablation, {scene} scene ({self.episodes_for(scene)} episodes "
+                "per row)", "",
+                "| variant | success [95 % CI] | path (m) | collisions, arm moving [95 % CI] "
+                "| paper: success / path / collision |", "|---|---|---|---|---|",
+            ]
+            for m in ABLATIONS:
+                a = self.agg(m, scene)
+                p = PAPER_TABLE3.get(m) if scene == "dynamic" else None
+                rows.append(
+                    f"| {LABELS[m]} | {_rate_ci(a, 'success_rate')} | "
+                    f"{_num(a['path_length_m_mean_success'])} | "
+                    f"{_rate_ci(a, 'collision_moving_rate')} | "
+                    + (f"{_pct(p[0])} / {p[1]:.2f} m / {_pct(p[2])} |" if p else "— |")
+                )
+                out.setdefault(scene, {})[m] = a
+            rows.append("")
+            self.sections.append("\n".join(rows))
         self.data["table_ablation"] = out
 
     def apf(self) -> None:
         """Safe distance with and without the potential field's repulsion (dynamic scene)."""
-        with_rep = self.first("astar-apf", "dynamic")
-        without = self.first("astar-attract", "dynamic")
+        with_rep = self.agg("astar-apf", "dynamic")
+        without = self.agg("astar-attract", "dynamic")
         gain = with_rep["min_clearance_m_mean"] / without["min_clearance_m_mean"] - 1.0
         rows = [
-            f"### Safe distance from the APF term (dynamic scene, {self.episodes} episodes)", "",
-            "| tracker | success | collision rate | mean min clearance (m) | mean clearance (m) |",
-            "|---|---|---|---|---|",
+            f"### Safe distance from the APF term (dynamic scene, "
+            f"{self.episodes_for('dynamic')} episodes)", "",
+            "| tracker | success | collisions, arm moving | mean min clearance (m) "
+            "| mean clearance (m) |", "|---|---|---|---|---|",
         ]
         for name, agg in (("A* + attraction only", without), ("A* + APF (repulsion)", with_rep)):
-            rows.append(f"| {name} | {_pct(agg['success_rate'])} | "
-                        f"{_pct(agg['collision_rate'])} | "
+            rows.append(f"| {name} | {_rate_ci(agg, 'success_rate')} | "
+                        f"{_rate_ci(agg, 'collision_moving_rate')} | "
                         f"{_num(agg['min_clearance_m_mean'], '{:.3f}')} | "
                         f"{_num(agg['mean_clearance_m_mean'], '{:.3f}')} |")
         rows += ["", f"The repulsion term raises the mean minimum clearance by {100 * gain:+.0f} % "
                  "(paper: +35 % from the potential-field reward correction of its SAC layer). "
                  "This is measured on the tracker that computes the term (the same "
-                 "`apf_step` the SAC layer sees as `dq_hint`); a SAC layer retrained without "
-                 "eq. 8 was not part of this run.", ""]
+                 "`apf_step` the SAC layer sees as `dq_hint`).", ""]
         self.sections.append("\n".join(rows))
         self.data["apf"] = {"with_repulsion": with_rep, "attraction_only": without,
                             "min_clearance_gain": gain}
 
     def targets(self) -> None:
-        """The project's targets, over ``target_episodes`` seeded episodes (fixed vs float)."""
+        """The learning issue's targets on the headline scenes, fixed vs float."""
         rows = [
-            f"### Targets ({self.target_episodes} episodes per row)", "",
-            "| scene | backend | success | collision rate | target |", "|---|---|---|---|---|",
+            f"### Targets ({self.target_episodes} episodes per row, fixed backend unless "
+            "stated)", "",
+            "| scene | HRL success | HRL collisions, arm moving | prior-only success | "
+            "prior-only collisions, arm moving | target | met |", "|---|---|---|---|---|---|---|",
         ]
+        goals = {"static": (0.995, 0.0), "dynamic": (0.99, 0.005)}
         out: dict[str, Any] = {}
-        goals = {"dynamic": "≥ 95 % success (issue 4), ≥ 98 % (issue 5), ≤ 1–2 % collisions",
-                 "static": "≥ 99 % success, 0 collisions"}
-        for scene in ("dynamic", "static"):
-            for backend in ("fixed", "float"):
-                agg = self.cell("hrl", scene, backend, self.target_episodes)["aggregate"]
-                rows.append(f"| {scene} | {backend} | {_pct(agg['success_rate'])} | "
-                            f"{_pct(agg['collision_rate'])} | {goals[scene]} |")
-                out[f"{scene}/{backend}"] = {k: agg[k] for k in ("success_rate",
-                                                                 "collision_rate")}
-            diff = out[f"{scene}/fixed"]["success_rate"] - out[f"{scene}/float"]["success_rate"]
-            out[f"{scene}/fixed_minus_float_pp"] = 100 * diff
+        for scene in HEADLINE_SCENES:
+            h, f = self.agg("hrl", scene), self.agg(FLOOR, scene)
+            if scene in goals:
+                s_goal, c_goal = goals[scene]
+                text = f"≥ {_pct(s_goal)} success, ≤ {_pct(c_goal)} moving-arm collisions"
+            else:
+                s_goal = f["success_rate"] + 0.15
+                c_goal = f["collision_moving_rate"]
+                text = "≥ prior-only + 15 points, ≤ prior-only's collisions"
+            met = h["success_rate"] >= s_goal and h["collision_moving_rate"] <= c_goal
+            rows.append(f"| {scene} | {_rate_ci(h, 'success_rate')} | "
+                        f"{_rate_ci(h, 'collision_moving_rate')} | "
+                        f"{_pct(f['success_rate'])} | {_pct(f['collision_moving_rate'])} | "
+                        f"{text} | {'met' if met else '**missed**'} |")
+            out[scene] = {"hrl": h, "floor": f, "met": met}
+        for scene in ("static", "dynamic"):
+            fl = self.cell("hrl", scene, "float")["aggregate"]
+            out[f"{scene}/fixed_minus_float_pp"] = 100 * (
+                out[scene]["hrl"]["success_rate"] - fl["success_rate"])
         rows += ["", "Fixed point vs float (target: within 1 percentage point): "
                  + ", ".join(f"{s} {out[f'{s}/fixed_minus_float_pp']:+.1f} pp"
-                             for s in ("dynamic", "static")), ""]
+                             for s in ("static", "dynamic")), ""]
         self.sections.append("\n".join(rows))
         self.data["targets"] = out
 
-    def table_industrial(self, methods: tuple[str, ...]) -> None:
+    def table_industrial(self, methods: tuple[str, ...] = METHODS) -> None:
         """Table 4: the three industrial scenes, with the paper's marks beside ours."""
         rows = [
             f"### Table 4 — industrial scenes ({self.episodes} episodes per cell)", "",
-            "Each cell: success / collision rate, then our mark ("
+            "Each cell: success / moving-arm collision rate, then our mark ("
             + " ".join(rating.__doc__.split("\n\n")[1].split()) + ") and the paper's.", "",
             "| scene | " + " | ".join(LABELS[m] for m in methods) + " |",
             "|---|" + "---|" * len(methods),
         ]
         out: dict[str, Any] = {}
-        for scene in ("assembly", "warehouse", "narrow"):
+        for scene in INDUSTRIAL_SCENES:
             cells = []
             for m in methods:
-                agg = self.first(m, scene)
-                mark = rating(agg["success_rate"], agg["collision_rate"])
-                cells.append(f"{_pct(agg['success_rate'])} / {_pct(agg['collision_rate'])} "
-                             f"{mark} (paper {PAPER_TABLE4[scene][m]})")
+                agg = self.agg(m, scene)
+                mark = rating(agg["success_rate"], agg["collision_moving_rate"])
+                paper = PAPER_TABLE4[scene].get(m)
+                cells.append(f"{_pct(agg['success_rate'])} / "
+                             f"{_pct(agg['collision_moving_rate'])} {mark}"
+                             + (f" (paper {paper})" if paper else ""))
                 out.setdefault(scene, {})[m] = {"aggregate": agg, "mark": mark}
             rows.append(f"| {scene} | " + " | ".join(cells) + " |")
         rows.append("")
@@ -301,17 +363,22 @@ class Bench:
         """The welding cell: success, path length ± std, max joint acceleration, heat map."""
         res = self.cell("hrl", "welding")
         agg = res["aggregate"]
+        floor = self.agg(FLOOR, "welding")
         ok = [e for e in res["per_episode"] if e["success"]]
         path_std = float(np.std([e["path_length_m"] for e in ok])) if ok else float("nan")
         rows = [
-            f"### Welding cell ({self.episodes} episodes, HRL-SAC-PPO)", "",
-            "| | ours | paper (real UR5) |", "|---|---|---|",
-            f"| success | {_pct(agg['success_rate'])} | {_pct(PAPER_WELDING['success'])} |",
-            f"| collision rate | {_pct(agg['collision_rate'])} | — |",
+            f"### Welding cell ({self.episodes} episodes)", "",
+            "| | HRL-SAC-PPO | prior only | paper (real UR5) |", "|---|---|---|---|",
+            f"| success | {_pct(agg['success_rate'])} | {_pct(floor['success_rate'])} | "
+            f"{_pct(PAPER_WELDING['success'])} |",
+            f"| collision rate | {_pct(agg['collision_rate'])} | "
+            f"{_pct(floor['collision_rate'])} | — |",
             f"| path length (m) | {_num(agg['path_length_m_mean_success'])} ± "
-            f"{_num(path_std)} | {PAPER_WELDING['path_m']} ± {PAPER_WELDING['path_std_m']} |",
+            f"{_num(path_std)} | {_num(floor['path_length_m_mean_success'])} | "
+            f"{PAPER_WELDING['path_m']} ± {PAPER_WELDING['path_std_m']} |",
             f"| max joint acceleration (rad/s²) | "
-            f"{_num(agg['max_joint_acc_radps2_mean'])} | {PAPER_WELDING['max_acc']} |",
+            f"{_num(agg['max_joint_acc_radps2_mean'])} | "
+            f"{_num(floor['max_joint_acc_radps2_mean'])} | {PAPER_WELDING['max_acc']} |",
             "", "Joint acceleration is the largest decision-to-decision change of joint "
             "velocity over 40 ms (`armreflex.sim.metrics`); a step-wise Δq controller shows "
             "tens of rad/s² by that definition, so the paper's 0.87 rad/s² is not comparable "
@@ -319,7 +386,8 @@ class Bench:
             "![welding heat map](welding_heatmap.png)", "",
         ]
         self.sections.append("\n".join(rows))
-        self.data["welding"] = {"aggregate": agg, "path_length_m_std_success": path_std}
+        self.data["welding"] = {"aggregate": agg, "floor": floor,
+                                "path_length_m_std_success": path_std}
         _welding_heatmap(self.out / "welding_heatmap.png", self.seed, min(self.episodes, 10))
 
     def prediction(self) -> None:
@@ -337,7 +405,7 @@ class Bench:
             lstm, cv = r["lstm"], r["cv"]
             rows.append(f"| {kind} | {lstm['ade_m']:.4f} | {cv['ade_m']:.4f} | "
                         f"{lstm['fde_m']:.4f} | {cv['fde_m']:.4f} | "
-                        f"{lstm['rel_error_pct']:.1f}% | {cv['rel_error_pct']:.1f}% |")
+                        f"{lstm['rel_error_pct']:.1f} % | {cv['rel_error_pct']:.1f} % |")
         rows += ["", "Relative error: 100·ΣFDE / Σ(true distance travelled over the horizon), "
                  "our reading of the paper's 4.2 % (its motion is not specified). "
                  "`reports/prediction.md` splits out the straight-line windows, where "
@@ -347,17 +415,18 @@ class Bench:
 
     # -- plots and output --------------------------------------------------------------
 
-    def trajectories(self, seed: int) -> None:
-        """3-D trajectories of HRL and DDPG on the same dynamic-scene episode."""
+    def trajectories(self, seed: int, methods: tuple[str, ...] = ("hrl", "apf", "ddpg")) -> None:
+        """3-D trajectories of several planners on the same dynamic-scene episode."""
         from armreflex.sim.render import plot_trajectory_png
         from armreflex.sim.scene import load_scene
         from armreflex.sim.world import World, WorldConfig
         from armreflex.sw.episode import make_planner, run_episode
+        from tqdm import tqdm
 
         scene = load_scene("dynamic")
         world = World(WorldConfig())
         try:
-            for m in ("hrl", "ddpg"):
+            for m in tqdm(methods, desc="trajectory plots", unit="plot"):
                 r = run_episode(world, make_planner(m, "fixed"), scene, seed)
                 outcome = "success" if r.metrics.success else (
                     "collision" if r.metrics.collision else "timeout")
@@ -369,15 +438,19 @@ class Bench:
             world.close()
         self.sections.append(
             f"### 3-D trajectories (dynamic scene, seed {seed})\n\n"
-            "![HRL](trajectory_hrl.png) ![DDPG](trajectory_ddpg.png)\n")
+            + " ".join(f"![{LABELS[m]}](trajectory_{m}.png)" for m in methods) + "\n")
 
     def write(self, wall_s: float) -> None:
         """Write bench.md and bench.json atomically."""
         head = [
             "# armreflex bench: the paper's experiments on our simulator", "",
-            f"{self.episodes} seeded episodes per cell, seeds {self.seed}…"
-            f"{self.seed + self.episodes - 1}, the same for every method; dynamic PyBullet "
-            f"physics at 200 Hz, decisions every 40 ms. Wall time {wall_s / 60:.1f} min.", "",
+            f"Headline cells (static, dynamic, {', '.join(HARD_SCENES)}): "
+            f"{self.target_episodes} seeded episodes, seeds {self.seed}–"
+            f"{self.seed + self.target_episodes - 1}; other cells {self.episodes}. The same "
+            "seeds for every method. Training never uses these seeds (every training "
+            "episode draws its seed at or above "
+            f"{_training_seed_floor()}). Dynamic PyBullet physics at 200 Hz, decisions every "
+            f"40 ms. Wall time {wall_s / 60:.1f} min.", "",
             f"Rerun: `armreflex bench --episodes {self.episodes} --target-episodes "
             f"{self.target_episodes} --seed {self.seed} --workers {self.workers}`", "",
         ]
@@ -388,6 +461,14 @@ class Bench:
         write_json(self.out / "bench.json", self.data)
 
 
+def _training_seed_floor() -> str:
+    try:
+        from armreflex.training.envs import TRAIN_SEED_BASE
+    except ImportError:  # training extras missing: say what is known
+        return "the training range"
+    return f"{TRAIN_SEED_BASE:,}"
+
+
 def _fingerprint(planner: str) -> str:
     """SHA-256 over the source of the packages and the model files a planner uses."""
     h = hashlib.sha256()
@@ -395,15 +476,15 @@ def _fingerprint(planner: str) -> str:
     files = sorted((root / "sim").rglob("*.toml"))
     for package in ("common", "hw_model", "sim", "sw"):
         files += sorted((root / package).rglob("*.py"))
-    learned = not planner.startswith("astar-")
     for f in files:
         h.update(f.read_bytes())
-    if learned:
-        from armreflex.common.files import models_dir
-        from armreflex.sw.controller import GLOBAL_POLICY, SPECS
+    from armreflex.common.files import models_dir
+    from armreflex.sw.controller import GLOBAL_POLICY, SPECS
 
-        spec = SPECS[planner]
-        for name in (spec.actor, spec.image, GLOBAL_POLICY, "lstm.pt"):
+    spec = SPECS.get(planner)
+    if spec is not None:
+        names = [GLOBAL_POLICY, "lstm.pt"] + ([spec.actor, spec.image] if spec.actor else [])
+        for name in names:
             f = models_dir() / name
             h.update(f.read_bytes() if f.is_file() else b"missing")
     return h.hexdigest()[:16]
@@ -434,17 +515,19 @@ def _latency_histogram(path: Path, series: dict[str, list[float]]) -> None:
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, vals in series.items():
         v = np.asarray(vals, dtype=float)
-        v = v[np.isfinite(v)]
+        v = v[np.isfinite(v) & (v > 0)]
         if v.size:
             ax.hist(v, bins=30, alpha=0.5, label=name)
     ax.set_xlabel("mean decision latency per episode (ms)")
     ax.set_ylabel("episodes")
     ax.set_xscale("log")
+    ax.set_title("decision latency, dynamic scene")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    finally:
+        plt.close(fig)
 
 
 def _welding_heatmap(path: Path, seed: int, episodes: int) -> None:
@@ -452,13 +535,14 @@ def _welding_heatmap(path: Path, seed: int, episodes: int) -> None:
     from armreflex.sim.scene import load_scene
     from armreflex.sim.world import World, WorldConfig
     from armreflex.sw.episode import make_planner, run_episode
+    from tqdm import tqdm
 
     scene = load_scene("welding")
     world = World(WorldConfig())
     planner = make_planner("hrl", "fixed")
     pts = []
     try:
-        for s in range(seed, seed + episodes):
+        for s in tqdm(range(seed, seed + episodes), desc="welding heat map", unit="ep"):
             pts.append(run_episode(world, planner, scene, s).ee_path)
     finally:
         world.close()
@@ -473,19 +557,23 @@ def main(args: argparse.Namespace) -> int:
     if unknown:
         raise ValueError(f"--only: unknown table(s) {sorted(unknown)}; choose from {TABLES}")
     bench = Bench(args.episodes, args.seed, args.workers, Path(args.out),
-                  target_episodes=args.target_episodes, fresh=args.fresh)
+                  target_episodes=args.target_episodes, fresh=args.fresh,
+                  ray=getattr(args, "ray", None))
     t0 = time.perf_counter()
     if "static" in only:
-        bench.table_scene("static", ("astar-apf", "ddpg", "hrl"))
+        bench.table_scene("static", title="Table 1 — static scene")
     if "dynamic" in only:
-        bench.table_scene("dynamic", ("astar-apf", "ddpg", "hrl"))
+        bench.table_scene("dynamic", title="Dynamic scene")
         bench.trajectories(args.seed)
+    if "hard" in only:
+        for scene in HARD_SCENES:
+            bench.table_scene(scene, title=f"Hard scene: {scene}")
     if "latency" in only:
-        bench.table_latency(("astar-apf", "ddpg", "hrl"), ("fixed", "float"))
+        bench.table_latency(("apf", "astar-apf", "ompl", "ddpg", "hrl"), ("fixed", "float"))
     if "ablation" in only:
         bench.table_ablation()
     if "industrial" in only:
-        bench.table_industrial(("astar-apf", "ddpg", "hrl"))
+        bench.table_industrial()
     if "welding" in only:
         bench.welding()
     if "prediction" in only:

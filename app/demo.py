@@ -1,4 +1,8 @@
-"""``armreflex demo``: one seeded episode, its metrics, a 3-D plot and a GIF."""
+"""``armreflex demo``: one seeded episode, its metrics, a 3-D plot and a GIF.
+
+The planner is the full HRL system unless another is asked for. When its
+models are missing the demo says so and stops: it never switches planner.
+"""
 
 from __future__ import annotations
 
@@ -15,19 +19,14 @@ from armreflex.sw.episode import make_planner, run_episode
 logger = logging.getLogger(__name__)
 
 GIF_EVERY = 3  # decisions per GIF frame: 0.12 s, ≈ 8 frames per simulated second
-
-
-def best_planner() -> str:
-    """The best planner whose models ship in this checkout: ``hrl``, else ``astar-apf``."""
-    from armreflex.sw.controller import shipped_models_present
-
-    return "hrl" if shipped_models_present() else "astar-apf"
+DEFAULT_PLANNER = "hrl"
+"""The demo's planner: the paper's full system."""
 
 
 def run_demo(
     scene: str = "dynamic",
     seed: int = 0,
-    planner: str | None = None,
+    planner: str = DEFAULT_PLANNER,
     backend: str = "fixed",
     out: str | Path = "out",
 ) -> int:
@@ -39,8 +38,8 @@ def run_demo(
         Scene name or TOML path.
     seed : int
         Episode seed.
-    planner : str, optional
-        Planner name; by default the best one available.
+    planner : str
+        Planner name (see :func:`~armreflex.sw.episode.make_planner`).
     backend : str
         Accelerator backend of the learned local layer.
     out : str or Path
@@ -50,12 +49,17 @@ def run_demo(
     -------
     int
         Exit code (0).
+
+    Raises
+    ------
+    ValueError
+        An invalid scene, or a planner whose models are missing (before the episode runs).
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    name = planner or best_planner()
+    name = planner
     src = load_scene(scene)
-    agent = make_planner(name, backend)
+    agent = make_planner(name, backend, realtime=True)  # the demo runs as on the robot
+    out.mkdir(parents=True, exist_ok=True)
     label = name if name == "astar-apf" else f"{name} ({backend} backend)"
     if name != "astar-apf" and backend == "rtl":
         print("accelerator: the exported Verilog runs under Icarus (cocotb) in the loop")

@@ -4,43 +4,81 @@ Episode ``i`` of an evaluation with seed ``K`` uses seed ``K + i``, for every
 planner, so methods are compared on the same starts, goals and obstacle
 motions. Each episode runs through :func:`armreflex.sw.episode.run_episode`;
 metrics come from :mod:`armreflex.sim.metrics` only.
+
+With several workers, the worker processes ignore SIGINT: a Ctrl-C reaches
+the parent, which stops every worker before re-raising
+:class:`KeyboardInterrupt` (the CLI turns it into exit status 130).
 """
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
+import signal
+import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from typing import Any
 
 from armreflex.sim.metrics import EpisodeMetrics, aggregate
-from armreflex.sim.scene import load_scene
+from armreflex.sim.scene import Scene, load, load_scene
+from armreflex.sim.sensor import SensorConfig
 from armreflex.sim.world import World, WorldConfig
 from armreflex.sw.episode import make_planner, run_episode
 
 logger = logging.getLogger(__name__)
 
+METRIC_FIELDS = tuple(f.name for f in fields(EpisodeMetrics))
+"""The per-episode row's metric columns; the rest are its seed and the planner's counters."""
+
+RAY_CHUNK = 5
+"""Consecutive seeds per Ray task: small enough to balance, large enough to amortise start-up."""
+
 
 def episode_metrics(row: dict[str, Any]) -> EpisodeMetrics:
     """An :class:`EpisodeMetrics` from one ``per_episode`` row (which also holds its seed)."""
-    return EpisodeMetrics(**{k: v for k, v in row.items() if k != "seed"})
+    return EpisodeMetrics(**{k: row[k] for k in METRIC_FIELDS})
 
 
-def _run_chunk(planner_name: str, backend: str, scene_src: str, seeds: Sequence[int]) -> list[dict]:
+def _ignore_sigint() -> None:
+    """Worker initialiser: leave Ctrl-C to the parent, which stops the workers."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Cancel queued chunks and terminate the running workers at once.
+
+    ``shutdown(cancel_futures=True)`` alone lets running chunks finish (minutes);
+    the executor has no public way to end its processes, hence ``_processes``,
+    read before ``shutdown`` drops it.
+    """
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in procs:
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.join(timeout=5)
+
+
+def _run_chunk(planner_name: str, backend: str, scene_src: Scene | str,
+               seeds: Sequence[int], realtime: bool = False,
+               sensor: SensorConfig | None = None) -> list[dict]:
     import torch
 
     torch.set_num_threads(1)
-    scene = load_scene(scene_src)
-    world = World(WorldConfig())
-    planner = make_planner(planner_name, backend)
+    scene = load(scene_src)
+    world = World(WorldConfig(sensor=sensor or SensorConfig()))
+    planner = make_planner(planner_name, backend, realtime=realtime)
+    gc.collect()
+    gc.freeze()  # keep a full collection of the loaded models out of a decision
     out = []
     try:
         for s in seeds:
-            metrics = run_episode(world, planner, scene, int(s)).metrics
-            out.append({"seed": int(s), **asdict(metrics)})
+            result = run_episode(world, planner, scene, int(s))
+            out.append({"seed": int(s), **asdict(result.metrics), **result.stats})
     finally:
         world.close()
     return out
@@ -55,6 +93,9 @@ def evaluate(
     backend: str = "float",
     workers: int = 1,
     progress: bool = True,
+    ray_address: str | None = None,
+    realtime: bool = False,
+    sensor: SensorConfig | None = None,
 ) -> dict[str, Any]:
     """Evaluate one planner on one scene over seeded episodes.
 
@@ -71,16 +112,45 @@ def evaluate(
     backend : str
         Accelerator backend for learned planners.
     workers : int
-        Processes; episodes are split into contiguous seed chunks.
+        Processes (never more than ``episodes``); episodes are dealt out in
+        small seed chunks.
     progress : bool
-        Show a progress bar.
+        Show a progress bar (on stderr).
+    ray_address : str, optional
+        Run the episodes as Ray tasks instead of local processes: ``"local"``
+        for a private Ray instance, else a cluster address
+        (:mod:`armreflex.app.distributed`). The scene travels with each task.
+    realtime : bool
+        Hold decisions that miss their wall-clock deadline, as on a robot.
+        Off (default), late decisions are counted in each row
+        (``late_decisions``) but never held, so the rows do not depend on the
+        machine's load.
+    sensor : SensorConfig, optional
+        The obstacle sensor planners see through (rate, noise, dropout;
+        default :class:`~armreflex.sim.sensor.SensorConfig`).
 
     Returns
     -------
     dict
         ``aggregate`` metrics, the ``episodes`` list and run metadata.
+
+    Raises
+    ------
+    ValueError
+        ``episodes`` or ``workers`` below 1, an invalid scene or a planner
+        that cannot be built (before any episode runs).
+    KeyboardInterrupt
+        On SIGINT, after the worker processes are stopped.
     """
     from tqdm import tqdm
+
+    if episodes < 1 or workers < 1:
+        raise ValueError(
+            f"evaluate: need episodes >= 1 and workers >= 1, got {episodes}, {workers}"
+        )
+    if workers > episodes:
+        logger.info("%d workers for %d episodes: using %d", workers, episodes, episodes)
+        workers = episodes
 
     src = load_scene(scene)  # validate before forking workers
     probe = make_planner(planner, backend)  # fail fast on missing models
@@ -90,22 +160,46 @@ def evaluate(
     seeds = list(range(seed, seed + episodes))
     t0 = time.perf_counter()
     results: list[dict] = []
-    bar = tqdm(total=episodes, desc=f"{planner}@{src.name}", disable=not progress, unit="ep")
-    if workers <= 1:
-        for s in seeds:
-            results.extend(_run_chunk(planner, backend, src.source, [s]))
-            bar.update(1)
-    else:
-        chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
-        # many small chunks keep the bar moving and the workers balanced
-        small = [c[j : j + 5] for c in chunks for j in range(0, len(c), 5)]
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(_run_chunk, planner, backend, src.source, c) for c in small]
-            for fut in futures:
-                part = fut.result()
+    bar = tqdm(
+        total=episodes,
+        desc=f"{planner}@{src.name}",
+        disable=not progress,
+        unit="ep",
+        file=sys.stderr,
+    )
+    try:
+        if ray_address is not None:
+            from armreflex.app.distributed import ray_map
+
+            chunks = [seeds[j : j + RAY_CHUNK] for j in range(0, len(seeds), RAY_CHUNK)]
+            argsets = [(planner, backend, src, c, realtime, sensor) for c in chunks]
+            for part in ray_map(_run_chunk, argsets,
+                                ray_address, num_cpus=workers if workers > 1 else None,
+                                on_result=lambda part: bar.update(len(part))):
                 results.extend(part)
-                bar.update(len(part))
-    bar.close()
+        elif workers <= 1:
+            for s in seeds:
+                results.extend(_run_chunk(planner, backend, src.source, [s], realtime, sensor))
+                bar.update(1)
+        else:
+            chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
+            # many small chunks keep the bar moving and the workers balanced
+            small = [c[j : j + 5] for c in chunks for j in range(0, len(c), 5)]
+            pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
+            try:
+                futures = [pool.submit(_run_chunk, planner, backend, src.source, c, realtime,
+                                       sensor)
+                           for c in small]
+                for fut in futures:
+                    part = fut.result()
+                    results.extend(part)
+                    bar.update(len(part))
+            except BaseException:
+                _stop_workers(pool)
+                raise
+            pool.shutdown()
+    finally:
+        bar.close()
     results.sort(key=lambda m: m["seed"])  # workers finish out of order
     metrics = [episode_metrics(m) for m in results]
     return {
@@ -114,6 +208,9 @@ def evaluate(
         "backend": backend,
         "episodes": episodes,
         "seed": seed,
+        "engine": "ray" if ray_address is not None else f"local x{workers}",
+        "realtime": realtime,
+        "sensor": asdict(sensor or SensorConfig()),
         "wall_time_s": round(time.perf_counter() - t0, 2),
         "aggregate": aggregate(metrics),
         "per_episode": results,

@@ -1,25 +1,26 @@
 """``armreflex hw …``: export the accelerator's Verilog, co-simulate it, report synthesis.
 
 Register with :func:`add_hw_parser`; every subcommand sets ``func`` (returns
-an exit code). Without ``--image`` the commands use ``models/local_sac_image.npz``
-when it exists, else a seeded random image of the shipped shape, and say which.
+an exit code: 0 success, 1 ``hw verify`` found mismatches, 2 bad input or a
+tool failure, with a one-line message). Without ``--image`` the commands use
+``models/local_sac_image.npz`` when it exists, else a seeded random image of
+the shipped shape, and say which.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
-from armreflex.common.files import models_dir
+from armreflex.common.files import models_dir, write_atomic, write_json
 from armreflex.hw_model.image import AcceleratorImage, ImageError, load_image, random_image
+from armreflex.rtl.gateware.schedule import DEFAULT_LANES
 from armreflex.sw.observation import OBS_DIM, OBS_LAYOUT_VERSION
 
 SHIPPED_IMAGE = "local_sac_image.npz"
 SHIPPED_HIDDEN = (96, 96)
-DEFAULT_LANES = 24
-REPORT_LANES = (16, 24)
+REPORT_LANES = (16, DEFAULT_LANES)
 RANDOM_SEED = 0
 
 
@@ -32,10 +33,12 @@ def default_image(path: str | None) -> tuple[AcceleratorImage, str]:
         The image and a one-line note of where it came from.
     """
     if path:
-        return load_image(path), f"image {path}"
+        img = load_image(path)
+        return img, f"image {path}{_layout_note(img)}"
     shipped = models_dir() / SHIPPED_IMAGE
     if shipped.exists():
-        return load_image(shipped), f"shipped image {shipped}"
+        img = load_image(shipped)
+        return img, f"shipped image {shipped}{_layout_note(img)}"
     img = random_image(OBS_DIM, SHIPPED_HIDDEN, RANDOM_SEED,
                        obs_layout_version=OBS_LAYOUT_VERSION)
     note = (f"no {shipped}: seeded random image "
@@ -43,23 +46,40 @@ def default_image(path: str | None) -> tuple[AcceleratorImage, str]:
     return img, note
 
 
-def _export(args: argparse.Namespace) -> int:
-    from armreflex.rtl.export import export_verilog
+def _layout_note(img: AcceleratorImage) -> str:
+    """A note when the image was built for another observation layout than this encoder's.
 
-    img = load_image(args.image)
+    The hardware's equivalence does not depend on it, so the hw commands go on;
+    the backends refuse such an image.
+    """
+    if img.obs_layout_version == OBS_LAYOUT_VERSION:
+        return ""
+    return (f" (observation layout v{img.obs_layout_version}, not this encoder's "
+            f"v{OBS_LAYOUT_VERSION}: the backends would refuse it)")
+
+
+def _export(args: argparse.Namespace) -> int:
+    from armreflex.rtl.flow.export import export_verilog
+
+    img, note = default_image(args.image)
+    print(f"using {note}")
     path = export_verilog(img, args.out, lanes=args.lanes)
     print(f"wrote {path} ({args.lanes} lanes, actor {'-'.join(map(str, img.layer_sizes))})")
     return 0
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from armreflex.rtl import cosim, vectors
+    from armreflex.rtl.harness import runner as cosim
+    from armreflex.rtl.harness import vectors
 
     img, note = default_image(args.image)
     print(f"using {note}")
+    print(f"interlock: {img.interlock.summary()}")
     if args.vectors < 1:
         raise ValueError(f"--vectors must be >= 1, got {args.vectors}")
     vec = vectors.random_vectors(img, args.vectors, args.seed)
+    print(f"interlock threshold coverage: {vectors.threshold_coverage(img, vec):.1%} of vectors "
+          "have a pair at a threshold -1/0/+1")
     res = cosim.run(img, args.lanes, vec, seed=args.seed, backpressure=not args.no_backpressure,
                     resets=min(2, args.vectors // 50))
     print(f"compared {res.compared} vectors, mismatched {res.mismatched} "
@@ -69,7 +89,7 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from armreflex.rtl import synth
+    from armreflex.rtl.flow import synth
 
     img, note = default_image(args.image)
     print(f"using {note}")
@@ -84,8 +104,8 @@ def _report(args: argparse.Namespace) -> int:
     payload = {"device": synth.DEVICE, "image": note, "image_sha256": img.sha256(),
                "limits": synth.DEVICE_LIMITS,
                "results": [synth.result_dict(r) for r in results]}
-    synth.write_atomic(out / "report.md", md)
-    synth.write_atomic(out / "report.json", json.dumps(payload, indent=2) + "\n")
+    write_atomic(out / "report.md", md)
+    write_json(out / "report.json", payload)
     print(md)
     print(f"wrote {out / 'report.md'} and {out / 'report.json'}")
     if args.baseline:
@@ -94,15 +114,15 @@ def _report(args: argparse.Namespace) -> int:
         base = {"tolerance_note": "tests/test_hw_synth.py: resources ±15 %, Fmax ±20 %",
                 "drift": synth.result_dict(drift), "report": payload}
         path = out / "synth_baseline.json"
-        synth.write_atomic(path, json.dumps(base, indent=2) + "\n")
+        write_json(path, base)
         print(f"wrote {path}")
     return 0
 
 
 def _guard(func):
     def run(args: argparse.Namespace) -> int:
-        from armreflex.rtl.cosim import CosimError
-        from armreflex.rtl.synth import SynthError
+        from armreflex.rtl.flow.synth import SynthError
+        from armreflex.rtl.harness.runner import CosimError
 
         try:
             return func(args)
@@ -133,14 +153,16 @@ def add_hw_parser(subparsers) -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="write the accelerator's Verilog for an image")
     p.add_argument("image", help="accelerator image (.npz)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--lanes", type=int, default=DEFAULT_LANES, help="MAC lanes (default 24)")
+    p.add_argument("--lanes", type=int, default=DEFAULT_LANES,
+                   help=f"MAC lanes (default {DEFAULT_LANES})")
     p.set_defaults(func=_guard(_export))
 
     p = sub.add_parser("verify", help="co-simulate on Icarus and compare bit for bit")
     p.add_argument("--vectors", type=int, default=1000, help="random vectors (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="vector and stall seed")
     p.add_argument("--image", default=None, help="image (default: shipped or seeded random)")
-    p.add_argument("--lanes", type=int, default=DEFAULT_LANES, help="MAC lanes (default 24)")
+    p.add_argument("--lanes", type=int, default=DEFAULT_LANES,
+                   help=f"MAC lanes (default {DEFAULT_LANES})")
     p.add_argument("--no-backpressure", action="store_true", help="no random stalls")
     p.set_defaults(func=_guard(_verify))
 

@@ -24,17 +24,28 @@ import io
 import json
 import os
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 from armreflex.common.files import write_atomic
 from armreflex.hw_model import formats as fmt
+from armreflex.hw_model.interlock import (  # noqa: F401 - STATUS_* re-exported for old callers
+    D2_BITS,
+    SLOW_FRAC,
+    STATUS_OK,
+    STATUS_SLOW,
+    STATUS_STOP,
+    InterlockConfig,
+    Status,
+)
 
 FORMAT_VERSION = 1
-D2_BITS = 34  # three squared 17-bit differences: < 3·2^32 < 2^34
-STATUS_OK, STATUS_SLOW, STATUS_STOP = 0, 1, 2
-SLOW_FRAC = 15
+MAX_HEADER_BYTES = 1 << 16  # the shipped headers are ~1 kB
+MAX_JSON_DEPTH = 8  # header object, its lists and the ``extra`` dict
+MAX_NUMBER_CHARS = 40  # digits of one JSON number (bounds int() and float() before use)
+POS_FRAC_RANGE = (10, 14)  # int16 positions: ±2 m or more of range, 1 mm or finer
+MAX_THRESHOLD_M = 1.5  # past the UR5's reach plus the largest obstacle: a unit error
 
 
 class ImageError(ValueError):
@@ -136,6 +147,16 @@ class AcceleratorImage:
         return [
             self.act_frac[i] + self.w_frac[i] - self.act_frac[i + 1] for i in range(self.n_layers)
         ]
+
+    @property
+    def interlock(self) -> InterlockConfig:
+        """The interlock configuration this image's integer fields stand for.
+
+        Equal to ``cfg.on_grid(self.pos_frac)`` for an image built with ``cfg``.
+        """
+        return InterlockConfig.from_integers(
+            tuple(self.stop_sq), tuple(self.slow_sq), int(self.slow_factor), int(self.pos_frac),
+            int(self.n_spheres), int(self.n_obstacles))
 
     @property
     def total_macs(self) -> int:
@@ -280,14 +301,9 @@ def load_image(path: str | os.PathLike) -> AcceleratorImage:
     blob = arrays.pop("header")
     if blob.dtype != np.uint8 or blob.ndim != 1:
         raise ImageError(f"{src}: 'header' must be a 1-D uint8 array")
-    try:
-        header = json.loads(blob.tobytes().decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ImageError(f"{src}: header is not valid JSON ({type(exc).__name__})") from None
-    if not isinstance(header, dict):
-        raise ImageError(f"{src}: header is not a JSON object")
+    header = _parse_header(blob.tobytes(), src)
     version = header.get("format_version")
-    if version != FORMAT_VERSION:
+    if type(version) is not int or version != FORMAT_VERSION:
         raise ImageError(
             f"{src}: format_version {version!r} is not supported (need {FORMAT_VERSION})"
         )
@@ -353,6 +369,63 @@ def load_image(path: str | os.PathLike) -> AcceleratorImage:
     )
     validate(img, src)
     return img
+
+
+def _json_depth(text: str) -> int:
+    """Deepest bracket nesting of a JSON text, strings skipped (no parsing, no recursion)."""
+    depth = deepest = 0
+    in_str = escaped = False
+    for ch in text:
+        if in_str:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_str = False
+        elif ch == '"':
+            in_str = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
+
+
+def _bounded_number(kind):
+    def parse(text: str):
+        if len(text) > MAX_NUMBER_CHARS:
+            raise ValueError(f"a JSON number of {len(text)} characters")
+        return kind(text)
+
+    return parse
+
+
+def _refuse_constant(name: str):
+    raise ValueError(f"the JSON constant {name}")
+
+
+def _parse_header(raw: bytes, src: str) -> dict:
+    """The JSON header, with its size, nesting depth and number sizes bounded first."""
+    if len(raw) > MAX_HEADER_BYTES:
+        raise ImageError(f"{src}: header of {len(raw)} bytes exceeds {MAX_HEADER_BYTES}")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ImageError(f"{src}: header is not UTF-8 text") from None
+    depth = _json_depth(text)
+    if depth > MAX_JSON_DEPTH:
+        raise ImageError(f"{src}: header nests {depth} levels deep (at most {MAX_JSON_DEPTH})")
+    try:
+        header = json.loads(text, parse_int=_bounded_number(int),
+                            parse_float=_bounded_number(float), parse_constant=_refuse_constant)
+    except (json.JSONDecodeError, ValueError, RecursionError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ImageError(f"{src}: header is not valid JSON ({reason})") from None
+    if not isinstance(header, dict):
+        raise ImageError(f"{src}: header is not a JSON object")
+    return header
 
 
 def _float(header: dict, key: str, src: str) -> float:
@@ -431,6 +504,32 @@ def validate(img: AcceleratorImage, src: str = "image") -> None:
             )
     if not 0 <= img.slow_factor <= 1 << SLOW_FRAC:
         raise ImageError(f"{src}: slow_factor {img.slow_factor} outside [0, 32768]")
+    _validate_meaning(img, src)
+
+
+def _validate_meaning(img: AcceleratorImage, src: str) -> None:
+    """The fields agree with each other: action bound, LUT, position format, thresholds."""
+    amax = float(img.action_max_rad)
+    if not np.isfinite(amax) or not 0 < amax <= 1.0:
+        raise ImageError(f"{src}: action_max_rad {amax!r} is not in (0, 1] rad")
+    want_limit = round(amax * (1 << img.action_frac))
+    if img.action_limit != want_limit:
+        raise ImageError(f"{src}: action_limit {img.action_limit} does not match action_max_rad "
+                         f"{amax} at action_frac {img.action_frac} (need {want_limit})")
+    want_lut = tanh_lut(img.lut_bits, img.act_frac[-1], img.action_frac, amax)
+    if not np.array_equal(np.asarray(img.lut), want_lut):
+        raise ImageError(f"{src}: lut is not the tanh table of act_frac[-1] = {img.act_frac[-1]}, "
+                         f"action_frac {img.action_frac}, action_max_rad {amax}")
+    lo, hi = POS_FRAC_RANGE
+    if not lo <= img.pos_frac <= hi:
+        raise ImageError(f"{src}: pos_frac {img.pos_frac} is outside [{lo}, {hi}] "
+                         "(positions need ±2 m of range and 1 mm resolution)")
+    for name in ("stop_sq", "slow_sq"):
+        for k, v in enumerate(getattr(img, name)):
+            dist = float(np.sqrt(v)) / (1 << img.pos_frac)
+            if dist > MAX_THRESHOLD_M:
+                raise ImageError(f"{src}: {name}[{k}] = {v} is {dist:.2f} m at pos_frac "
+                                 f"{img.pos_frac}, beyond {MAX_THRESHOLD_M} m")
 
 
 def _check_range(a: np.ndarray, bits: int, what: str) -> None:
@@ -480,13 +579,6 @@ def _pick_frac(max_abs: float, bits: int, cap: int) -> int:
     raise ImageError(f"value magnitude {max_abs:g} does not fit {bits} bits")
 
 
-def _sq_threshold(distance_m: float, pos_frac: int) -> int:
-    if not np.isfinite(distance_m) or distance_m < 0:
-        raise ImageError(f"interlock distance {distance_m!r} must be finite and >= 0")
-    v = round(distance_m * (1 << pos_frac)) ** 2
-    return min(v, (1 << D2_BITS) - 1)
-
-
 def image_from_float(
     weights: list[np.ndarray],
     biases: list[np.ndarray],
@@ -494,13 +586,9 @@ def image_from_float(
     input_scale: np.ndarray | float = 4096.0,
     input_offset: np.ndarray | float = 0.0,
     *,
-    n_spheres: int = 12,
-    n_obstacles: int = 5,
-    stop_distance_m: float = 0.20,
-    slow_distance_m: float = 0.35,
-    pred_stop_distance_m: float = 0.0,
-    pred_slow_distance_m: float = 0.35,
-    slow_factor: float = 0.5,
+    interlock: InterlockConfig = InterlockConfig(),  # noqa: B008 - frozen, immutable
+    n_spheres: int | None = None,
+    n_obstacles: int | None = None,
     pos_frac: int = 12,
     hidden_frac: int | list[int] = 10,
     z_frac: int = 12,
@@ -526,15 +614,11 @@ def image_from_float(
         The first layer is folded so that ``x_int / 2**act_frac[0]`` stands for
         ``(x·scale + offset) / 2**act_frac[0]``; the input format has
         ``act_frac[0] = 12`` fraction bits.
-    n_spheres, n_obstacles : int
-        Interlock sizes S and M.
-    stop_distance_m, slow_distance_m : float
-        Centre-to-centre thresholds for current obstacle positions, m. They
-        must already include the arm-sphere and obstacle radii (and margin).
-    pred_stop_distance_m, pred_slow_distance_m : float
-        The same for predicted positions (0 disables).
-    slow_factor : float
-        Action scale in "slow", in [0, 1].
+    interlock : InterlockConfig
+        Thresholds, slow factor and sizes of the interlock (by default the
+        shipped configuration).
+    n_spheres, n_obstacles : int, optional
+        Shorthand that overrides ``interlock``'s S and M.
     pos_frac : int
         Fraction bits of the int16 position format (12: ±8 m, 0.24 mm).
     hidden_frac : int or list of int
@@ -605,8 +689,14 @@ def image_from_float(
         wfracs.append(wf)
         w_int.append(fmt.quantize_float(Ws[i], wf, fmt.WEIGHT_BITS).astype(np.int16))
         b_int.append(fmt.quantize_float(bs[i], acc_frac, fmt.BIAS_BITS).astype(np.int32))
-    if not 0.0 <= slow_factor <= 1.0:
-        raise ImageError(f"image_from_float: slow_factor {slow_factor} outside [0, 1]")
+    cfg = interlock
+    try:
+        if n_spheres is not None:
+            cfg = replace(cfg, n_spheres=int(n_spheres))
+        if n_obstacles is not None:
+            cfg = replace(cfg, n_obstacles=int(n_obstacles))
+    except ValueError as exc:
+        raise ImageError(f"image_from_float: {exc}") from None
     img = AcceleratorImage(
         obs_layout_version=int(obs_layout_version),
         weights=w_int,
@@ -619,14 +709,12 @@ def image_from_float(
         action_limit=round(action_max_rad * (1 << action_frac)),
         input_scale=scale,
         input_offset=offset,
-        n_spheres=int(n_spheres),
-        n_obstacles=int(n_obstacles),
+        n_spheres=cfg.n_spheres,
+        n_obstacles=cfg.n_obstacles,
         pos_frac=int(pos_frac),
-        stop_sq=(_sq_threshold(stop_distance_m, pos_frac), _sq_threshold(pred_stop_distance_m,
-                                                                         pos_frac)),
-        slow_sq=(_sq_threshold(slow_distance_m, pos_frac), _sq_threshold(pred_slow_distance_m,
-                                                                         pos_frac)),
-        slow_factor=round(slow_factor * (1 << SLOW_FRAC)),
+        stop_sq=cfg.stop_sq(pos_frac),
+        slow_sq=cfg.slow_sq(pos_frac),
+        slow_factor=cfg.slow_factor_q15,
         description=description,
     )
     validate(img, "image_from_float")
@@ -662,8 +750,8 @@ def random_image(
     obs_dim: int,
     hidden: tuple[int, ...] | list[int],
     seed: int,
-    n_spheres: int = 12,
-    n_obstacles: int = 5,
+    n_spheres: int | None = None,
+    n_obstacles: int | None = None,
     act_dim: int = 6,
     obs_layout_version: int = 1,
     **kwargs,
@@ -679,8 +767,8 @@ def random_image(
     seed : int
         RNG seed (weights only; formats do not depend on it, so images of one
         shape share formats and can be reloaded into one RTL build).
-    n_spheres, n_obstacles : int
-        Interlock sizes.
+    n_spheres, n_obstacles : int, optional
+        Interlock sizes (by default those of ``interlock=``, passed on in kwargs).
     act_dim : int
         Output size.
     obs_layout_version : int

@@ -13,7 +13,13 @@ scene
     TOML scenes (``scenes/*.toml``), validation (``SceneError``) and seeded start/goal sampling.
 world
     ``WorldConfig`` and ``World``: PyBullet stepping (dynamic or kinematic), state,
-    clearance, contacts, static occupancy.
+    the per-decision ``WorldState`` snapshot, clearance, contacts, static occupancy.
+geometry
+    Analytic arm–sphere distances (the snapshot's clearance of moving obstacles).
+occupancy
+    ``OccupancyGrid``: the one static voxel grid and its cell convention.
+task
+    ``ReachTask``: waypoints, the eq.-1 and stall advance, ``goal_reached`` (success).
 metrics
     The one definition of every episode metric (``EpisodeRecorder``, ``EpisodeMetrics``,
     ``aggregate``).

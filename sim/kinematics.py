@@ -138,9 +138,37 @@ def _dh(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
     )
 
 
+_CROSS_1 = np.array([1, 2, 0])
+_CROSS_2 = np.array([2, 0, 1])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of (…, 3) arrays, same operations (bit for bit), without its axis handling.
+
+    Component k is ``a[k+1] b[k+2] − a[k+2] b[k+1]`` (indices mod 3), as two
+    gathers per operand and one product each.
+    """
+    return (a.take(_CROSS_1, axis=-1) * b.take(_CROSS_2, axis=-1)
+            - a.take(_CROSS_2, axis=-1) * b.take(_CROSS_1, axis=-1))
+
+
 def _rz(theta: float) -> np.ndarray:
     c, s = math.cos(theta), math.sin(theta)
     return np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0, 0, 0, 1.0]])
+
+
+_DH_CONST = [(float(DH_D[i]), float(DH_A[i]), math.cos(DH_ALPHA[i]), math.sin(DH_ALPHA[i]))
+             for i in range(6)]
+
+
+def _dh_all(qs: list[float]) -> np.ndarray:
+    """The six :func:`_dh` matrices at once (one array build; the same values)."""
+    rows = []
+    for theta, (d, a, ca, sa) in zip(qs, _DH_CONST, strict=True):
+        ct, st = math.cos(theta), math.sin(theta)
+        rows.append([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st],
+                     [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]])
+    return np.array(rows)
 
 
 def dh_frames(q: np.ndarray) -> np.ndarray:
@@ -157,28 +185,41 @@ def dh_frames(q: np.ndarray) -> np.ndarray:
         ``T_0`` (identity) to ``T_6`` (flange).
     """
     q = np.asarray(q, dtype=np.float64).reshape(6)
+    A = _dh_all(q.tolist())
     frames = np.empty((7, 4, 4))
     frames[0] = np.eye(4)
     for i in range(6):
-        frames[i + 1] = frames[i] @ _dh(q[i], DH_D[i], DH_A[i], DH_ALPHA[i])
+        frames[i + 1] = frames[i] @ A[i]
     return frames
 
 
-def link_frames(q: np.ndarray) -> np.ndarray:
+def link_frames(q: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
     """URDF link frames ``T_{j-1} Rz(q_j)`` of the six moving links, base frame.
 
     Parameters
     ----------
     q : ndarray, shape (6,)
         Joint angles, rad.
+    frames : ndarray, shape (7, 4, 4), optional
+        :func:`dh_frames` at ``q``, when the caller already has them.
 
     Returns
     -------
     ndarray, shape (6, 4, 4)
     """
     q = np.asarray(q, dtype=np.float64).reshape(6)
-    T = dh_frames(q)
-    return np.stack([T[j] @ _rz(q[j]) for j in range(6)])
+    T = dh_frames(q) if frames is None else frames
+    rz = np.zeros((6, 4, 4))
+    qs = q.tolist()  # math.cos/sin, as _dh_all: libm, not numpy's SIMD loops
+    c = np.array([math.cos(t) for t in qs])
+    s = np.array([math.sin(t) for t in qs])
+    rz[:, 0, 0] = c
+    rz[:, 0, 1] = -s
+    rz[:, 1, 0] = s
+    rz[:, 1, 1] = c
+    rz[:, 2, 2] = 1.0
+    rz[:, 3, 3] = 1.0
+    return T[:6] @ rz
 
 
 def fk_dh(q: np.ndarray) -> np.ndarray:
@@ -211,7 +252,7 @@ def ee_position(q: np.ndarray) -> np.ndarray:
     return base_to_world(fk_dh(q)[:3, 3])
 
 
-def position_jacobian(q: np.ndarray) -> np.ndarray:
+def position_jacobian(q: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
     """Analytic position Jacobian of the flange origin, d p / d q.
 
     The base and world frames differ by a translation only, so the Jacobian
@@ -221,20 +262,24 @@ def position_jacobian(q: np.ndarray) -> np.ndarray:
     ----------
     q : ndarray, shape (6,)
         Joint angles, rad.
+    frames : ndarray, shape (7, 4, 4), optional
+        :func:`dh_frames` at ``q``, when the caller already has them.
 
     Returns
     -------
     ndarray, shape (3, 6)
         m/rad; column i is ``z_{i-1} × (p_e − p_{i-1})``.
     """
-    T = dh_frames(q)
+    T = dh_frames(q) if frames is None else frames
     pe = T[6, :3, 3]
     z = T[:6, :3, 2]
     p = T[:6, :3, 3]
-    return np.cross(z, pe - p).T
+    return _cross(z, pe - p).T
 
 
-def point_jacobians(q: np.ndarray, points: np.ndarray, links: np.ndarray) -> np.ndarray:
+def point_jacobians(
+    q: np.ndarray, points: np.ndarray, links: np.ndarray, frames: np.ndarray | None = None
+) -> np.ndarray:
     """Position Jacobians of points rigidly attached to arm links.
 
     Parameters
@@ -245,6 +290,8 @@ def point_jacobians(q: np.ndarray, points: np.ndarray, links: np.ndarray) -> np.
         Point positions at ``q``, world frame, m.
     links : ndarray of int, shape (P,)
         Index (0–5, :data:`LINK_NAMES`) of the link carrying each point.
+    frames : ndarray, shape (7, 4, 4), optional
+        :func:`dh_frames` at ``q``, when the caller already has them.
 
     Returns
     -------
@@ -252,11 +299,11 @@ def point_jacobians(q: np.ndarray, points: np.ndarray, links: np.ndarray) -> np.
         m/rad; column i is ``z_i × (p − o_i)`` for the joints i ≤ link that move
         the point, zero for the others.
     """
-    T = dh_frames(q)
+    T = dh_frames(q) if frames is None else frames
     z = T[:6, :3, 2]
     o = base_to_world(T[:6, :3, 3])
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    cols = np.cross(z[None, :, :], p[:, None, :] - o[None, :, :])  # (P, 6, 3)
+    cols = _cross(z[None, :, :], p[:, None, :] - o[None, :, :])  # (P, 6, 3)
     moving = np.arange(6)[None, :] <= np.asarray(links).reshape(-1, 1)
     return np.transpose(cols * moving[:, :, None], (0, 2, 1))
 
@@ -283,7 +330,9 @@ SPHERE_LINKS, _SPHERE_LOCAL, SPHERE_RADII_M = _sphere_layout()
 N_SPHERES: int = len(SPHERE_RADII_M)
 
 
-def arm_spheres(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def arm_spheres(
+    q: np.ndarray, frames: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Collision-sphere model of the moving arm, world frame.
 
     Each capsule of :data:`LINK_CAPSULES` is covered by ``n_spheres``
@@ -297,6 +346,8 @@ def arm_spheres(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ----------
     q : ndarray, shape (6,)
         Joint angles, rad.
+    frames : ndarray, shape (7, 4, 4), optional
+        :func:`dh_frames` at ``q``, when the caller already has them.
 
     Returns
     -------
@@ -305,7 +356,12 @@ def arm_spheres(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     radii : ndarray, shape (S,)
         Sphere radii, m (constant; a copy of :data:`SPHERE_RADII_M`).
     """
-    F = link_frames(q)
+    return spheres_at(link_frames(q, frames))
+
+
+def spheres_at(link_frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`arm_spheres` from the :func:`link_frames` (6, 4, 4) the caller already has."""
+    F = link_frames
     R = F[SPHERE_LINKS, :3, :3]
     t = F[SPHERE_LINKS, :3, 3]
     centres = np.einsum("sij,sj->si", R, _SPHERE_LOCAL) + t

@@ -15,6 +15,13 @@ collision (bool) and collision_kind (str)
     table (``"table"``; the base link resting on it excluded) or itself
     between non-adjacent links (``"self"``). ``collision_kind`` is the first
     kind seen, ``""`` if none.
+collision_arm_moving (bool)
+    The class of the episode's first collision, after ISO/TS 15066's
+    speed-and-separation monitoring, which asks that the robot be stopped
+    before contact: ``True`` (*arm moving*, the planner's fault: the headline
+    safety figure) unless every joint turned slower than
+    :data:`STOPPED_QD_RADPS` at the physics step of first contact (*arm
+    stopped, struck* by a moving obstacle). ``False`` without a collision.
 path_length_m (m)
     Sum of the end effector's straight displacements between consecutive
     decisions (the first from the start pose).
@@ -62,10 +69,42 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 import numpy as np
 
 COLLISION_KINDS = ("", "obstacle", "table", "self")
+STOPPED_QD_RADPS = 0.05
+"""Largest joint speed, rad/s, at which the arm counts as stopped when struck."""
+WILSON_Z = 1.959963984540054
+"""The normal quantile of a two-sided 95 % interval."""
+
+
+def wilson_interval(k: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
+    """The Wilson score interval of a binomial rate ``k / n`` (95 % by default).
+
+    Parameters
+    ----------
+    k : int
+        Events (successes, collisions).
+    n : int
+        Trials (episodes), > 0.
+    z : float
+        Normal quantile of the two-sided level.
+
+    Returns
+    -------
+    (low, high) : tuple of float
+        Bounds in 0…1. Unlike the normal approximation it stays inside
+        [0, 1] and is not empty at 0 or n events.
+    """
+    if n <= 0 or not 0 <= k <= n:
+        raise ValueError(f"wilson_interval: need 0 <= k <= n and n > 0, got k={k}, n={n}")
+    p = k / n
+    z2 = z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 @dataclass(frozen=True)
@@ -75,6 +114,7 @@ class EpisodeMetrics:
     success: bool
     collision: bool
     collision_kind: str
+    collision_arm_moving: bool
     path_length_m: float
     energy_j: float
     min_clearance_m: float
@@ -141,6 +181,7 @@ class EpisodeRecorder:
         self._latencies: list[float] = []
         self.n_decisions = 0
         self.collision_kind = ""
+        self.collision_arm_moving = False
 
     def on_physics_step(self, tau: np.ndarray, qd: np.ndarray, dt: float) -> None:
         """Integrate mechanical work over one physics step.
@@ -194,12 +235,23 @@ class EpisodeRecorder:
             self._latencies.append(float(latency_s))
         self.n_decisions += 1
 
-    def on_collision(self, kind: str) -> None:
-        """Record a collision of ``kind`` (the first one is kept)."""
+    def on_collision(self, kind: str, qd: np.ndarray | None = None) -> None:
+        """Record a collision of ``kind`` (the first one is kept) and classify it.
+
+        Parameters
+        ----------
+        kind : str
+            One of ``COLLISION_KINDS[1:]``.
+        qd : ndarray, shape (6,), optional
+            Joint velocities at the contact, rad/s; the arm counts as moving
+            when any exceeds :data:`STOPPED_QD_RADPS` (and when not given).
+        """
         if kind not in COLLISION_KINDS[1:]:
             raise ValueError(f"collision kind must be one of {COLLISION_KINDS[1:]}, got {kind!r}")
         if not self.collision_kind:
             self.collision_kind = kind
+            self.collision_arm_moving = qd is None or bool(
+                np.max(np.abs(np.asarray(qd, dtype=np.float64))) > STOPPED_QD_RADPS)
 
     def finish(self, reached_goal: bool, time_s: float, goal_distance_m: float) -> EpisodeMetrics:
         """Freeze the episode's figures.
@@ -224,6 +276,7 @@ class EpisodeRecorder:
             success=bool(reached_goal) and not collided,
             collision=collided,
             collision_kind=self.collision_kind,
+            collision_arm_moving=collided and self.collision_arm_moving,
             path_length_m=self.path_length_m,
             energy_j=self.energy_j,
             min_clearance_m=self._clear_min,
@@ -241,11 +294,11 @@ class EpisodeRecorder:
 _FLOAT_FIELDS = tuple(
     f.name
     for f in fields(EpisodeMetrics)
-    if f.name not in ("success", "collision", "collision_kind")
+    if f.name not in ("success", "collision", "collision_kind", "collision_arm_moving")
 )
 
 
-def aggregate(episodes: Sequence[EpisodeMetrics]) -> dict[str, float | int]:
+def aggregate(episodes: Sequence[EpisodeMetrics]) -> dict[str, Any]:
     """Summarise episodes.
 
     Parameters
@@ -256,19 +309,31 @@ def aggregate(episodes: Sequence[EpisodeMetrics]) -> dict[str, float | int]:
     -------
     dict
         ``n_episodes``; ``success_rate`` and ``collision_rate`` (fractions,
-        0…1); ``collision_rate_<kind>``; for every numeric field ``<f>_mean``
+        0…1); ``collision_rate_<kind>``; ``collision_moving_rate`` and
+        ``collision_stopped_rate`` (the two classes of
+        ``collision_arm_moving``); ``<rate>_ci95`` (a ``[low, high]`` Wilson
+        interval) for the success, collision and both class rates; for every
+        numeric field ``<f>_mean``
         and ``<f>_std`` (population std, NaN-ignoring, NaN when no value);
         ``path_length_m_mean_success`` and ``energy_j_mean_success`` (over
         successful episodes only, NaN if none); ``latency_p99_ms_all`` and
         ``latency_max_ms_all`` (worst over episodes).
     """
     n = len(episodes)
-    out: dict[str, float | int] = {"n_episodes": n}
+    out: dict[str, Any] = {"n_episodes": n}
     nan = float("nan")
     if n == 0:
         return out | {"success_rate": nan, "collision_rate": nan}
-    out["success_rate"] = sum(e.success for e in episodes) / n
-    out["collision_rate"] = sum(e.collision for e in episodes) / n
+    counts = {
+        "success_rate": sum(e.success for e in episodes),
+        "collision_rate": sum(e.collision for e in episodes),
+        "collision_moving_rate": sum(e.collision and e.collision_arm_moving for e in episodes),
+        "collision_stopped_rate": sum(e.collision and not e.collision_arm_moving
+                                      for e in episodes),
+    }
+    for key, k in counts.items():
+        out[key] = k / n
+        out[f"{key}_ci95"] = list(wilson_interval(k, n))  # type: ignore[assignment]
     for kind in COLLISION_KINDS[1:]:
         out[f"collision_rate_{kind}"] = sum(e.collision_kind == kind for e in episodes) / n
 

@@ -28,9 +28,32 @@ Models, all bounded by an axis-aligned box ``bounds = [[x0, y0, z0], [x1, y1, z1
     reaches the end it wraps to the start (``closed = false``, the part leaves
     the belt and a new one arrives) or goes round (``closed = true``).
     ``phase`` (0…1 of the belt length) places the part; default random.
+``reach``
+    A hand reaching in: from a point on the box's far face (``x = x1``, away
+    from the robot) it darts at ``speed_mps`` toward the arm's position at
+    launch (the end effector, from :meth:`MotionModel.set_targets`), stops
+    ``stop_short_m`` before it or at the box, holds ``hold_s``, pulls back
+    and waits ``pause_s`` before the next reach.
+``dwell``
+    Comes to rest on or beside the goal: after ``delay_s`` it travels to a
+    point ``offset_m`` from the goal (a random horizontal direction), dwells
+    ``dwell_s``, leaves for a random point of the box, waits ``away_s`` and
+    comes back.
+
+``reach`` and ``dwell`` are *targeted*: the world tells them where the arm
+and the goal are (:meth:`MotionModel.set_targets`, once per decision); the
+others ignore it. Without targets a ``reach`` aims at the box centre and a
+``dwell`` at random points. The predictor training set
+(:func:`sample_trajectories`) draws from :data:`MOTION_KINDS` only.
 
 Ranges (``speed_mps``, ``yaw_rate_radps``, ``move_s``, ``stop_s`` …) are
 ``[low, high]`` pairs sampled uniformly at ``reset``, or a single number.
+
+Every spec is checked when the model is built: a key the kind does not know
+(a typo such as ``sped_mps``) is refused like any other bad value, speeds are
+capped at :data:`MAX_SPEED_MPS`, yaw rates at :data:`MAX_YAW_RATE_RADPS` and
+belt paths at :data:`MAX_PATH_POINTS` points. Errors are
+:class:`MotionSpecError` with a one-line ``motion.<field>: reason`` message.
 
 The state is kept in Python floats: ``step`` runs once per obstacle per
 physics step (≈ 10⁵–10⁶ calls in training), where small-array numpy
@@ -50,13 +73,34 @@ WORKSPACE_BOUNDS = np.array([[0.2, -0.5, 0.1], [0.8, 0.5, 0.7]])
 """Default bounding box, m, world frame: in front of the UR5 and within its reach."""
 DEFAULT_SPEED_MPS = (0.1, 0.5)
 MOTION_KINDS = ("linear_bounce", "turning", "stop_and_go", "conveyor")
+"""The untargeted kinds (the predictor's training motions)."""
+TARGETED_KINDS = ("reach", "dwell")
+"""Kinds that move relative to the arm or the goal (see :meth:`MotionModel.set_targets`)."""
+ALL_KINDS = MOTION_KINDS + TARGETED_KINDS
+MAX_SPEED_MPS = 3.0
+"""Cap on any obstacle speed, m/s: a brisk run, or a fast conveyor.
+
+It is a physical bound for objects sharing a cell with a UR5 (whose tool
+moves at most about 3 m/s), and it keeps an obstacle's travel per 5 ms
+physics step (15 mm) below the smallest sphere radius, so contacts are
+never stepped over."""
+MAX_YAW_RATE_RADPS = 10.0
+"""Cap on a ``turning`` model's yaw rate, rad/s (1.6 turns per second)."""
+MAX_PATH_POINTS = 256
+"""Cap on the number of points of a ``conveyor`` belt path."""
 
 
 class MotionSpecError(ValueError):
     """A motion specification is invalid (names the field and the reason)."""
 
 
-def _range(spec: dict[str, Any], key: str, default: Sequence[float] | float) -> tuple[float, float]:
+def _range(
+    spec: dict[str, Any],
+    key: str,
+    default: Sequence[float] | float,
+    cap: float | None = None,
+    unit: str = "",
+) -> tuple[float, float]:
     val = spec.get(key, default)
     if isinstance(val, int | float) and not isinstance(val, bool):
         lo = hi = float(val)
@@ -69,7 +113,25 @@ def _range(spec: dict[str, Any], key: str, default: Sequence[float] | float) -> 
         raise MotionSpecError(f"motion.{key}: expected a number or [low, high], got {val!r}")
     if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi or lo < 0:
         raise MotionSpecError(f"motion.{key}: need 0 <= low <= high (finite), got {val!r}")
+    if cap is not None and hi > cap:
+        raise MotionSpecError(f"motion.{key}: {hi:g} is above the cap of {cap:g}{unit}")
     return lo, hi
+
+
+def _flag(spec: dict[str, Any], key: str, default: bool) -> bool:
+    val = spec.get(key, default)
+    if not isinstance(val, bool):
+        raise MotionSpecError(f"motion.{key}: expected true or false, got {val!r}")
+    return val
+
+
+def _check_keys(spec: dict[str, Any], model: type[MotionModel]) -> None:
+    unknown = sorted(set(spec) - model.keys)
+    if unknown:
+        raise MotionSpecError(
+            f"motion.{unknown[0]}: unknown field for kind {model.kind!r} "
+            f"(allowed: {', '.join(sorted(model.keys))})"
+        )
 
 
 def _bounds(spec: dict[str, Any]) -> np.ndarray:
@@ -114,12 +176,28 @@ class MotionModel(ABC):
     """
 
     kind: str = ""
+    keys: frozenset[str] = frozenset({"kind"})
+    """The spec keys this kind accepts; any other key is refused."""
 
     def __init__(self, spec: dict[str, Any]) -> None:
         self.spec = dict(spec)
         self._p = [0.0, 0.0, 0.0]
         self._v = [0.0, 0.0, 0.0]
         self._rng = np.random.default_rng(0)
+        self._goal: tuple[float, float, float] | None = None
+        self._arm: tuple[float, float, float] | None = None
+
+    def set_targets(self, goal_m: np.ndarray | None = None,
+                    arm_m: np.ndarray | None = None) -> None:
+        """Tell the model where the episode's goal and the arm are (m, world frame).
+
+        The world calls it once per decision; only the targeted kinds
+        (:data:`TARGETED_KINDS`) use it. ``None`` leaves a target unchanged.
+        """
+        if goal_m is not None:
+            self._goal = (float(goal_m[0]), float(goal_m[1]), float(goal_m[2]))
+        if arm_m is not None:
+            self._arm = (float(arm_m[0]), float(arm_m[1]), float(arm_m[2]))
 
     def reset(self, rng: np.random.Generator) -> None:
         """Draw the random parameters and the initial state from ``rng``."""
@@ -152,12 +230,14 @@ class MotionModel(ABC):
 class _Boxed(MotionModel):
     """Shared parts of the box-bounded models."""
 
+    keys = frozenset({"kind", "bounds", "speed_mps", "start", "planar"})
+
     def __init__(self, spec: dict[str, Any]) -> None:
         super().__init__(spec)
         self.bounds = _bounds(spec)
-        self.speed_range = _range(spec, "speed_mps", DEFAULT_SPEED_MPS)
+        self.speed_range = _range(spec, "speed_mps", DEFAULT_SPEED_MPS, MAX_SPEED_MPS, " m/s")
         self.start = _point(spec, "start")
-        self.planar = bool(spec.get("planar", False))
+        self.planar = _flag(spec, "planar", False)
         self._lo = [float(x) for x in self.bounds[0]]
         self._hi = [float(x) for x in self.bounds[1]]
 
@@ -213,10 +293,13 @@ class Turning(_Boxed):
     """Constant speed, heading turning at a yaw rate whose sign flips at random times."""
 
     kind = "turning"
+    keys = _Boxed.keys | {"yaw_rate_radps", "flip_interval_s"}
 
     def __init__(self, spec: dict[str, Any]) -> None:
         super().__init__(spec)
-        self.yaw_rate_range = _range(spec, "yaw_rate_radps", (0.5, 1.5))
+        self.yaw_rate_range = _range(
+            spec, "yaw_rate_radps", (0.5, 1.5), MAX_YAW_RATE_RADPS, " rad/s"
+        )
         self.flip_range = _range(spec, "flip_interval_s", (1.0, 3.0))
         if self.flip_range[0] <= 0:
             raise MotionSpecError("motion.flip_interval_s: must be > 0")
@@ -255,6 +338,7 @@ class StopAndGo(_Boxed):
     """Straight line with bounces, alternating moving and stopped phases."""
 
     kind = "stop_and_go"
+    keys = _Boxed.keys | {"move_s", "stop_s", "redirect"}
 
     def __init__(self, spec: dict[str, Any]) -> None:
         super().__init__(spec)
@@ -262,7 +346,7 @@ class StopAndGo(_Boxed):
         self.stop_range = _range(spec, "stop_s", (0.3, 1.5))
         if self.move_range[0] <= 0 or self.stop_range[0] <= 0:
             raise MotionSpecError("motion.move_s/stop_s: phase lengths must be > 0")
-        self.redirect = bool(spec.get("redirect", True))
+        self.redirect = _flag(spec, "redirect", True)
 
     def _reset(self) -> None:
         rng = self._rng
@@ -289,6 +373,107 @@ class StopAndGo(_Boxed):
             self._advance(dt)
             n = math.sqrt(sum(c * c for c in self._v)) or 1.0
             self._dir = [c / n for c in self._v]
+
+
+class _Waypointed(_Boxed):
+    """A box-bounded model that moves in straight legs between points, with pauses."""
+
+    def _clip(self, p: Sequence[float]) -> list[float]:
+        return [min(max(float(p[i]), self._lo[i]), self._hi[i]) for i in range(3)]
+
+    def _leg(self, target: list[float], speed: float, dt: float) -> bool:
+        """Move toward ``target`` at ``speed`` for ``dt``; True once it is reached."""
+        d = [target[i] - self._p[i] for i in range(3)]
+        n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        if n <= speed * dt or n < 1e-9:
+            self._p, self._v = list(target), [0.0, 0.0, 0.0]
+            return True
+        self._v = [speed * c / n for c in d]
+        self._p = [self._p[i] + self._v[i] * dt for i in range(3)]
+        return False
+
+
+class Reach(_Waypointed):
+    """A hand reaching in: darts at the arm, holds, pulls back, reaches again."""
+
+    kind = "reach"
+    keys = _Boxed.keys | {"hold_s", "pause_s", "stop_short_m"}
+
+    def __init__(self, spec: dict[str, Any]) -> None:
+        super().__init__(spec)
+        self.hold_range = _range(spec, "hold_s", (0.2, 0.6))
+        self.pause_range = _range(spec, "pause_s", (0.5, 1.5))
+        self.stop_short_m = _range(spec, "stop_short_m", 0.0)[0]
+
+    def _reset(self) -> None:
+        self._p = self._start_point()
+        self._p[0] = self._hi[0]  # the far face
+        self._home = list(self._p)
+        self._aim = list(self._p)
+        self._speed = _uniform(self._rng, self.speed_range)
+        self._phase, self._left = "pause", _uniform(self._rng, self.pause_range)
+        self._v = [0.0, 0.0, 0.0]
+
+    def _launch(self) -> None:
+        aim = self._arm if self._arm is not None else tuple(
+            (self._lo[i] + self._hi[i]) / 2 for i in range(3))
+        d = [aim[i] - self._home[i] for i in range(3)]
+        n = math.sqrt(sum(c * c for c in d)) or 1.0
+        short = min(self.stop_short_m, n)
+        self._aim = self._clip([aim[i] - d[i] / n * short for i in range(3)])
+        self._speed = _uniform(self._rng, self.speed_range)
+        self._phase = "reach"
+
+    def step(self, dt: float) -> None:
+        self._left -= dt
+        if self._phase == "pause" and self._left <= 0.0:
+            self._launch()
+        if self._phase == "reach" and self._leg(self._aim, self._speed, dt):
+            self._phase, self._left = "hold", _uniform(self._rng, self.hold_range)
+        elif self._phase == "hold" and self._left <= 0.0:
+            self._phase = "back"
+        elif self._phase == "back" and self._leg(self._home, self._speed, dt):
+            self._phase, self._left = "pause", _uniform(self._rng, self.pause_range)
+
+
+class Dwell(_Waypointed):
+    """Comes to rest on or beside the goal for a while, leaves, and comes back."""
+
+    kind = "dwell"
+    keys = _Boxed.keys | {"dwell_s", "away_s", "offset_m", "delay_s"}
+
+    def __init__(self, spec: dict[str, Any]) -> None:
+        super().__init__(spec)
+        self.dwell_range = _range(spec, "dwell_s", (1.0, 3.0))
+        self.away_range = _range(spec, "away_s", (1.0, 3.0))
+        self.offset_range = _range(spec, "offset_m", (0.0, 0.08))
+        self.delay_range = _range(spec, "delay_s", (0.0, 1.0))
+
+    def _reset(self) -> None:
+        self._p = self._start_point()
+        self._v = [0.0, 0.0, 0.0]
+        self._speed = _uniform(self._rng, self.speed_range)
+        self._phase, self._left = "away", _uniform(self._rng, self.delay_range)
+        self._target = list(self._p)
+
+    def _dwell_point(self) -> list[float]:
+        if self._goal is None:
+            return self._start_point()
+        a = float(self._rng.uniform(-math.pi, math.pi))
+        r = _uniform(self._rng, self.offset_range)
+        g = self._goal
+        return self._clip([g[0] + r * math.cos(a), g[1] + r * math.sin(a), g[2]])
+
+    def step(self, dt: float) -> None:
+        self._left -= dt
+        if self._phase == "away" and self._left <= 0.0:
+            self._phase, self._target = "in", self._dwell_point()
+        if self._phase == "in" and self._leg(self._target, self._speed, dt):
+            self._phase, self._left = "dwell", _uniform(self._rng, self.dwell_range)
+        elif self._phase == "dwell" and self._left <= 0.0:
+            self._phase, self._target = "out", self._start_point()
+        elif self._phase == "out" and self._leg(self._target, self._speed, dt):
+            self._phase, self._left = "away", _uniform(self._rng, self.away_range)
 
 
 def _round_corners(points: np.ndarray, radius: float, closed: bool, n_arc: int = 8) -> np.ndarray:
@@ -319,10 +504,15 @@ class Conveyor(MotionModel):
     """A part carried along a belt polyline at constant speed, wrapping around."""
 
     kind = "conveyor"
+    keys = frozenset({"kind", "path", "closed", "corner_radius_m", "speed_mps", "phase"})
 
     def __init__(self, spec: dict[str, Any]) -> None:
         super().__init__(spec)
         raw = spec.get("path")
+        if isinstance(raw, list | tuple) and len(raw) > MAX_PATH_POINTS:
+            raise MotionSpecError(
+                f"motion.path: {len(raw)} points, above the cap of {MAX_PATH_POINTS}"
+            )
         try:
             pts = np.asarray(raw, dtype=np.float64)
         except (TypeError, ValueError):
@@ -331,13 +521,20 @@ class Conveyor(MotionModel):
             ) from None
         if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2 or not np.all(np.isfinite(pts)):
             raise MotionSpecError("motion.path: expected at least 2 points [x, y, z]")
-        self.closed = bool(spec.get("closed", False))
+        self.closed = _flag(spec, "closed", False)
         corner = spec.get("corner_radius_m", 0.1)
-        if not isinstance(corner, int | float) or corner < 0:
+        if (
+            isinstance(corner, bool)
+            or not isinstance(corner, int | float)
+            or not math.isfinite(corner)
+            or corner < 0
+        ):
             raise MotionSpecError(f"motion.corner_radius_m: expected a number >= 0, got {corner!r}")
-        self.speed_range = _range(spec, "speed_mps", DEFAULT_SPEED_MPS)
+        self.speed_range = _range(spec, "speed_mps", DEFAULT_SPEED_MPS, MAX_SPEED_MPS, " m/s")
         phase = spec.get("phase")
-        if phase is not None and (not isinstance(phase, int | float) or not 0 <= phase <= 1):
+        if phase is not None and (
+            isinstance(phase, bool) or not isinstance(phase, int | float) or not 0 <= phase <= 1
+        ):
             raise MotionSpecError(f"motion.phase: expected a number in [0, 1], got {phase!r}")
         self.phase = None if phase is None else float(phase)
         path = _round_corners(pts, float(corner), self.closed)
@@ -384,7 +581,7 @@ class Conveyor(MotionModel):
 
 
 _MODELS: dict[str, type[MotionModel]] = {
-    m.kind: m for m in (LinearBounce, Turning, StopAndGo, Conveyor)
+    m.kind: m for m in (LinearBounce, Turning, StopAndGo, Conveyor, Reach, Dwell)
 }
 
 
@@ -394,7 +591,7 @@ def make_motion(spec: dict[str, Any], rng: np.random.Generator | None = None) ->
     Parameters
     ----------
     spec : dict
-        ``{"kind": <one of MOTION_KINDS>, ...settings}``.
+        ``{"kind": <one of ALL_KINDS>, ...settings}``.
     rng : numpy.random.Generator, optional
         When given, the model is reset from it.
 
@@ -408,10 +605,11 @@ def make_motion(spec: dict[str, Any], rng: np.random.Generator | None = None) ->
         Unknown kind or invalid settings.
     """
     kind = spec.get("kind")
-    if kind not in _MODELS:
+    if not isinstance(kind, str) or kind not in _MODELS:
         raise MotionSpecError(
-            f"motion.kind: unknown {kind!r}, expected one of {list(MOTION_KINDS)}"
+            f"motion.kind: unknown {kind!r}, expected one of {list(ALL_KINDS)}"
         )
+    _check_keys(spec, _MODELS[kind])
     model = _MODELS[kind](spec)
     if rng is not None:
         model.reset(rng)

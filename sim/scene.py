@@ -28,7 +28,14 @@ Units: metres, seconds, radians; world frame (the table top is z = 0, the
 UR5's base at the origin, its workspace in front along +x).
 
 Every error raises :class:`SceneError`, whose message is one line naming the
-file, the field and the reason.
+file, the field and the reason. Unknown keys are refused in every table
+(motion tables included). Caps, so that no scene can hang a run:
+
+* :data:`MAX_SCENE_FILE_BYTES` on the file's size (checked before parsing);
+* :data:`MAX_OBSTACLES` static and as many moving obstacles, :data:`MAX_BELTS` belts;
+* :data:`MAX_TIME_LIMIT_S` on ``time_limit_s``;
+* :data:`MAX_SAMPLING_TRIES` on ``sampling.max_tries``;
+* obstacle speeds at :data:`armreflex.sim.motion.MAX_SPEED_MPS`.
 
 Start/goal sampling (:func:`sample_task`) is seeded. The start is a joint
 configuration from position-only IK of a point drawn in ``start_region``; it
@@ -51,7 +58,7 @@ from typing import Any
 
 import numpy as np
 from armreflex.sim import kinematics as kin
-from armreflex.sim.motion import MotionModel, MotionSpecError, make_motion
+from armreflex.sim.motion import MAX_PATH_POINTS, MotionModel, MotionSpecError, make_motion
 
 SCENES_DIR = Path(__file__).resolve().parent / "scenes"
 MAX_REACH_M = 0.96
@@ -60,6 +67,20 @@ BASE_KEEPOUT_M = 0.2
 """Static obstacles must stay this far (horizontally) from the base axis."""
 TABLE_MARGIN_M = 0.02
 """Minimum height of the moving arm spheres' lowest points above the table at start/goal."""
+
+MAX_SCENE_FILE_BYTES = 1 << 20
+"""Largest scene file read, bytes (1 MiB; the shipped scenes are about 3 KB).
+
+TOML parsing runs at about 0.5 MB/s here, so this bounds the parse to ~2 s."""
+MAX_OBSTACLES = 64
+"""Most ``static_obstacles``, and separately most ``dynamic_obstacles``, in a scene."""
+MAX_BELTS = 16
+"""Most ``belts`` (render-only polylines) in a scene."""
+MAX_TIME_LIMIT_S = 300.0
+"""Longest episode time limit a scene may set, s (60,000 physics steps at 200 Hz)."""
+MAX_SAMPLING_TRIES = 1000
+"""Largest ``sampling.max_tries``. A failed try costs about 25 ms (IK with restarts),
+so an impossible start or goal region is reported within about 25 s per region."""
 
 _PLACE_TRIES = 20
 
@@ -389,7 +410,7 @@ def parse_scene(data: dict[str, Any], source: str) -> Scene:
     if not isinstance(desc, str):
         raise c.fail("description", "expected a string")
     tl = data.get("time_limit_s")
-    time_limit = None if tl is None else c.number(tl, "time_limit_s", gt=0.0)
+    time_limit = None if tl is None else c.number(tl, "time_limit_s", gt=0.0, hi=MAX_TIME_LIMIT_S)
 
     if "sampling" not in data:
         raise c.fail("sampling", "missing (needs start_region and goal_region)")
@@ -402,8 +423,15 @@ def parse_scene(data: dict[str, Any], source: str) -> Scene:
     _check_region(c, start_region, "sampling.start_region")
     _check_region(c, goal_region, "sampling.goal_region")
     max_tries = st.get("max_tries", 300)
-    if isinstance(max_tries, bool) or not isinstance(max_tries, int) or max_tries < 1:
-        raise c.fail("sampling.max_tries", f"expected an integer >= 1, got {max_tries!r}")
+    if (
+        isinstance(max_tries, bool)
+        or not isinstance(max_tries, int)
+        or not 1 <= max_tries <= MAX_SAMPLING_TRIES
+    ):
+        raise c.fail(
+            "sampling.max_tries",
+            f"expected an integer in [1, {MAX_SAMPLING_TRIES}], got {max_tries!r}",
+        )
     sampling = Sampling(
         start_region,
         goal_region,
@@ -419,6 +447,8 @@ def parse_scene(data: dict[str, Any], source: str) -> Scene:
     for k, v in (("static_obstacles", raw_static), ("dynamic_obstacles", raw_dynamic)):
         if not isinstance(v, list):
             raise c.fail(k, "expected an array of tables ([[" + k + "]])")
+        if len(v) > MAX_OBSTACLES:
+            raise c.fail(k, f"{len(v)} obstacles, above the cap of {MAX_OBSTACLES}")
     static = tuple(_parse_static(c, o, i) for i, o in enumerate(raw_static))
     dynamic = tuple(_parse_dynamic(c, o, i, default_bounds) for i, o in enumerate(raw_dynamic))
 
@@ -440,11 +470,13 @@ def parse_scene(data: dict[str, Any], source: str) -> Scene:
     belts = []
     if not isinstance(belts_raw, list):
         raise c.fail("belts", "expected an array of tables ([[belts]])")
+    if len(belts_raw) > MAX_BELTS:
+        raise c.fail("belts", f"{len(belts_raw)} belts, above the cap of {MAX_BELTS}")
     for i, b in enumerate(belts_raw):
         t = c.table(b, f"belts[{i}]", {"path", "width_m"})
         pts = t.get("path")
-        if not isinstance(pts, list) or len(pts) < 2:
-            raise c.fail(f"belts[{i}].path", "expected at least 2 points [x, y, z]")
+        if not isinstance(pts, list) or not 2 <= len(pts) <= MAX_PATH_POINTS:
+            raise c.fail(f"belts[{i}].path", f"expected 2 to {MAX_PATH_POINTS} points [x, y, z]")
         belts.append(np.stack([c.vec3(p, f"belts[{i}].path[{j}]") for j, p in enumerate(pts)]))
     return Scene(
         name, source, desc, time_limit, static, dynamic, (cnt[0], cnt[1]), sampling, tuple(belts)
@@ -504,9 +536,18 @@ def load_scene(name_or_path: str | Path) -> Scene:
     """
     path = resolve_scene_path(name_or_path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with path.open("rb") as f:
+            raw = f.read(MAX_SCENE_FILE_BYTES + 1)
     except OSError as e:
         raise SceneError(str(path), "file", f"cannot read: {e.strerror or e}") from None
+    if len(raw) > MAX_SCENE_FILE_BYTES:
+        raise SceneError(str(path), "file", f"larger than the cap of {MAX_SCENE_FILE_BYTES} bytes")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SceneError(
+            str(path), "file", f"not UTF-8 text (byte {e.start}): is it a scene TOML file?"
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

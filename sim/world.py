@@ -40,6 +40,18 @@ Index order everywhere is the scene's static obstacles, then the active
 moving ones. ``obstacle_radii`` gives a moving sphere's radius and a static
 obstacle's bounding-sphere radius (conservative; :meth:`World.clearance`
 uses the exact shapes).
+
+What planners read: the per-decision snapshot
+---------------------------------------------
+:meth:`World.snapshot` returns a frozen :class:`WorldState` built once per
+decision (cached until the next ``step`` or ``reset``): joint angles, the
+flange pose (one PyBullet query), the DH frames and the arm's collision
+spheres (computed once), the obstacles as sensed, the clearance with its
+closest points, time and goal. Its clearance of the moving spheres is
+analytic numpy geometry (:mod:`armreflex.sim.geometry`, within a few 1e-9 m
+of PyBullet); static shapes are measured by PyBullet. PyBullet stays the
+collision truth: :meth:`World.clearance` (the metrics) and
+:meth:`World.contacts` always query it.
 """
 
 from __future__ import annotations
@@ -47,15 +59,19 @@ from __future__ import annotations
 import itertools
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 import pybullet as pb
+from armreflex.sim import geometry
 from armreflex.sim import kinematics as kin
 from armreflex.sim.metrics import EpisodeMetrics, EpisodeRecorder
 from armreflex.sim.motion import MotionModel
+from armreflex.sim.occupancy import OccupancyGrid
 from armreflex.sim.scene import Scene, Task, load_scene, resolve_scene_path, sample_task
+from armreflex.sim.sensor import ObstacleSensor, SensorConfig
+from armreflex.sim.task import GOAL_TOLERANCE_M, goal_reached
 from armreflex.sim.urdf import TABLE_URDF, UR5_URDF
 
 log = logging.getLogger(__name__)
@@ -107,6 +123,9 @@ class WorldConfig:
         A collision terminates the episode.
     kinematic_energy : bool
         Estimate energy by inverse dynamics in kinematic mode (costs ~10 %).
+    sensor : SensorConfig
+        The obstacle sensor planners see through (:mod:`armreflex.sim.sensor`):
+        rate, noise, dropout.
     position_gain : float
         PyBullet POSITION_CONTROL ``positionGain`` (dynamic mode). Each
         physics step's set-point is interpolated along the decision's ramp
@@ -121,10 +140,11 @@ class WorldConfig:
     max_dq_rad: float = 0.1
     kinematic: bool = False
     time_limit_s: float = 20.0
-    goal_tolerance_m: float = 0.02
+    goal_tolerance_m: float = GOAL_TOLERANCE_M
     stop_on_collision: bool = True
     kinematic_energy: bool = True
     position_gain: float = 0.05
+    sensor: SensorConfig = SensorConfig()  # noqa: RUF009 - frozen, immutable
 
     def __post_init__(self) -> None:
         for name in (
@@ -209,51 +229,75 @@ class Contact:
 
 
 @dataclass(frozen=True)
-class OccupancyGrid:
-    """Voxel grid of the static obstacles and the table.
+class WorldState:
+    """What a planner may read at one decision: a frozen snapshot (:meth:`World.snapshot`).
 
-    Cell ``(i, j, k)`` spans ``origin + [i, j, k] * resolution_m`` to
-    ``+ resolution_m``; it is occupied when a static obstacle or the table
-    intersects it (tested conservatively: the shape is within half a cell
-    diagonal of the cell centre).
+    Built once per decision, so the flange pose is fetched from PyBullet once and
+    the arm's kinematics (frames, collision spheres) are computed once; every
+    array is read-only. Obstacle order is the world's: static, then moving.
 
-    Parameters
+    Attributes
     ----------
-    occupied : ndarray of bool, shape (nx, ny, nz)
-    reachable_mask : ndarray of bool, shape (nx, ny, nz)
-        Cells whose centre the flange can plausibly reach: within
-        ``reach_m`` of the shoulder, at least ``column_m`` from the base
-        axis horizontally, above the table.
-    origin : ndarray, shape (3,)
-        Lower corner of cell (0, 0, 0), m, world frame.
-    resolution_m : float
-        Cell edge, m.
+    time_s : float
+        Simulated time, s.
+    q, qd : ndarray (6,)
+        Joint angles, rad, and velocities, rad/s.
+    ee_pos : ndarray (3,)
+        Flange position, m, world frame (PyBullet's forward kinematics).
+    ee_quat : ndarray (4,)
+        Flange orientation, quaternion (x, y, z, w).
+    dh_frames : ndarray (7, 4, 4)
+        :func:`armreflex.sim.kinematics.dh_frames` at ``q`` (for Jacobians).
+    spheres_m : ndarray (S, 3)
+        Arm collision-sphere centres (:func:`armreflex.sim.kinematics.arm_spheres`), m.
+    sphere_radii_m : ndarray (S,)
+    obstacle_positions : ndarray (N, 3)
+        Obstacle centres as sensed, m.
+    obstacle_velocities : ndarray (N, 3)
+        Obstacle velocities, m/s (zero for static ones).
+    obstacle_radii : ndarray (N,)
+        Sphere radius (moving) or bounding-sphere radius (static), m.
+    dynamic_mask : ndarray of bool (N,)
+        True for moving obstacles.
+    clearance_m : ndarray (N,)
+        Arm–obstacle surface distance per obstacle, m (capped at
+        ``CLEARANCE_QUERY_M``; negative when penetrating). Moving spheres are
+        measured analytically (:mod:`armreflex.sim.geometry`), static shapes
+        by PyBullet.
+    arm_points_m, obstacle_points_m : ndarray (N, 3)
+        Closest arm point and closest obstacle point per obstacle, m (beyond the
+        query distance: the flange and the obstacle centre).
+    goal_pos : ndarray (3,)
+        The episode's goal, m.
     """
 
-    occupied: np.ndarray
-    reachable_mask: np.ndarray
-    origin: np.ndarray
-    resolution_m: float
+    time_s: float
+    q: np.ndarray
+    qd: np.ndarray
+    ee_pos: np.ndarray
+    ee_quat: np.ndarray
+    dh_frames: np.ndarray
+    spheres_m: np.ndarray
+    sphere_radii_m: np.ndarray
+    obstacle_positions: np.ndarray
+    obstacle_velocities: np.ndarray
+    obstacle_radii: np.ndarray
+    dynamic_mask: np.ndarray
+    clearance_m: np.ndarray
+    arm_points_m: np.ndarray
+    obstacle_points_m: np.ndarray
+    goal_pos: np.ndarray
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, np.ndarray):
+                v.setflags(write=False)
 
     @property
-    def origin_m(self) -> np.ndarray:
-        """Alias of :attr:`origin` (lower corner of cell (0, 0, 0), m)."""
-        return self.origin
-
-    @property
-    def shape(self) -> tuple[int, int, int]:
-        """Grid shape (nx, ny, nz)."""
-        return self.occupied.shape
-
-    def index_of(self, p: np.ndarray) -> tuple[int, int, int]:
-        """Cell index containing world point ``p`` (clipped to the grid)."""
-        idx = np.floor((np.asarray(p) - self.origin) / self.resolution_m).astype(int)
-        idx = np.clip(idx, 0, np.array(self.shape) - 1)
-        return int(idx[0]), int(idx[1]), int(idx[2])
-
-    def centre_of(self, idx: tuple[int, int, int] | np.ndarray) -> np.ndarray:
-        """World position of a cell centre (works on (…, 3) index arrays)."""
-        return self.origin + (np.asarray(idx, dtype=np.float64) + 0.5) * self.resolution_m
+    def min_clearance_m(self) -> float:
+        """Smallest arm–obstacle distance, m (``inf`` without obstacles)."""
+        return float(self.clearance_m.min()) if len(self.clearance_m) else math.inf
 
 
 @dataclass
@@ -281,9 +325,11 @@ class World:
         self.config = config or WorldConfig()
         self._cid = pb.connect(pb.DIRECT)
         self._ep: _Episode | None = None
+        self._invalidate()
         self.metrics = EpisodeRecorder(self.config.decision_period_s, self.config.goal_tolerance_m)
         self._occ_cache: dict[tuple, OccupancyGrid] = {}
         self._scenes: dict[str, tuple[float, Scene]] = {}
+        self._sensor = ObstacleSensor(self.config.sensor)
 
     # --- lifecycle -------------------------------------------------------------
 
@@ -369,9 +415,11 @@ class World:
                     physicsClientId=c,
                 )
         pb.performCollisionDetection(physicsClientId=c)
-        self._clear: Clearance | None = None
+        self._invalidate()
         self._check_collision()
         self.metrics.reset(self.ee_pos, self._q, self.clearance().min_m)
+        self._aim_motions(goal=True)
+        self._sensor.reset(int(seed), self._true_moving_positions())
         log.debug("reset %s seed=%d: %d obstacles", sc.name, seed, len(ep.obstacle_ids))
 
     def _load_scene(self, scene: Scene | str | Path) -> Scene:
@@ -536,14 +584,32 @@ class World:
         cfg = self.config
         a = np.clip(a, -cfg.max_dq_rad, cfg.max_dq_rad)
         target = np.clip(self._q + a, kin.JOINT_LOWER, kin.JOINT_UPPER)
+        self._aim_motions()
         if cfg.kinematic:
             self._step_kinematic(target)
         else:
             self._step_dynamic(target)
         self._time_s = (self._decisions + 1) * cfg.decision_period_s
         self._decisions += 1
-        self._clear = None
+        self._invalidate()
+        self._sensor.update(self._time_s, self._true_moving_positions())
         self.metrics.on_decision(self.ee_pos, self._q, self._qd, self.clearance().min_m, latency_s)
+
+    def _invalidate(self) -> None:
+        """Forget this decision's cached clearance, flange pose and snapshot."""
+        self._clear: Clearance | None = None
+        self._flange_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self._snap: WorldState | None = None
+
+    def _true_moving_positions(self) -> np.ndarray:
+        return np.array([m.position_tuple for m in self._motions]).reshape(-1, 3)
+
+    def _aim_motions(self, goal: bool = False) -> None:
+        """Tell the targeted motion models where the arm (and, at reset, the goal) is."""
+        ee = self.ee_pos
+        g = self._ep.task.goal_pos if goal and self._ep is not None else None
+        for m in self._motions:
+            m.set_targets(goal_m=g, arm_m=ee)
 
     def _move_obstacles(self, dt: float) -> None:
         for m, b in zip(self._motions, self._dyn_ids, strict=True):
@@ -654,7 +720,7 @@ class World:
         for ct in self.contacts():
             if not self._collision_kind:
                 self._collision_kind = ct.kind
-            self.metrics.on_collision(ct.kind)
+            self.metrics.on_collision(ct.kind, self._qd)
             break
 
     @property
@@ -684,27 +750,81 @@ class World:
         arm_pts = np.zeros((n, 3))
         obs_pts = np.zeros((n, 3))
         per_link = dict.fromkeys(self._collision_links, CLEARANCE_QUERY_M)
-        names = self._link_names
-        for k, b in enumerate(ep.obstacle_ids):
-            pts = pb.getClosestPoints(self._arm, b, CLEARANCE_QUERY_M, physicsClientId=self._cid)
-            best = CLEARANCE_QUERY_M
-            for p in pts:
-                d = p[8]
-                name = names[p[3]]
-                if d < per_link[name]:
-                    per_link[name] = d
-                if d < best:
-                    best = d
-                    arm_pts[k] = p[5]
-                    obs_pts[k] = p[6]
-            per_obs[k] = best
-            if not pts:  # beyond the query distance: fall back to the centres
-                arm_pts[k] = self.ee_pos
-                obs_pts[k] = self._obstacle_position(k)
+        for k in range(n):
+            per_obs[k], arm_pts[k], obs_pts[k] = self._closest_points(k, per_link)
         self._clear = Clearance(
             float(per_obs.min()) if n else math.inf, per_link, per_obs, arm_pts, obs_pts
         )
         return self._clear
+
+    def _closest_points(
+        self, k: int, per_link: dict[str, float] | None = None
+    ) -> tuple[float, np.ndarray, np.ndarray]:
+        """PyBullet's arm–obstacle ``k`` distance and closest points (updates ``per_link``)."""
+        ep = self._require()
+        pts = pb.getClosestPoints(
+            self._arm, ep.obstacle_ids[k], CLEARANCE_QUERY_M, physicsClientId=self._cid
+        )
+        if not pts:  # beyond the query distance: fall back to the centres
+            return CLEARANCE_QUERY_M, self.ee_pos, self._obstacle_position(k)
+        names = self._link_names
+        best, arm_pt, obs_pt = CLEARANCE_QUERY_M, None, None
+        for p in pts:
+            d = p[8]
+            if per_link is not None and d < per_link[names[p[3]]]:
+                per_link[names[p[3]]] = d
+            if d < best:
+                best, arm_pt, obs_pt = d, p[5], p[6]
+        if arm_pt is None:
+            return best, np.zeros(3), np.zeros(3)
+        return best, np.array(arm_pt), np.array(obs_pt)
+
+    def snapshot(self) -> WorldState:
+        """The frozen state of this decision (built on the first call, then cached).
+
+        Returns
+        -------
+        WorldState
+        """
+        ep = self._require()
+        if self._snap is not None:
+            return self._snap
+        q = self._q.copy()
+        frames = kin.dh_frames(q)
+        links = kin.link_frames(q, frames)
+        spheres, sphere_r = kin.spheres_at(links)
+        ee, quat = self._flange()
+        pos = np.vstack([ep.static_pos, self._sensor.positions])  # what the sensor reports
+        vel = np.vstack([np.zeros_like(ep.static_pos), self._sensor.velocities])
+        radii = ep.radii.copy()
+        dyn = ep.dynamic_mask.copy()
+        n = len(pos)
+        dist = np.full(n, CLEARANCE_QUERY_M)
+        arm_pts, obs_pts = np.zeros((n, 3)), np.zeros((n, 3))
+        moving = np.flatnonzero(dyn)
+        if len(moving):
+            a, b = geometry.capsule_segments(links)
+            dmin, _, cp, sp = geometry.nearest_capsule_points(
+                a, b, geometry.CAPSULE_RADII_M, pos[moving], radii[moving]
+            )
+            base_lb = geometry.base_lower_bound(pos[moving], radii[moving])
+            for j, k in enumerate(moving):
+                if base_lb[j] <= dmin[j]:  # the base might be nearer: ask PyBullet (truth)
+                    dist[k], arm_pts[k], obs_pts[k] = self._closest_points(int(k))
+                elif dmin[j] > CLEARANCE_QUERY_M:
+                    arm_pts[k], obs_pts[k] = ee, pos[k]
+                else:
+                    dist[k], arm_pts[k], obs_pts[k] = dmin[j], cp[j], sp[j]
+        for k in np.flatnonzero(~dyn):
+            dist[k], arm_pts[k], obs_pts[k] = self._closest_points(int(k))
+        self._snap = WorldState(
+            time_s=self._time_s, q=q, qd=self._qd.copy(), ee_pos=ee, ee_quat=quat,
+            dh_frames=frames, spheres_m=spheres, sphere_radii_m=sphere_r,
+            obstacle_positions=pos, obstacle_velocities=vel,
+            obstacle_radii=radii, dynamic_mask=dyn, clearance_m=dist, arm_points_m=arm_pts,
+            obstacle_points_m=obs_pts, goal_pos=ep.task.goal_pos.copy(),
+        )
+        return self._snap
 
     def _obstacle_position(self, k: int) -> np.ndarray:
         ep = self._require()
@@ -733,21 +853,24 @@ class World:
         """Joint velocities, rad/s, shape (6,) (kinematic mode: Δq / decision period)."""
         return self._qd.copy()
 
+    def _flange(self) -> tuple[np.ndarray, np.ndarray]:
+        """PyBullet's flange position and quaternion, fetched once per decision."""
+        if self._flange_pose is None:
+            st = pb.getLinkState(
+                self._arm, FLANGE_LINK, computeForwardKinematics=True, physicsClientId=self._cid
+            )
+            self._flange_pose = (np.array(st[4]), np.array(st[5]))
+        return self._flange_pose[0].copy(), self._flange_pose[1].copy()
+
     @property
     def ee_pos(self) -> np.ndarray:
         """Flange position, m, world frame, shape (3,)."""
-        st = pb.getLinkState(
-            self._arm, FLANGE_LINK, computeForwardKinematics=True, physicsClientId=self._cid
-        )
-        return np.array(st[4])
+        return self._flange()[0]
 
     @property
     def ee_quat(self) -> np.ndarray:
         """Flange orientation, quaternion (x, y, z, w), world frame."""
-        st = pb.getLinkState(
-            self._arm, FLANGE_LINK, computeForwardKinematics=True, physicsClientId=self._cid
-        )
-        return np.array(st[5])
+        return self._flange()[1]
 
     @property
     def start_q(self) -> np.ndarray:
@@ -821,8 +944,9 @@ class World:
         return float(np.linalg.norm(self.ee_pos - self.goal_pos))
 
     def reached_goal(self) -> bool:
-        """EE within ``goal_tolerance_m`` of the goal."""
-        return self.goal_distance_m() <= self.config.goal_tolerance_m
+        """EE within ``goal_tolerance_m`` of the goal (:func:`armreflex.sim.task.goal_reached`)."""
+        return goal_reached(self.ee_pos, self._require().task.goal_pos,
+                            self.config.goal_tolerance_m)
 
     @property
     def terminated(self) -> bool:
@@ -906,7 +1030,7 @@ class World:
         )
         reach &= centres[:, 2] > kin.TABLE_TOP_Z
         grid = OccupancyGrid(
-            occ.reshape(shape), reach.reshape(shape), b[0].copy(), float(resolution_m)
+            occ.reshape(shape), b[0].copy(), float(resolution_m), reach.reshape(shape)
         )
         self._occ_cache = {key: grid}
         return grid

@@ -6,15 +6,17 @@
   ``inflate_m`` so that the path keeps the wrist clear, not just the flange
   point. The voxel path is shortened by line-of-sight pruning and resampled to
   waypoints at most ``spacing_m`` apart.
-* **APF** tracks the waypoints at every decision: an attraction of the end
-  effector to the current waypoint (mapped to the joints with a damped
-  pseudo-inverse of the flange Jacobian) plus a Khatib repulsion from every
-  obstacle whose surface is within ``d0 = 0.5 m`` of the arm, applied at the
-  arm's collision sphere nearest to the obstacle and mapped with that
-  sphere's Jacobian transpose. The sum is clipped to ±0.1 rad per joint.
+* **APF** (:func:`armreflex.sw.apf.apf_step`) tracks the waypoints at every
+  decision; the waypoints advance through the same
+  :class:`armreflex.sim.task.ReachTask` as the HRL controller's: the paper's
+  eq. 1 and the stall advance (``stall_s``), so the baseline is not left in a
+  potential-field equilibrium beside a waypoint that the learned planner
+  would skip. Its repulsion gains (:data:`TUNED_GAINS`) come from a sweep on
+  training seeds (``scripts/sweep_astar_apf.py``, ``reports/astar_sweep.md``).
 
-The planner talks to the world only through :class:`armreflex.sim.world.World`'s
-public state, so the same code runs closed loop on every scene.
+The planner reads the world only through its per-decision snapshot
+(:meth:`armreflex.sim.world.World.snapshot`), so the same code runs closed loop
+on every scene.
 """
 
 from __future__ import annotations
@@ -22,15 +24,13 @@ from __future__ import annotations
 import heapq
 import itertools
 import logging
-from dataclasses import dataclass
 
 import numpy as np
-from armreflex.sim import kinematics
-from armreflex.sw.global_plan import eq1_advance
+from armreflex.sim.occupancy import OccupancyGrid
+from armreflex.sim.task import STALL_S, ReachTask
+from armreflex.sw.apf import APFGains, apf_step
 
 logger = logging.getLogger(__name__)
-
-D0_M = 0.5  # paper: influence radius of the potential field
 
 _NEIGHBOURS = np.array(
     [d for d in itertools.product((-1, 0, 1), repeat=3) if d != (0, 0, 0)], dtype=np.int64
@@ -162,9 +162,7 @@ def resample(points: np.ndarray, spacing_m: float) -> np.ndarray:
 
 
 def plan_waypoints(
-    occupied: np.ndarray,
-    origin_m: np.ndarray,
-    resolution_m: float,
+    grid: OccupancyGrid,
     start_xyz: np.ndarray,
     goal_xyz: np.ndarray,
     *,
@@ -175,12 +173,8 @@ def plan_waypoints(
 
     Parameters
     ----------
-    occupied : ndarray of bool, shape (nx, ny, nz)
-        Static occupancy; voxel (i, j, k) is centred at ``origin_m + (ijk + 0.5) * resolution_m``.
-    origin_m : ndarray, shape (3,)
-        World position of the grid's lower corner, m.
-    resolution_m : float
-        Voxel edge, m.
+    grid : OccupancyGrid
+        Static occupancy (:mod:`armreflex.sim.occupancy` convention).
     start_xyz, goal_xyz : ndarray, shape (3,)
         World positions, m.
     inflate_m : float
@@ -198,52 +192,24 @@ def plan_waypoints(
     PlanningError
         When the goal cannot be reached in the grid.
     """
-    origin = np.asarray(origin_m, dtype=np.float64)
     start_xyz = np.asarray(start_xyz, dtype=np.float64)
     goal_xyz = np.asarray(goal_xyz, dtype=np.float64)
-    free = ~inflate(occupied, int(np.ceil(inflate_m / resolution_m - 1e-9)))
-    shape = np.array(occupied.shape)
-
-    def to_idx(p: np.ndarray) -> tuple[int, int, int]:
-        i = np.clip(np.floor((p - origin) / resolution_m).astype(np.int64), 0, shape - 1)
-        return tuple(int(v) for v in i)
-
-    s = _nearest_free(free, to_idx(start_xyz))
-    g = _nearest_free(free, to_idx(goal_xyz))
+    free = ~inflate(grid.occupied, int(np.ceil(inflate_m / grid.resolution_m - 1e-9)))
+    s = _nearest_free(free, grid.index_of(start_xyz))
+    g = _nearest_free(free, grid.index_of(goal_xyz))
     path = astar(free, s, g) if s is not None and g is not None else None
     if path is None:
         raise PlanningError(f"A*: no path from {start_xyz.round(3)} to goal {goal_xyz.round(3)}")
-    corners = [origin + (p + 0.5) * resolution_m for p in prune(free, path)]
+    corners = [grid.centre_of(p) for p in prune(free, path)]
     pts = np.vstack([start_xyz, *corners[1:-1], goal_xyz])
     return resample(pts, spacing_m)[1:]
 
 
-@dataclass
-class APFGains:
-    """Gains of the potential-field tracker.
-
-    Attributes
-    ----------
-    k_att : float
-        Attraction gain, 1/decision: Cartesian step = k_att × (waypoint − EE).
-    max_step_m : float
-        Largest Cartesian attraction step per decision, m.
-    eta : float
-        Repulsion coefficient (the paper's η = 10 sets the scale of eq. 8).
-    rep_scale : float
-        Converts the repulsive force into a joint step, rad per (N·m-equivalent).
-    d0_m : float
-        Influence radius, m.
-    goal_fade_m : float
-        Within this distance of the goal the repulsion fades as (d/goal_fade)², m.
-    """
-
-    k_att: float = 0.5
-    max_step_m: float = 0.04
-    eta: float = 10.0
-    rep_scale: float = 2e-5
-    d0_m: float = D0_M
-    goal_fade_m: float = 0.1
+TUNED_GAINS = APFGains(rep_scale=1e-5)
+"""The A*+APF baseline's gains: the best point of ``scripts/sweep_astar_apf.py`` on
+training seeds (``reports/astar_sweep.md``; the script fails if this is not it).
+The learned planners' ``dq_hint`` keeps :class:`~armreflex.sw.apf.APFGains`'
+defaults, which the actors were trained on."""
 
 
 class AStarAPFPlanner:
@@ -255,100 +221,52 @@ class AStarAPFPlanner:
         Voxel edge of the A* grid, m.
     gains : APFGains, optional
         Potential-field gains.
+    stall_s : float or None
+        The shared stall advance (:class:`~armreflex.sim.task.ReachTask`); None: off.
     """
 
     name = "astar-apf"
 
-    def __init__(self, resolution_m: float = 0.05, gains: APFGains | None = None) -> None:
+    def __init__(self, resolution_m: float = 0.05, gains: APFGains | None = None,
+                 stall_s: float | None = STALL_S) -> None:
         self.resolution_m = resolution_m
         self.gains = gains or APFGains()
-        self.waypoints = np.zeros((0, 3))
-        self.index = 0
+        self.stall_s = stall_s
+        self.task = ReachTask(stall_s=stall_s)
+
+    def episode_stats(self) -> dict[str, int]:
+        """This episode's stall skips."""
+        return {"stall_skips": self.task.stall_skips}
 
     def reset(self, world) -> None:
         """Plan the A* waypoints for the world's current episode."""
+        self.task = ReachTask(goal_tolerance_m=world.config.goal_tolerance_m,
+                              stall_s=self.stall_s)
         grid = world.static_occupancy(self.resolution_m)
-        self.waypoints = plan_waypoints(
-            grid.occupied, grid.origin, grid.resolution_m, world.ee_pos, world.goal_pos
-        )
-        self.index = 0
-        logger.debug("A*: %d waypoints", len(self.waypoints))
+        self.task.set_waypoints(plan_waypoints(grid, world.ee_pos, world.goal_pos), world.time_s)
+        logger.debug("A*: %d waypoints", len(self.task.waypoints))
+
+    @property
+    def waypoints(self) -> np.ndarray:
+        """The A* waypoints of this episode, m (W, 3)."""
+        return self.task.waypoints
 
     @property
     def waypoint(self) -> np.ndarray:
         """The waypoint being tracked, m."""
-        return self.waypoints[self.index]
+        return self.task.waypoint
 
     def act(self, world) -> np.ndarray:
-        """One APF decision: a joint step Δq in rad, clipped to ±max_dq."""
-        ee = world.ee_pos
-        self.index = eq1_advance(self.waypoints, self.index, ee)
+        """One APF decision: a joint step Δq in rad, clipped to ±max_dq.
+
+        The closest points come from PyBullet (:meth:`~armreflex.sim.world.World.clearance`),
+        not from the snapshot's analytic clearance: this float tracker has no
+        quantisation to absorb the ~1e-9 m by which the two differ, so keeping
+        PyBullet's keeps the baseline's published per-episode figures bit for bit.
+        """
+        st = world.snapshot()
+        self.task.advance(st.ee_pos, st.time_s)
         cl = world.clearance()
-        return apf_step(world.q, ee, self.waypoint, world.goal_pos, cl.arm_points,
-                        cl.obstacle_points, self.gains, world.config.max_dq_rad)
-
-
-def apf_step(
-    q: np.ndarray,
-    ee: np.ndarray,
-    waypoint: np.ndarray,
-    goal: np.ndarray,
-    arm_points: np.ndarray,
-    obstacle_points: np.ndarray,
-    gains: APFGains | None = None,
-    max_dq_rad: float = 0.1,
-) -> np.ndarray:
-    """The potential-field joint step: attraction to the waypoint plus repulsion.
-
-    Attraction: the Cartesian step ``k_att·(waypoint − EE)``, capped at
-    ``max_step_m``, through a damped pseudo-inverse of the flange Jacobian.
-    Repulsion (Khatib): for every obstacle whose closest point is within
-    ``d0`` of the arm, ``η (1/d − 1/d0) / d²`` along the outward normal at the
-    arm's closest point, mapped with that point's Jacobian transpose and
-    faded out near the goal (Ge & Cui). The sum is clipped to ±max_dq.
-
-    Parameters
-    ----------
-    q : ndarray (6,)
-        Joint angles, rad.
-    ee, waypoint, goal : ndarray (3,)
-        End effector, current waypoint and final goal, m.
-    arm_points, obstacle_points : ndarray (N, 3)
-        Closest arm point and closest obstacle point per obstacle, m.
-    gains : APFGains, optional
-    max_dq_rad : float
-        Per-joint clip, rad.
-
-    Returns
-    -------
-    ndarray (6,), rad.
-    """
-    g = gains or APFGains()
-    q = np.asarray(q, dtype=np.float64)
-    ee = np.asarray(ee, dtype=np.float64)
-    step = g.k_att * (np.asarray(waypoint, dtype=np.float64) - ee)
-    norm = np.linalg.norm(step)
-    if norm > g.max_step_m:
-        step *= g.max_step_m / norm
-    J = kinematics.position_jacobian(q)
-    dq = J.T @ np.linalg.solve(J @ J.T + 0.05**2 * np.eye(3), step)
-    a = np.asarray(arm_points, dtype=np.float64).reshape(-1, 3)
-    o = np.asarray(obstacle_points, dtype=np.float64).reshape(-1, 3)
-    away = a - o
-    d = np.linalg.norm(away, axis=1)
-    near = np.flatnonzero((d < g.d0_m) & (d > 1e-9))
-    if len(near):
-        di = np.maximum(d[near], 0.01)
-        n = away[near] / d[near, None]
-        magnitude = g.eta * (1.0 / di - 1.0 / g.d0_m) / di**2
-        centres, _ = kinematics.arm_spheres(q)
-        nearest = np.argmin(
-            np.linalg.norm(centres[None, :, :] - a[near, None, :], axis=2), axis=1
-        )
-        Jp = kinematics.point_jacobians(q, a[near], kinematics.SPHERE_LINKS[nearest])
-        rep = g.rep_scale * np.einsum("p,pij,pi->j", magnitude, Jp, n)
-        # Ge & Cui's modified repulsion: fade it out near the goal, so that the
-        # goal is not left at an equilibrium beside an obstacle (GNRON).
-        fade = min(1.0, float(np.linalg.norm(np.asarray(goal) - ee)) / g.goal_fade_m) ** 2
-        dq = dq + fade * rep
-    return np.clip(dq, -max_dq_rad, max_dq_rad)
+        return apf_step(st.q, st.ee_pos, self.task.waypoint, st.goal_pos, cl.arm_points,
+                        cl.obstacle_points, self.gains, world.config.max_dq_rad,
+                        frames=st.dh_frames, spheres_m=st.spheres_m)

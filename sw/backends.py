@@ -9,9 +9,12 @@ plus the interlock status, and the cycle count where the backend has one.
 * ``fixed``: :mod:`armreflex.hw_model`, the normative integer model (default).
 * ``rtl``: the exported Verilog under Icarus via cocotb (:mod:`armreflex.sw.rtl_backend`).
 
-``fixed`` and ``rtl`` agree bit for bit. Every backend applies the interlock,
-and :class:`Watchdog` holds the arm when a backend is late, raises or returns
-a non-finite step.
+``fixed`` and ``rtl`` send the same wire request (:mod:`armreflex.hw_model.codec`)
+and agree bit for bit. Every backend applies the interlock of its image
+(:class:`~armreflex.hw_model.interlock.InterlockConfig`) and refuses an image
+built for another observation layout. :class:`Watchdog` holds the arm when a
+backend raises or returns a non-finite step; a late decision is counted and,
+only in realtime mode, held.
 """
 
 from __future__ import annotations
@@ -20,18 +23,21 @@ import logging
 import queue
 import signal
 import threading
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
+from armreflex.hw_model import codec
 from armreflex.hw_model import interlock as hwi
 from armreflex.hw_model import mlp as hwm
-from armreflex.hw_model.image import SLOW_FRAC, STATUS_OK, STATUS_STOP, AcceleratorImage
+from armreflex.hw_model.image import AcceleratorImage
+from armreflex.hw_model.interlock import SLOW_FRAC, Status
 from armreflex.sw.policy_io import MLPPolicy
 
 logger = logging.getLogger(__name__)
 
-STATUS_NAMES = {0: "ok", 1: "slow", 2: "stop"}
+STATUS_NAMES = {s: s.name.lower() for s in Status}
 
 
 @dataclass(frozen=True)
@@ -53,20 +59,21 @@ class SafetyInput:
     valid: np.ndarray
 
     @staticmethod
-    def build(
+    def padded(
         spheres_m: np.ndarray, current_m: np.ndarray, predicted_m: np.ndarray, n_slots: int
     ) -> SafetyInput:
-        """Pack the ``n_slots`` obstacles nearest to the arm, padding with invalid rows."""
-        cur = np.asarray(current_m, dtype=np.float64).reshape(-1, 3)
-        pred = np.asarray(predicted_m, dtype=np.float64).reshape(-1, 3)
+        """Pack up to ``n_slots`` obstacles, in the given order, padding with invalid rows.
+
+        The choice and order of the obstacles is the caller's (the observer's
+        nearest-obstacle rule, :meth:`armreflex.sw.local_obs.LocalObserver.observe`).
+        """
+        cur = np.asarray(current_m, dtype=np.float64).reshape(-1, 3)[:n_slots]
+        pred = np.asarray(predicted_m, dtype=np.float64).reshape(-1, 3)[:n_slots]
         obstacles = np.zeros((2, n_slots, 3))
         valid = np.zeros((2, n_slots), dtype=bool)
-        if len(cur):
-            d = np.min(np.linalg.norm(cur[:, None, :] - spheres_m[None], axis=-1), axis=1)
-            order = np.argsort(d, kind="stable")[:n_slots]
-            obstacles[0, : len(order)] = cur[order]
-            obstacles[1, : len(order)] = pred[order]
-            valid[:, : len(order)] = True
+        obstacles[0, : len(cur)] = cur
+        obstacles[1, : len(pred)] = pred
+        valid[:, : len(cur)] = True
         return SafetyInput(np.asarray(spheres_m, dtype=np.float64), obstacles, valid)
 
 
@@ -78,8 +85,8 @@ class Decision:
     ----------
     dq_rad : ndarray, shape (6,)
         Joint step to apply, after the interlock gate (and the watchdog).
-    status : int
-        Interlock status: 0 ok, 1 slow, 2 stop.
+    status : Status
+        Interlock status (an ``IntEnum``: 0 ok, 1 slow, 2 stop).
     actor_dq_rad : ndarray, shape (6,)
         The actor's step before gating.
     cycles : int or None
@@ -88,14 +95,23 @@ class Decision:
         True when the watchdog replaced the decision by a hold.
     reason : str
         Why it was held ("late", "error: …", "non-finite"), else "".
+    late : bool
+        The backend took longer than the watchdog's deadline (wall clock).
+        Outside realtime mode the decision still passes through.
+    latency_s : float or None
+        Wall-clock time of the backend call, s (set by the watchdog).
+    raw_int : ndarray or None
+        Gated action words, where the backend has them (fixed, rtl).
     """
 
     dq_rad: np.ndarray
-    status: int
+    status: Status
     actor_dq_rad: np.ndarray
     cycles: int | None = None
     held: bool = False
     reason: str = ""
+    late: bool = False
+    latency_s: float | None = None
     raw_int: np.ndarray | None = field(default=None, repr=False)
 
 
@@ -106,12 +122,24 @@ class Backend(ABC):
     ----------
     image : AcceleratorImage
         The quantised actor and interlock thresholds. The float backend uses
-        the thresholds only.
+        the thresholds only. Its ``obs_layout_version`` must be the encoder's.
+
+    Raises
+    ------
+    ValueError
+        When the image was built for another observation layout.
     """
 
     name = "abstract"
 
     def __init__(self, image: AcceleratorImage) -> None:
+        from armreflex.sw.observation import OBS_LAYOUT_VERSION
+
+        if image.obs_layout_version != OBS_LAYOUT_VERSION:
+            raise ValueError(
+                f"accelerator image was built for observation layout "
+                f"v{image.obs_layout_version}, this encoder writes v{OBS_LAYOUT_VERSION}: "
+                "re-quantise the actor (armreflex quantize)")
         self.image = image
 
     @abstractmethod
@@ -121,31 +149,33 @@ class Backend(ABC):
     def close(self) -> None:  # noqa: B027 - optional hook, most backends hold nothing
         """Release resources (simulator processes, threads)."""
 
-    def _interlock_status(self, safety: SafetyInput) -> int:
+    def request(self, obs: np.ndarray, safety: SafetyInput) -> codec.Request:
+        """The wire request of one decision (:mod:`armreflex.hw_model.codec`)."""
+        return codec.quantize_request(self.image, obs, safety.spheres_m, safety.obstacles_m,
+                                      safety.valid)
+
+    def _interlock_status(self, safety: SafetyInput) -> Status:
         img = self.image
         s = hwi.quantize_positions(img, safety.spheres_m)[None]
         o = hwi.quantize_positions(img, safety.obstacles_m)[None]
         status, _ = hwi.interlock(img, s, o, safety.valid[None])
-        return int(status[0])
+        return Status(int(status[0]))
 
 
 class FixedBackend(Backend):
-    """The bit-exact integer model (:mod:`armreflex.hw_model`)."""
+    """The bit-exact integer model (:mod:`armreflex.hw_model`), on the wire request's words."""
 
     name = "fixed"
 
     def decide(self, obs: np.ndarray, safety: SafetyInput) -> Decision:
-        """Quantise, run the integer MLP, the interlock and the gate."""
+        """Encode the request, and answer it with hw_model (MLP, interlock, gate)."""
         img = self.image
-        x = hwm.quantize_input(img, np.asarray(obs, dtype=np.float64)[None])
-        y = hwm.forward_int(img, x)
-        status = self._interlock_status(safety)
-        gated = hwi.gate(img, y, np.array([status]))
+        reply, actor = codec.reply_of(img, self.request(obs, safety))
         return Decision(
-            dq_rad=hwm.dequantize_action(img, gated)[0],
-            status=status,
-            actor_dq_rad=hwm.dequantize_action(img, y)[0],
-            raw_int=gated[0],
+            dq_rad=hwm.dequantize_action(img, reply.action),
+            status=reply.status,
+            actor_dq_rad=hwm.dequantize_action(img, actor),
+            raw_int=reply.action,
         )
 
 
@@ -172,9 +202,9 @@ class FloatBackend(Backend):
         """Run the float actor and gate it with the interlock status."""
         dq = np.asarray(self.actor(np.asarray(obs, dtype=np.float32)), dtype=np.float64)
         status = self._interlock_status(safety)
-        if status == STATUS_STOP:
+        if status == Status.STOP:
             gated = np.zeros(6)
-        elif status == STATUS_OK:
+        elif status == Status.OK:
             gated = dq
         else:
             gated = dq * (self.image.slow_factor / float(1 << SLOW_FRAC))
@@ -198,17 +228,30 @@ def make_backend(name: str, image: AcceleratorImage, actor: MLPPolicy | None = N
 
 @dataclass
 class WatchdogStats:
-    """Counts of decisions the watchdog replaced by a hold."""
+    """Counts kept by the watchdog.
+
+    Attributes
+    ----------
+    decisions : int
+        Decisions asked for.
+    late : int
+        Backend calls that took longer than the deadline (wall clock), held or not.
+    late_held : int
+        Late decisions replaced by a hold (realtime mode only).
+    errors, non_finite : int
+        Decisions held because the backend raised or returned a non-finite step.
+    """
 
     decisions: int = 0
     late: int = 0
+    late_held: int = 0
     errors: int = 0
     non_finite: int = 0
 
     @property
     def held(self) -> int:
         """Total held decisions."""
-        return self.late + self.errors + self.non_finite
+        return self.late_held + self.errors + self.non_finite
 
 
 class DeadlineExceeded(Exception):  # noqa: N818 - an event, not an error of the caller
@@ -218,19 +261,24 @@ class DeadlineExceeded(Exception):  # noqa: N818 - an event, not an error of the
 class Watchdog:
     """Deadline and fault guard around a backend: when in doubt, hold the arm.
 
-    A decision that is not back within ``deadline_s`` is replaced by a hold
-    (Δq = 0, status stop); so is one whose backend raises or returns a
-    non-finite Δq. The interlock status of a good decision passes through.
+    A decision whose backend raises or returns a non-finite Δq is replaced by
+    a hold (Δq = 0, status stop). The interlock status of a good decision
+    passes through. Lateness depends on the mode:
 
-    Two mechanisms, chosen per call:
+    * ``realtime=False`` (default; evaluation and benchmarks): the call's
+      wall-clock latency is measured and a call over ``deadline_s`` is counted
+      (``stats.late``, ``Decision.late``), but its decision passes through, so
+      results never depend on machine load.
+    * ``realtime=True`` (the demo, a robot): a decision not back within
+      ``deadline_s`` is replaced by a hold. Two mechanisms, chosen per call:
 
-    * **main thread** (the control loop, the evaluation workers): the backend
-      runs inline under a one-shot ``ITIMER_REAL`` timer whose ``SIGALRM``
-      handler raises :class:`DeadlineExceeded` inside the late call (also
-      inside a blocking read or sleep). Costs two system calls per decision.
-    * **other threads**: the backend runs on a worker thread and the caller
-      waits with a timeout; while a late call is still running, later
-      decisions hold at once rather than queue.
+      - **main thread**: the backend runs inline under a one-shot
+        ``ITIMER_REAL`` timer whose ``SIGALRM`` handler raises
+        :class:`DeadlineExceeded` inside the late call (also inside a blocking
+        read or sleep). Costs two system calls per decision.
+      - **other threads**: the backend runs on a worker thread and the caller
+        waits with a timeout; while a late call is still running, later
+        decisions hold at once rather than queue.
 
     Parameters
     ----------
@@ -238,13 +286,16 @@ class Watchdog:
         The guarded backend.
     deadline_s : float
         Per-decision deadline, s (by default the decision period).
+    realtime : bool
+        Hold late decisions (wall-clock deadline) instead of only counting them.
     """
 
-    def __init__(self, backend: Backend, deadline_s: float) -> None:
+    def __init__(self, backend: Backend, deadline_s: float, realtime: bool = False) -> None:
         if not deadline_s > 0:
             raise ValueError(f"deadline_s must be positive, got {deadline_s}")
         self.backend = backend
         self.deadline_s = float(deadline_s)
+        self.realtime = bool(realtime)
         self.stats = WatchdogStats()
         self._jobs: queue.Queue | None = None
         self._busy = threading.Event()
@@ -302,32 +353,48 @@ class Watchdog:
         finally:
             signal.signal(signal.SIGALRM, previous)
 
+    def _decide_measured(self, obs: np.ndarray, safety: SafetyInput) -> Decision | Exception:
+        try:
+            return self.backend.decide(obs, safety)
+        except Exception as exc:  # any backend fault becomes a hold
+            return exc
+
     # -- interface --------------------------------------------------------------------------
 
-    def _hold(self, reason: str) -> Decision:
+    def _hold(self, reason: str, late: bool, latency_s: float) -> Decision:
         if self.stats.held == 1:  # counted by the caller just before
             logger.warning("watchdog: holding the arm (%s); further holds are counted, "
                            "not logged", reason)
         else:
             logger.debug("watchdog: holding the arm (%s)", reason)
-        return Decision(np.zeros(6), STATUS_STOP, np.zeros(6), held=True, reason=reason)
+        return Decision(np.zeros(6), Status.STOP, np.zeros(6), held=True, reason=reason,
+                        late=late, latency_s=latency_s)
 
     def decide(self, obs: np.ndarray, safety: SafetyInput) -> Decision:
-        """Return the backend's decision, or a hold if it is late or faulty."""
+        """Return the backend's decision, or a hold if it is faulty (or late, in realtime)."""
         self.stats.decisions += 1
-        inline = hasattr(signal, "setitimer") and threading.current_thread() is \
-            threading.main_thread()
-        result = self._decide_inline(obs, safety) if inline else \
-            self._decide_threaded(obs, safety)
-        if isinstance(result, DeadlineExceeded):
+        t0 = time.perf_counter()
+        if not self.realtime:
+            result = self._decide_measured(obs, safety)
+        elif hasattr(signal, "setitimer") and threading.current_thread() is \
+                threading.main_thread():
+            result = self._decide_inline(obs, safety)
+        else:
+            result = self._decide_threaded(obs, safety)
+        latency_s = time.perf_counter() - t0
+        late = isinstance(result, DeadlineExceeded) or latency_s > self.deadline_s
+        if late:
             self.stats.late += 1
-            return self._hold(f"late ({result})")
+        if isinstance(result, DeadlineExceeded):
+            self.stats.late_held += 1
+            return self._hold(f"late ({result})", True, latency_s)
         if isinstance(result, Exception):
             self.stats.errors += 1
-            return self._hold(f"error: {type(result).__name__}: {result}")
+            return self._hold(f"error: {type(result).__name__}: {result}", late, latency_s)
         if not np.all(np.isfinite(result.dq_rad)):
             self.stats.non_finite += 1
-            return self._hold("non-finite action")
+            return self._hold("non-finite action", late, latency_s)
+        result.late, result.latency_s = late, latency_s
         return result
 
     def close(self) -> None:

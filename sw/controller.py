@@ -9,13 +9,13 @@ the numbers instead of failing silently.
 
 Every decision (``decision_period_s``) the local layer
 
-1. applies the paper's eq. 1 trigger: within ε = 0.05 m of ``p_i`` it moves on
-   to ``p_{i+1}``;
-2. builds the observation with :class:`armreflex.sw.local_obs.LocalObserver`
-   (the LSTM predicts every dynamic obstacle), exactly as in training;
-3. packs the interlock inputs (arm spheres, current and predicted centres of
-   the dynamic obstacles);
-4. asks the accelerator backend through the :class:`~armreflex.sw.backends.Watchdog`.
+1. advances the waypoints through its :class:`armreflex.sim.task.ReachTask`:
+   the paper's eq. 1 (within ε = 0.05 m of ``p_i`` it moves on to ``p_{i+1}``)
+   and the stall advance (``stall_s``);
+2. builds the observation and the interlock input with
+   :class:`armreflex.sw.local_obs.LocalObserver` from the world's snapshot (the
+   LSTM predicts every moving obstacle), exactly as in training;
+3. asks the accelerator backend through the :class:`~armreflex.sw.backends.Watchdog`.
 
 Every ``global_period_s`` the global layer checks whether the static map has
 changed or the arm has strayed more than ``replan_distance_m`` from its
@@ -32,17 +32,12 @@ from typing import Any
 
 import numpy as np
 from armreflex.common.files import models_dir
-from armreflex.hw_model.image import STATUS_OK, STATUS_SLOW, AcceleratorImage, load_image
-from armreflex.sim import kinematics as kin
+from armreflex.hw_model.image import AcceleratorImage, load_image
+from armreflex.hw_model.interlock import InterlockConfig, Status
+from armreflex.sim.task import STALL_S, ReachTask
 from armreflex.sw.astar_apf import PlanningError, plan_waypoints
 from armreflex.sw.backends import SafetyInput, Watchdog, make_backend
-from armreflex.sw.global_plan import (
-    EPSILON_M,
-    GridMap,
-    eq1_advance,
-    grid_from_occupancy,
-    plan_with_policy,
-)
+from armreflex.sw.global_plan import plan_with_policy
 from armreflex.sw.local_obs import LocalObserver, LocalState
 from armreflex.sw.observation import OBS_LAYOUT_VERSION
 from armreflex.sw.policy_io import MLPPolicy
@@ -67,7 +62,12 @@ class PlannerSpec:
     hierarchical : bool
         True: PPO waypoints; False: the goal is the only waypoint.
     interlock : bool
-        Apply the hardware interlock (our addition; off for the paper's DDPG baseline).
+        Apply the hardware interlock (our addition, on for every planner but
+        the ``hrl-nointerlock`` ablation).
+    prior_only : bool
+        Take the observation's APF step as the action
+        (:class:`armreflex.sw.prior.PriorBackend`) instead of the actor: the
+        floor. The actor's image still supplies the interlock.
     """
 
     actor: str
@@ -75,6 +75,7 @@ class PlannerSpec:
     weights: str
     hierarchical: bool
     interlock: bool = True
+    prior_only: bool = False
 
     @property
     def image(self) -> str:
@@ -88,8 +89,12 @@ SPECS: dict[str, PlannerSpec] = {
     "hrl-nolstm": PlannerSpec("local_sac_nolstm.npz", "none", "fuzzy", True),
     "hrl-fixed": PlannerSpec("local_sac_fixed.npz", "lstm", "fixed", True),
     "sac-only": PlannerSpec("sac_only.npz", "none", "fuzzy", False),
-    "ddpg": PlannerSpec("ddpg.npz", "none", "fuzzy", False, interlock=False),
+    "ddpg": PlannerSpec("ddpg.npz", "none", "fuzzy", False),
+    "apf": PlannerSpec("local_sac.npz", "lstm", "fuzzy", True, prior_only=True),
 }
+"""The planners built on this controller. ``apf`` is the prior-only floor: the full
+HRL system with the APF step as the action. DDPG gets the same interlock as the
+SAC layers (equal footing; the paper's DDPG had none)."""
 
 
 def shipped_models_present(models: Path | None = None) -> bool:
@@ -122,7 +127,11 @@ class HRLController:
         Deviation from the current waypoint that triggers a replan, m.
     stall_s : float
         Time without progress after which an intermediate waypoint within 2ε
-        counts as reached, s (see :meth:`_stall_check`).
+        counts as reached, s (:class:`armreflex.sim.task.ReachTask`).
+    realtime : bool
+        Hold decisions that miss ``deadline_s`` of wall time (the demo, a
+        robot). Off (evaluation): late decisions are counted, never held, so
+        results do not depend on the machine's load.
     """
 
     def __init__(
@@ -135,7 +144,8 @@ class HRLController:
         deadline_s: float = 0.04,
         global_period_s: float = 0.4,
         replan_distance_m: float = 0.25,
-        stall_s: float = 0.8,
+        stall_s: float = STALL_S,
+        realtime: bool = False,
     ) -> None:
         self.name = "learned"
         self.spec, self.backend_name = spec, backend
@@ -143,23 +153,29 @@ class HRLController:
             from armreflex.hw_model.image import image_from_float
 
             image = image_from_float(actor.weights, actor.biases, OBS_LAYOUT_VERSION,
-                                     n_spheres=kin.N_SPHERES, n_obstacles=5,
+                                     interlock=InterlockConfig(),
                                      action_max_rad=actor.action_scale)
         self.image = image
         if backend == "rtl":
             # Icarus simulates ~5000 cycles/s, so one decision of the simulated hardware
             # takes ~0.15 s of wall time; the hardware's own time is its cycle count.
             deadline_s = max(deadline_s, RTL_SIM_DEADLINE_S)
-        self.watchdog = Watchdog(make_backend(backend, image, actor), deadline_s)
+        if spec.prior_only:
+            from armreflex.sw.prior import PriorBackend
+
+            self.backend_name = "prior"
+            engine = PriorBackend(image)
+        else:
+            engine = make_backend(backend, image, actor)
+        self.watchdog = Watchdog(engine, deadline_s, realtime=realtime)
         models = models_dir(models)
-        self.observer = LocalObserver(spec.predictor, spec.weights, str(models / "lstm.pt"))
+        self.observer = LocalObserver(spec.predictor, spec.weights, str(models / "lstm.pt"),
+                                      interlock_slots=image.n_obstacles)
         self.global_policy = MLPPolicy.load(models / GLOBAL_POLICY) if spec.hierarchical else None
         self.global_period_s = global_period_s
         self.replan_distance_m = replan_distance_m
         self.stall_s = stall_s
-        self.stall_skips = 0
-        self.waypoints = np.zeros((0, 3))
-        self.index = 0
+        self.task = ReachTask(stall_s=stall_s)
         self.global_fallbacks = 0
         self.global_plans = 0
         self.status_counts = np.zeros(3, dtype=np.int64)
@@ -168,10 +184,29 @@ class HRLController:
         self.global_latency_s: list[float] = []
         self.last_obs = np.zeros(0, dtype=np.float32)
         self.last_state: LocalState | None = None
+        self.last_safety: SafetyInput | None = None
         self._grid_src: Any = None
         self._next_global_s = 0.0
-        self._best_wp_dist = np.inf
-        self._best_wp_time = 0.0
+        self._counts_at_reset: dict[str, int] = self._counts()
+
+    def _counts(self) -> dict[str, int]:
+        """Running totals behind :meth:`episode_stats`."""
+        s = self.watchdog.stats
+        return {
+            "late_decisions": s.late, "holds": s.held,
+            "interlock_stops": int(self.status_counts[Status.STOP]),
+            "interlock_slows": int(self.status_counts[Status.SLOW]),
+            "replans": self.global_plans, "global_fallbacks": self.global_fallbacks,
+            "stall_skips": self.task.stall_skips,
+        }
+
+    def episode_stats(self) -> dict[str, int]:
+        """This episode's counts: late decisions, holds, interlock stops and slows,
+        replans of the global layer (after the first plan), A* fallbacks, stall skips."""
+        now, then = self._counts(), self._counts_at_reset
+        out = {k: now[k] - then[k] for k in now}
+        out["replans"] = max(0, out["replans"] - 1)
+        return out
 
     @classmethod
     def shipped(cls, name: str, backend: str = "fixed", models: Path | None = None,
@@ -196,25 +231,22 @@ class HRLController:
         t0 = time.perf_counter()
         goal = np.asarray(world.goal_pos, dtype=np.float64)
         if self.global_policy is None:
-            self.waypoints = goal[None].copy()
+            waypoints = goal[None].copy()
         else:
-            occ = world.static_occupancy(GLOBAL_RESOLUTION_M)
-            self._grid_src = occ
-            grid: GridMap = grid_from_occupancy(occ)
+            grid = world.static_occupancy(GLOBAL_RESOLUTION_M)
+            self._grid_src = grid
             cells = plan_with_policy(self.global_policy, grid, start, goal)
             reached = len(cells) > 0 and np.array_equal(grid.cell_of(cells[-1]),
                                                         grid.cell_of(goal))
             if not reached and not np.array_equal(grid.cell_of(start), grid.cell_of(goal)):
                 self.global_fallbacks += 1
                 try:
-                    cells = list(plan_waypoints(occ.occupied, occ.origin, occ.resolution_m,
-                                                start, goal, spacing_m=GLOBAL_RESOLUTION_M))
+                    cells = list(plan_waypoints(grid, start, goal, spacing_m=GLOBAL_RESOLUTION_M))
                 except PlanningError:
                     cells = []
             pts = [c for c in cells if np.linalg.norm(c - goal) > 1e-9]
-            self.waypoints = np.array([*pts, goal])
-        self.index = 0
-        self._best_wp_dist, self._best_wp_time = np.inf, float(world.time_s)
+            waypoints = np.array([*pts, goal])
+        self.task.set_waypoints(waypoints, float(world.time_s))
         self.global_plans += 1
         self.global_latency_s.append(time.perf_counter() - t0)
 
@@ -224,7 +256,7 @@ class HRLController:
         self._next_global_s = world.time_s + self.global_period_s
         ee = np.asarray(world.ee_pos, dtype=np.float64)
         map_changed = world.static_occupancy(GLOBAL_RESOLUTION_M) is not self._grid_src
-        strayed = np.linalg.norm(self.waypoints[self.index] - ee) > self.replan_distance_m
+        strayed = np.linalg.norm(self.task.waypoint - ee) > self.replan_distance_m
         if map_changed or strayed:
             logger.debug("global layer: replanning (map changed=%s, strayed=%s)",
                          map_changed, strayed)
@@ -234,72 +266,60 @@ class HRLController:
 
     def reset(self, world: Any) -> None:
         """Plan the episode's waypoints and clear the per-episode state."""
+        self._counts_at_reset = self._counts()
         self.observer.reset()
         self._next_global_s = self.global_period_s
         self._plan(world, np.asarray(world.ee_pos, dtype=np.float64))
 
     @property
+    def waypoints(self) -> np.ndarray:
+        """The waypoints of the current plan, m (W, 3); the last one is the goal."""
+        return self.task.waypoints
+
+    @property
+    def index(self) -> int:
+        """Index of the waypoint the local layer is steering to."""
+        return self.task.index
+
+    @property
+    def stall_skips(self) -> int:
+        """Intermediate waypoints passed by the stall advance (all episodes)."""
+        return self.task.stall_skips
+
+    @property
     def waypoint(self) -> np.ndarray:
         """The waypoint the local layer is steering to, m."""
-        return self.waypoints[self.index]
+        return self.task.waypoint
 
     def act(self, world: Any) -> np.ndarray:
         """One local decision: Δq in rad (already gated by the interlock and the watchdog)."""
         self._global_check(world)
         t0 = time.perf_counter()
-        ee = np.asarray(world.ee_pos, dtype=np.float64)
-        index = eq1_advance(self.waypoints, self.index, ee)
-        if index != self.index:
-            self._advance(world, index)
-        self._stall_check(world, ee)
-        obs, state = self.observer.observe(world, self.waypoint)
-        self.last_obs, self.last_state = obs, state
-        decision = self.watchdog.decide(obs, self._safety(world, state))
+        st = world.snapshot()
+        self.task.advance(st.ee_pos, st.time_s)
+        obs, state, safety = self.observer.observe(world, self.task.waypoint)
+        if not self.spec.interlock:
+            slots = self.image.n_obstacles
+            safety = SafetyInput(safety.spheres_m, np.zeros((2, slots, 3)),
+                                 np.zeros((2, slots), dtype=bool))
+        self.last_obs, self.last_state, self.last_safety = obs, state, safety
+        decision = self.watchdog.decide(obs, safety)
         self.status_counts[decision.status] += 1
         if decision.cycles is not None:
             self.cycles.append(decision.cycles)
         self.local_latency_s.append(time.perf_counter() - t0)
         return decision.dq_rad
 
-    def _advance(self, world: Any, index: int) -> None:
-        self.index = index
-        self._best_wp_dist, self._best_wp_time = np.inf, float(world.time_s)
-
-    def _stall_check(self, world: Any, ee: np.ndarray) -> None:
-        """Move past an intermediate waypoint the arm hovers beside but cannot reach.
-
-        A waypoint laid next to an obstacle can sit inside the potential
-        field's equilibrium, a few centimetres beyond ε. When the end effector
-        is within ``2ε`` of an intermediate waypoint and has not come 1 cm
-        closer for ``stall_s``, the waypoint counts as reached. The goal (the
-        last waypoint) is never skipped.
-        """
-        if self.index >= len(self.waypoints) - 1:
-            return
-        d = float(np.linalg.norm(self.waypoints[self.index] - ee))
-        if d < self._best_wp_dist - 0.01:
-            self._best_wp_dist, self._best_wp_time = d, float(world.time_s)
-        elif d < 2 * EPSILON_M and world.time_s - self._best_wp_time > self.stall_s:
-            self.stall_skips += 1
-            self._advance(world, self.index + 1)
-
-    def _safety(self, world: Any, state: Any) -> SafetyInput:
-        spheres, _ = kin.arm_spheres(np.asarray(world.q, dtype=np.float64))
-        n = self.image.n_obstacles
-        if not self.spec.interlock:
-            return SafetyInput(spheres, np.zeros((2, n, 3)), np.zeros((2, n), dtype=bool))
-        pos = np.asarray(world.obstacle_positions, dtype=np.float64)[state.dyn]
-        return SafetyInput.build(spheres, pos, pos + state.pred_disp[state.dyn], n)
-
     def describe(self) -> str:
         """One line on what the controller did (interlock, watchdog, global layer)."""
         total = max(1, int(self.status_counts.sum()))
         s = self.watchdog.stats
         return (
-            f"interlock: {self.status_counts[STATUS_OK] / total:.0%} ok, "
-            f"{self.status_counts[STATUS_SLOW] / total:.0%} slow, "
-            f"{self.status_counts[2] / total:.0%} stop; watchdog holds: {s.held} "
-            f"(late {s.late}, errors {s.errors}, non-finite {s.non_finite}); "
+            f"interlock: {self.status_counts[Status.OK] / total:.0%} ok, "
+            f"{self.status_counts[Status.SLOW] / total:.0%} slow, "
+            f"{self.status_counts[Status.STOP] / total:.0%} stop; watchdog holds: {s.held} "
+            f"(late {s.late_held} of {s.late} late decisions, errors {s.errors}, "
+            f"non-finite {s.non_finite}); "
             f"global plans: {self.global_plans}, A* fallbacks: {self.global_fallbacks}, "
             f"stalled waypoints passed: {self.stall_skips}; "
             f"local decision {1e3 * np.mean(self.local_latency_s):.3f} ms mean"
@@ -312,9 +332,10 @@ class HRLController:
         self.watchdog.close()
 
 
-def make_learned_planner(name: str, backend: str = "fixed") -> HRLController:
-    """Build a learned planner by its CLI name (see :data:`SPECS`)."""
-    return HRLController.shipped(name, backend)
+def make_learned_planner(name: str, backend: str = "fixed",
+                         realtime: bool = False) -> HRLController:
+    """Build a learned planner (or the ``apf`` floor) by its CLI name (see :data:`SPECS`)."""
+    return HRLController.shipped(name, backend, realtime=realtime)
 
 
 def spec_for_actor(actor: MLPPolicy) -> PlannerSpec:

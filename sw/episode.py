@@ -31,6 +31,14 @@ class Planner(Protocol):
     def act(self, world: World) -> np.ndarray:
         """Return the joint step Δq (rad, shape (6,)) for the current state."""
 
+    # Optional: ``episode_stats() -> dict[str, int]``, this episode's counters
+    # (late decisions, holds, interlock stops, replans …), added to its row.
+
+
+PLANNERS = ("apf", "astar-apf", "ompl", "hrl", "sac-only", "ddpg", "hrl-nointerlock",
+            "hrl-nolstm", "hrl-fixed", "astar-attract")
+"""Every planner :func:`make_planner` builds, by CLI name."""
+
 
 @dataclass
 class EpisodeResult:
@@ -47,6 +55,8 @@ class EpisodeResult:
         The waypoints the planner laid, if it has any.
     frames : list of ndarray
         RGB frames for a GIF (only with ``frame_every > 0``).
+    stats : dict of str to int
+        The planner's counters for this episode (``episode_stats``), if it has any.
     """
 
     metrics: EpisodeMetrics
@@ -56,31 +66,42 @@ class EpisodeResult:
     goal_pos: np.ndarray
     waypoints: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     frames: list[np.ndarray] = field(default_factory=list)
+    stats: dict[str, int] = field(default_factory=dict)
 
 
-def make_planner(name: str, backend: str = "float") -> Planner:
-    """Build a planner by its CLI name.
+def make_planner(name: str, backend: str = "float", realtime: bool = False) -> Planner:
+    """Build a planner by its CLI name (one of :data:`PLANNERS`).
 
     Parameters
     ----------
     name : str
-        ``astar-apf``, ``astar-attract`` (A* without repulsion) or a learned
-        planner of :data:`armreflex.sw.controller.SPECS` (``hrl``,
-        ``hrl-nointerlock``, ``hrl-nolstm``, ``hrl-fixed``, ``sac-only``, ``ddpg``).
+        ``astar-apf`` (the tuned A*+APF baseline), ``astar-attract`` (A*
+        without repulsion), ``ompl`` (RRT-Connect), or a planner of
+        :data:`armreflex.sw.controller.SPECS`: ``apf`` (the prior-only floor),
+        ``hrl``, ``hrl-nointerlock``, ``hrl-nolstm``, ``hrl-fixed``,
+        ``sac-only``, ``ddpg``.
     backend : {"float", "fixed", "rtl"}
-        Accelerator backend of the local SAC actor (learned planners only).
+        Accelerator backend of the local actor (learned planners only).
+    realtime : bool
+        Hold decisions that miss their wall-clock deadline (the demo). Off
+        for evaluation: results then do not depend on the machine's load.
     """
     if name in ("astar-apf", "astar-attract"):
-        from armreflex.sw.astar_apf import APFGains, AStarAPFPlanner
+        from armreflex.sw.apf import APFGains
+        from armreflex.sw.astar_apf import TUNED_GAINS, AStarAPFPlanner
 
         if name == "astar-attract":  # the APF ablation: no repulsion
             return AStarAPFPlanner(gains=APFGains(rep_scale=0.0))
-        return AStarAPFPlanner()
+        return AStarAPFPlanner(gains=TUNED_GAINS)
+    if name == "ompl":
+        from armreflex.sw.ompl_planner import OMPLPlanner
+
+        return OMPLPlanner()
     from armreflex.sw.controller import SPECS, make_learned_planner
 
     if name in SPECS:
-        return make_learned_planner(name, backend=backend)
-    raise ValueError(f"unknown planner {name!r}; choose astar-apf or one of {sorted(SPECS)}")
+        return make_learned_planner(name, backend=backend, realtime=realtime)
+    raise ValueError(f"unknown planner {name!r}; choose one of {list(PLANNERS)}")
 
 
 def run_episode(
@@ -115,4 +136,5 @@ def run_episode(
         goal_pos=world.goal_pos.copy(),
         waypoints=np.asarray(getattr(planner, "waypoints", np.zeros((0, 3)))),
         frames=frames,
+        stats=dict(planner.episode_stats()) if hasattr(planner, "episode_stats") else {},
     )

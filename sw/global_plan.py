@@ -1,8 +1,9 @@
 """The global layer's grid, its observation and the waypoint roll-out of a global policy.
 
 The PPO global layer plans on the static occupancy grid of a scene
-(:meth:`armreflex.sim.world.World.static_occupancy`). This module is the one
-definition of that grid view, of the policy's observation
+(:meth:`armreflex.sim.world.World.static_occupancy`, an
+:class:`armreflex.sim.occupancy.OccupancyGrid`). This module is the one
+definition of the policy's observation
 (:func:`global_observation`) and of the roll-out that turns a policy into
 waypoints (:func:`plan_with_policy`); the training env
 (``armreflex.training.envs.GlobalPlanEnv``) and the HRL controller share it.
@@ -10,86 +11,13 @@ waypoints (:func:`plan_with_policy`); the training env
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
-EPSILON_M = 0.05  # paper eq. 1: a waypoint counts as reached within this distance, m
-
-
-def eq1_advance(
-    waypoints: Sequence[np.ndarray] | np.ndarray, index: int, ee: np.ndarray,
-    eps_m: float = EPSILON_M,
-) -> int:
-    """The paper's eq. 1 trigger: move past every waypoint the end effector is within ε of.
-
-    Parameters
-    ----------
-    waypoints : sequence of ndarray (3,)
-        The path; the last one (the goal) is never passed.
-    index : int
-        Current waypoint index.
-    ee : ndarray (3,)
-        End-effector position, m.
-    eps_m : float
-        Trigger distance ε, m.
-
-    Returns
-    -------
-    int
-        The new current waypoint index (≥ ``index``).
-    """
-    while index < len(waypoints) - 1 and np.linalg.norm(waypoints[index] - ee) < eps_m:
-        index += 1
-    return index
-
-
-class GridError(ValueError):
-    """An occupancy grid of the wrong shape or without an origin."""
-
+from armreflex.sim.occupancy import OccupancyGrid
 
 MOVES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
-
-
-@dataclass(frozen=True)
-class GridMap:
-    """A static occupancy grid.
-
-    Parameters
-    ----------
-    occupied : ndarray of bool, shape (X, Y, Z)
-        True where a cell is blocked.
-    origin_m : ndarray, shape (3,)
-        World position of the centre of cell (0, 0, 0), m.
-    resolution_m : float
-        Cell size, m.
-    """
-
-    occupied: np.ndarray
-    origin_m: np.ndarray
-    resolution_m: float
-
-    def cell_of(self, xyz: np.ndarray) -> np.ndarray:
-        """Nearest cell index of a world point (clipped into the grid)."""
-        idx = np.rint((np.asarray(xyz, dtype=np.float64) - self.origin_m) / self.resolution_m)
-        return np.clip(idx.astype(int), 0, np.array(self.occupied.shape) - 1)
-
-    def centre_of(self, cell: np.ndarray) -> np.ndarray:
-        """World position of a cell centre, m."""
-        return self.origin_m + np.asarray(cell, dtype=np.float64) * self.resolution_m
-
-
-def grid_from_occupancy(grid: Any) -> GridMap:
-    """View ``World.static_occupancy(...)`` (an ``OccupancyGrid``) as a :class:`GridMap`."""
-    if isinstance(grid, GridMap):
-        return grid
-    occ = np.asarray(grid.occupied, dtype=bool)
-    if occ.ndim != 3:
-        raise GridError(f"static occupancy: expected a (X, Y, Z) boolean grid, got {occ.shape}")
-    origin = np.asarray(grid.centre_of((0, 0, 0)), dtype=np.float64).reshape(3)
-    return GridMap(occ, origin, float(grid.resolution_m))
+"""The global layer's actions: one-cell moves +x, −x, +y, −y, +z, −z."""
 
 
 def global_obs_dim(crop: int) -> int:
@@ -97,7 +25,7 @@ def global_obs_dim(crop: int) -> int:
     return crop**3 + 6
 
 
-def global_observation(grid: GridMap, cell: np.ndarray, goal_cell: np.ndarray,
+def global_observation(grid: OccupancyGrid, cell: np.ndarray, goal_cell: np.ndarray,
                        crop: int = 5) -> np.ndarray:
     """The global layer's observation (GlobalPlan-v0 and the HRL controller).
 
@@ -133,7 +61,7 @@ def _action_scores(policy: Any, obs: np.ndarray) -> np.ndarray:
     return scores
 
 
-def plan_with_policy(policy: Any, grid: GridMap, start_xyz: np.ndarray, goal_xyz: np.ndarray,
+def plan_with_policy(policy: Any, grid: OccupancyGrid, start_xyz: np.ndarray, goal_xyz: np.ndarray,
                      crop: int = 5, max_steps: int = 200,
                      avoid_revisits: bool = True) -> list[np.ndarray]:
     """Roll a trained global policy out on a grid; returns the waypoint cell centres.
@@ -150,7 +78,7 @@ def plan_with_policy(policy: Any, grid: GridMap, start_xyz: np.ndarray, goal_xyz
     policy : object
         An ``armreflex.sw.policy_io.MLPPolicy`` (argmax head), an SB3 PPO
         model, or anything with SB3's ``predict``.
-    grid : GridMap
+    grid : OccupancyGrid
     start_xyz, goal_xyz : ndarray, shape (3,)
         World positions, m.
     crop : int

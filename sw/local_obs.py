@@ -1,11 +1,27 @@
-"""From world state to the local layer's observation: the one path both training and the robot take.
+"""From world state to the local layer's observation and interlock input: one path for both.
 
-:class:`LocalObserver` reads the world's public state (joints, end effector,
-closest points to every obstacle, obstacle velocities), feeds the dynamic
+:class:`LocalObserver` reads the world's per-decision snapshot
+(:meth:`armreflex.sim.world.World.snapshot`: joints, flange, arm spheres,
+closest points to every obstacle, obstacle velocities), feeds the moving
 obstacles to the obstacle tracker, asks the fuzzy controller for the reward
-weights, and calls :func:`armreflex.sw.observation.encode`. The training env
+weights, and returns, from the same numbers, the observation
+(:func:`armreflex.sw.observation.encode`) and the interlock's input
+(:class:`armreflex.sw.backends.SafetyInput`). The training env
 (``armreflex.training.envs``) and the HRL controller (:mod:`armreflex.sw.controller`)
 both use it, so a policy sees exactly the inputs it was trained on.
+
+The nearest-obstacle rule
+-------------------------
+Obstacles are ranked once per decision by their surface distance to the
+arm, ``‖closest obstacle point − closest arm point‖``
+(:func:`armreflex.sw.observation.nearest_obstacles`; ties keep the world's
+order). The observation takes the ``K_OBSTACLES`` first; the interlock takes
+the first ``interlock_slots`` *moving* ones, in the same order, with their
+current and predicted centres (the interlock compares centres with the arm
+spheres, so it needs no static shapes). Before this rule the interlock picked
+its moving obstacles by centre distance to the spheres; both rules pick the
+same set whenever a scene has at most ``interlock_slots`` moving obstacles
+(every shipped scene), so the interlock's status is unchanged.
 """
 
 from __future__ import annotations
@@ -18,7 +34,8 @@ from typing import Any
 import numpy as np
 from armreflex.common.files import models_dir
 from armreflex.sw import observation as obsmod
-from armreflex.sw.astar_apf import apf_step
+from armreflex.sw.apf import apf_step
+from armreflex.sw.backends import SafetyInput
 from armreflex.sw.fuzzy import FIXED_WEIGHTS, FuzzyWeights
 
 PREDICTORS = ("lstm", "cv", "none")
@@ -76,6 +93,8 @@ class LocalObserver:
         :func:`~armreflex.common.files.models_dir`).
     max_dq_rad : float
         Per-decision joint step bound, rad (scales ``dq_hint``).
+    interlock_slots : int
+        Obstacle rows of the interlock input (the accelerator image's ``n_obstacles``).
     """
 
     def __init__(
@@ -84,14 +103,18 @@ class LocalObserver:
         weights: str = "fuzzy",
         lstm_path: str | None = None,
         max_dq_rad: float = 0.1,
+        interlock_slots: int = obsmod.K_OBSTACLES,
     ) -> None:
         if predictor not in PREDICTORS:
             raise ObserverConfigError(f"predictor={predictor!r}: expected one of {PREDICTORS}")
         if weights not in WEIGHT_MODES:
             raise ObserverConfigError(f"weights={weights!r}: expected one of {WEIGHT_MODES}")
+        if not (isinstance(interlock_slots, int) and interlock_slots >= 1):
+            raise ObserverConfigError(f"interlock_slots={interlock_slots!r}: must be an int >= 1")
         self.predictor_kind = predictor
         self.weight_mode = weights
         self.max_dq_rad = max_dq_rad
+        self.interlock_slots = interlock_slots
         self._fuzzy = FuzzyWeights()
         self._tracker = _make_tracker(predictor, lstm_path)
 
@@ -100,43 +123,56 @@ class LocalObserver:
         if self._tracker is not None:
             self._tracker.reset()
 
-    def observe(self, world: Any, waypoint: np.ndarray) -> tuple[np.ndarray, LocalState]:
+    def observe(
+        self, world: Any, waypoint: np.ndarray
+    ) -> tuple[np.ndarray, LocalState, SafetyInput]:
         """Encode the world's current state toward ``waypoint``; call once per decision.
+
+        Parameters
+        ----------
+        world : World
+            Anything with :meth:`armreflex.sim.world.World.snapshot`.
+        waypoint : ndarray (3,)
+            The waypoint the local layer steers to, m.
 
         Returns
         -------
         obs : ndarray (OBS_DIM,), float32
         state : LocalState
+        safety : SafetyInput
+            The interlock's input under the same nearest-obstacle rule.
         """
-        q = np.asarray(world.q, dtype=np.float64)
-        ee = np.asarray(world.ee_pos, dtype=np.float64)
-        cl = world.clearance()
-        dist = np.asarray(cl.per_obstacle_m, dtype=np.float64).reshape(-1)
-        arm = np.asarray(cl.arm_points, dtype=np.float64).reshape(-1, 3)
-        near = np.asarray(cl.obstacle_points, dtype=np.float64).reshape(-1, 3)
-        pos = np.asarray(world.obstacle_positions, dtype=np.float64).reshape(-1, 3)
-        vel = np.asarray(world.obstacle_velocities, dtype=np.float64).reshape(-1, 3)
-        dyn = np.asarray(world.dynamic_mask, dtype=bool).reshape(-1)
+        st = world.snapshot()
+        q, ee, goal = st.q, st.ee_pos, st.goal_pos
+        dist, arm, near = st.clearance_m, st.arm_points_m, st.obstacle_points_m
+        pos, vel, dyn = st.obstacle_positions, st.obstacle_velocities, st.dynamic_mask
         disp = np.zeros_like(pos)
-        if self._tracker is not None and dyn.any():
-            self._tracker.update(float(world.time_s), pos[dyn])
-            disp[dyn] = np.asarray(self._tracker.predicted_displacement(), dtype=np.float64)
+        n_dyn = int(dyn.sum())
+        if self._tracker is not None and n_dyn:
+            self._tracker.update(st.time_s, pos[dyn])
+            disp[dyn] = self._tracker.predicted_displacement()
         d_min = float(dist.min()) if len(dist) else math.inf
-        goal = np.asarray(world.goal_pos, dtype=np.float64)
-        dist_goal = float(np.linalg.norm(goal - ee))
+        to_goal = goal - ee
+        dist_goal = math.sqrt(to_goal.dot(to_goal))  # np.linalg.norm's value, without its wrapper
         if self.weight_mode == "fixed":
             weights = np.asarray(FIXED_WEIGHTS, dtype=np.float64)
         else:
-            n_dyn = int(dyn.sum())
-            speed = float(np.linalg.norm(vel[dyn], axis=1).mean()) if n_dyn else 0.0
+            v = vel[dyn]
+            speed = float(np.sqrt(np.add.reduce(v * v, axis=1)).mean()) if n_dyn else 0.0
             weights = self._fuzzy.weights(n_dyn, speed, dist_goal)
-        hint = apf_step(q, ee, waypoint, goal, arm, near, max_dq_rad=self.max_dq_rad)
+        hint = apf_step(q, ee, waypoint, goal, arm, near, max_dq_rad=self.max_dq_rad,
+                        frames=st.dh_frames, spheres_m=st.spheres_m)
+        rel = near - arm
+        order = obsmod.nearest_obstacles(rel)
         obs = obsmod.encode(
-            q, ee, waypoint, hint, near - arm, vel, disp,
+            q, ee, waypoint, hint, rel, vel, disp,
             d_min if math.isfinite(d_min) else obsmod.PAD_DISTANCE_M, weights,
-            max_dq_rad=self.max_dq_rad,
+            max_dq_rad=self.max_dq_rad, order=order,
         )
-        return obs, LocalState(ee, d_min, dist, dyn, weights, dist_goal, disp)
+        moving = order[dyn[order]][: self.interlock_slots]
+        safety = SafetyInput.padded(np.array(st.spheres_m), pos[moving], pos[moving] + disp[moving],
+                                    self.interlock_slots)
+        return obs, LocalState(ee, d_min, dist, dyn, weights, dist_goal, disp), safety
 
 
 def _make_tracker(kind: str, lstm_path: str | None):

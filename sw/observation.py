@@ -32,7 +32,7 @@ After normalisation every value is clipped to ±``CLIP``, which the
 accelerator's input format must represent.
 
 ``dq_hint`` is the artificial-potential-field joint step
-(:func:`armreflex.sw.astar_apf.apf_step`): attraction of the end effector to
+(:func:`armreflex.sw.apf.apf_step`): attraction of the end effector to
 the waypoint through a damped pseudo-inverse of the Jacobian, plus Khatib
 repulsion from every obstacle within d0 = 0.5 m of the arm, at the current
 closest points. (Repelling from predicted points flips the normal when an
@@ -116,6 +116,31 @@ FIELDS: dict[str, Field] = {f.name: f for f in LAYOUT}
 OBSTACLE_BLOCK = 10
 
 
+def nearest_obstacles(obstacle_rel_m: np.ndarray) -> np.ndarray:
+    """The one nearest-obstacle rule: obstacle indices by surface distance, nearest first.
+
+    Parameters
+    ----------
+    obstacle_rel_m : ndarray, shape (N, 3)
+        Closest obstacle point minus closest arm point, per obstacle, m; its
+        norm is the surface distance.
+
+    Returns
+    -------
+    ndarray of int, shape (N,)
+        A stable ordering (ties keep the input order). The observation takes
+        the first ``K_OBSTACLES``; the interlock the first moving ones
+        (:class:`armreflex.sw.local_obs.LocalObserver`).
+    """
+    rel = np.asarray(obstacle_rel_m, dtype=np.float64).reshape(-1, 3)
+    # np.linalg.norm(rel, axis=1)'s own reduction, without its wrapper
+    return np.argsort(np.sqrt(np.add.reduce(rel * rel, axis=1)), kind="stable")
+
+
+_PAD_BLOCK = np.array([0.0, 0.0, PAD_DISTANCE_M * REL_SCALE, 0.0, 0.0, 0.0,
+                       0.0, 0.0, PAD_DISTANCE_M * REL_SCALE, 0.0])
+
+
 def encode(
     q: np.ndarray,
     ee_pos: np.ndarray,
@@ -127,6 +152,7 @@ def encode(
     clearance_m: float,
     fuzzy_weights: np.ndarray,
     max_dq_rad: float = 0.1,
+    order: np.ndarray | None = None,
 ) -> np.ndarray:
     """Build one normalised observation vector.
 
@@ -137,7 +163,7 @@ def encode(
     ee_pos, waypoint : ndarray, shape (3,)
         End-effector position and current waypoint, m, world frame.
     dq_hint_rad : ndarray, shape (6,)
-        The APF joint step (:func:`armreflex.sw.astar_apf.apf_step`), rad.
+        The APF joint step (:func:`armreflex.sw.apf.apf_step`), rad.
     obstacle_rel_m : ndarray, shape (N, 3)
         Closest obstacle point minus closest arm point, per obstacle, m.
     obstacle_vel_mps : ndarray, shape (N, 3)
@@ -151,6 +177,8 @@ def encode(
         (w1, w2, w3) from the fuzzy controller.
     max_dq_rad : float
         Per-decision joint step bound, rad.
+    order : ndarray of int, optional
+        :func:`nearest_obstacles` of ``obstacle_rel_m`` when the caller has it.
 
     Returns
     -------
@@ -166,19 +194,18 @@ def encode(
     rel = np.asarray(obstacle_rel_m, dtype=np.float64).reshape(-1, 3)
     vel = np.asarray(obstacle_vel_mps, dtype=np.float64).reshape(-1, 3)
     disp = np.asarray(obstacle_pred_disp_m, dtype=np.float64).reshape(-1, 3)
-    order = np.argsort(np.linalg.norm(rel, axis=1), kind="stable")[:K_OBSTACLES]
+    if order is None:
+        order = nearest_obstacles(rel)
+    order = np.asarray(order)[:K_OBSTACLES]
+    n = len(order)
+    blocks = np.empty((K_OBSTACLES, OBSTACLE_BLOCK))
+    blocks[:n, 0:3] = rel[order] * REL_SCALE
+    blocks[:n, 3:6] = vel[order] * VEL_SCALE
+    blocks[:n, 6:9] = (rel[order] + disp[order]) * REL_SCALE
+    blocks[:n, 9] = 1.0
+    blocks[n:] = _PAD_BLOCK
     base = FIELDS["obs0_rel"].start
-    for k in range(K_OBSTACLES):
-        row = slice(base + k * OBSTACLE_BLOCK, base + (k + 1) * OBSTACLE_BLOCK)
-        if k < len(order):
-            i = order[k]
-            block = np.concatenate(
-                [rel[i] * REL_SCALE, vel[i] * VEL_SCALE, (rel[i] + disp[i]) * REL_SCALE, [1.0]]
-            )
-        else:
-            pad = [0.0, 0.0, PAD_DISTANCE_M * REL_SCALE]
-            block = np.array([*pad, 0.0, 0.0, 0.0, *pad, 0.0])
-        obs[row] = block
+    obs[base:base + K_OBSTACLES * OBSTACLE_BLOCK] = blocks.reshape(-1)
     obs[FIELDS["clearance"].slice] = float(clearance_m) * CLEARANCE_SCALE
     obs[FIELDS["fuzzy_weights"].slice] = np.asarray(fuzzy_weights, dtype=np.float64)
     return np.clip(obs, -CLIP, CLIP).astype(np.float32)

@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from armreflex.common.files import write_atomic
 
 POLICY_FORMAT_VERSION = 1
@@ -59,10 +58,19 @@ class MLPPolicy:
     def __post_init__(self) -> None:
         if self.head not in HEADS:
             raise PolicyFileError(f"policy head {self.head!r} is not one of {HEADS}")
-        self._layers = [
-            (torch.as_tensor(w, dtype=torch.float32), torch.as_tensor(b, dtype=torch.float32))
-            for w, b in zip(self.weights, self.biases, strict=True)
-        ]
+        self._layers: list | None = None  # torch tensors, built on first use
+
+    def _torch_layers(self) -> list:
+        # torch is imported here, not at module import: importing the observation and
+        # env modules (gymnasium registration) stays light.
+        import torch
+
+        if self._layers is None:
+            self._layers = [
+                (torch.as_tensor(w, dtype=torch.float32), torch.as_tensor(b, dtype=torch.float32))
+                for w, b in zip(self.weights, self.biases, strict=True)
+            ]
+        return self._layers
 
     @property
     def obs_dim(self) -> int:
@@ -76,11 +84,14 @@ class MLPPolicy:
 
     def logits(self, obs: np.ndarray) -> np.ndarray:
         """Pre-head output ``z`` for a batch ``(B, D)`` or a single ``(D,)`` observation."""
+        import torch
+
+        layers = self._torch_layers()
         with torch.no_grad():
             x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-            for i, (w, b) in enumerate(self._layers):
+            for i, (w, b) in enumerate(layers):
                 x = torch.nn.functional.linear(x, w, b)
-                if i < len(self._layers) - 1:
+                if i < len(layers) - 1:
                     x = torch.relu(x)
             return x.numpy()
 

@@ -29,7 +29,7 @@ from the last two samples, ``p̂_{t+k} = p_t + k Δt v``.
 * a one-layer LSTM with 64 hidden units; its last hidden state feeds a
   linear head that outputs, for all 5 horizon steps at once, the velocity
   change ``Δv̂_k`` relative to the last observed velocity (a multi-horizon
-  head rather than rolling eq. 6 forward five times: one torch call, no
+  head rather than rolling eq. 6 forward five times: one forward pass, no
   compounding of the one-step error);
 * ``v̂_k = v_now + Δv̂_k`` and ``p̂_k = p_now + Δt Σ_{j ≤ k} v̂_j`` — the
   predicted (v, p) of eq. 6 at each step. The head is zero-initialised, so an
@@ -214,6 +214,10 @@ def _pad_front(h: np.ndarray, length: int) -> np.ndarray:
     return np.concatenate((pad, h), axis=1)
 
 
+ENGINES = ("numpy", "torch")
+"""Inference engines of :class:`LSTMPredictor`."""
+
+
 class LSTMPredictor:
     """LSTM obstacle predictor (inference, batched over all obstacles).
 
@@ -221,28 +225,64 @@ class LSTMPredictor:
     ----------
     net : LSTMNet
         A trained network (it is put in eval mode).
+    engine : {"numpy", "torch"}
+        ``"numpy"`` (the default) runs the recurrence in float32 numpy with
+        weights copied once at construction (a later change of ``net`` is
+        not seen): at this size (≤ 5 obstacles, 64 hidden units, 19 steps)
+        torch's per-call overhead costs more than the arithmetic. It is not
+        bit-identical to torch's kernel (another summation order; tests bound
+        the difference of the predicted positions at 1e-5 m, about 1e-7 m
+        measured). ``"torch"`` calls the aten LSTM kernel directly: bit for
+        bit :class:`LSTMNet`'s result. The attribute may be changed between
+        calls.
 
     Notes
     -----
-    One :meth:`predict` call is one batched torch forward in
-    ``torch.inference_mode``; it does not change torch's thread count, so a
-    caller that wants single-threaded inference calls
-    ``torch.set_num_threads(1)`` once.
+    The torch engine runs in ``torch.inference_mode`` and does not change
+    torch's thread count, so a caller that wants single-threaded inference
+    calls ``torch.set_num_threads(1)`` once. Both engines keep the last
+    history and its result: an identical history (an obstacle at rest, or a
+    repeated call) returns the cached arrays' values without recomputing.
     """
 
-    def __init__(self, net: LSTMNet) -> None:
+    def __init__(self, net: LSTMNet, engine: str = "numpy") -> None:
+        if engine not in ENGINES:
+            raise PredictorError(f"LSTMPredictor engine={engine!r}: expected one of {ENGINES}")
         self.net = net.eval()
         self.config = net.config
+        self._engine = engine
         self.history_len = net.config.history_len
+        lstm = net.lstm
+        # the LSTM's aten op called directly (the kernel nn.LSTM.forward calls, without
+        # its per-call argument checks): bit for bit the same result, a fraction of the cost
+        self._lstm_args = ([w for layer in lstm.all_weights for w in layer], lstm.bias,
+                           lstm.num_layers, 0.0, False, False, True)
+        self._hidden = lstm.hidden_size
+        self._np = _numpy_weights(net)
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    @property
+    def engine(self) -> str:
+        """The inference engine, ``"numpy"`` or ``"torch"``."""
+        return self._engine
+
+    @engine.setter
+    def engine(self, engine: str) -> None:
+        if engine not in ENGINES:
+            raise PredictorError(f"LSTMPredictor engine={engine!r}: expected one of {ENGINES}")
+        self._engine = engine
+        self._last = None  # the cached result is the old engine's
 
     @classmethod
-    def load(cls, path: str | Path | None = None) -> LSTMPredictor:
+    def load(cls, path: str | Path | None = None, engine: str = "numpy") -> LSTMPredictor:
         """Load a model file written by ``armreflex.training.lstm``.
 
         Parameters
         ----------
         path : path-like, optional
             Default: ``lstm.pt`` in :func:`~armreflex.common.files.models_dir`.
+        engine : {"numpy", "torch"}
+            See :class:`LSTMPredictor`.
 
         Raises
         ------
@@ -264,17 +304,65 @@ class LSTMPredictor:
             net.load_state_dict(blob["state_dict"])
         except RuntimeError as exc:
             raise PredictorError(f"{path}: state_dict does not match its config") from exc
-        return cls(net)
+        return cls(net, engine)
+
+    def _head_torch(self, x: np.ndarray) -> np.ndarray:
+        """LSTM + head on float32 features (N, H-1, 9) with the aten kernel → (N, 3·horizon)."""
+        weights, bias, layers, dropout, train, bidir, batch_first = self._lstm_args
+        with torch.inference_mode():
+            xt = torch.from_numpy(x.astype(np.float32))
+            h0 = torch.zeros(layers, xt.shape[0], self._hidden, dtype=xt.dtype)
+            _, h_n, _ = torch.lstm(xt, (h0, h0), weights, bias, layers, dropout, train, bidir,
+                                   batch_first)
+            head = self.net.head
+            dv = torch.nn.functional.linear(h_n[-1], head.weight, head.bias).numpy()
+        return dv.astype(np.float64)
+
+    def _head_numpy(self, x: np.ndarray) -> np.ndarray:
+        """LSTM + head in float32 numpy (see :func:`_numpy_weights` for the gate layout).
+
+        The state is kept transposed, (hidden, N), so that every gate is a
+        contiguous row block of one array and each step is one matmul and a
+        few in-place ufuncs (numpy's per-call cost, not the arithmetic, sets
+        the time here).
+        """
+        w_ih, w_hh, b, w_out, b_out = self._np
+        hid = w_hh.shape[1]
+        n, steps = x.shape[0], x.shape[1]
+        # the input projection of every step at once: (T, 4·hid, N)
+        zx = np.matmul(w_ih, x.astype(np.float32).transpose(1, 2, 0)) + b
+        z = np.empty((4 * hid, n), dtype=np.float32)
+        c = np.zeros((hid, n), dtype=np.float32)
+        h = np.zeros((hid, n), dtype=np.float32)
+        tmp = np.empty((hid, n), dtype=np.float32)
+        sig, g_g = z[: 3 * hid], z[3 * hid:]
+        i_g, f_g, o_g = z[:hid], z[hid: 2 * hid], z[2 * hid: 3 * hid]
+        for t in range(steps):
+            np.matmul(w_hh, h, out=z)
+            z += zx[t]
+            np.tanh(z, out=z)  # i, f, o were pre-scaled by 1/2: σ(x) = (1 + tanh(x/2)) / 2
+            sig *= 0.5
+            sig += 0.5
+            c *= f_g
+            np.multiply(i_g, g_g, out=tmp)
+            c += tmp
+            np.tanh(c, out=h)
+            h *= o_g
+        return (w_out @ h + b_out).T.astype(np.float64)
 
     def _forward_np(self, history: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`LSTMNet.forward` with the cheap element-wise parts in numpy.
+        """:meth:`LSTMNet.forward` with the features and the decoding in numpy.
 
-        Small-tensor torch ops cost microseconds each; this path runs the
-        features and the decoding in numpy and only the LSTM and the head in
-        torch (tests check it against ``LSTMNet.forward``).
+        The recurrence runs in the configured engine (tests check both
+        against ``LSTMNet.forward``).
         """
+        history = _check_history(history, 2)
+        last = self._last
+        if last is not None and history.shape == last[0].shape and np.array_equal(history,
+                                                                                  last[0]):
+            return last[1].copy(), last[2].copy()
         cfg = self.config
-        h = _pad_front(_check_history(history, 2), self.history_len)
+        h = _pad_front(history, self.history_len)
         origin = h[:, -1:, :]
         h = h - origin  # frame at the last position: float32 then loses nothing
         vel = np.diff(h, axis=1) / cfg.dt_s
@@ -283,12 +371,14 @@ class LSTMPredictor:
         x = np.concatenate(
             (vel / cfg.vel_scale_mps, acc / cfg.acc_scale_mps2, h[:, 1:] / cfg.pos_scale_m),
             axis=2,
-        ).astype(np.float32)
-        with torch.inference_mode():
-            _, (h_n, _) = self.net.lstm(torch.from_numpy(x))
-            dv = self.net.head(h_n[-1]).numpy().astype(np.float64)
+        )
+        if self._engine == "numpy":
+            dv = self._head_numpy(x)
+        else:
+            dv = self._head_torch(x)
         v_hat = vel[:, -1:, :] + dv.reshape(-1, cfg.horizon_steps, 3) * cfg.vel_scale_mps
         p_hat = origin + cfg.dt_s * np.cumsum(v_hat, axis=1)
+        self._last = (history.copy(), v_hat.copy(), p_hat.copy())
         return v_hat, p_hat
 
     def predict(self, history: np.ndarray) -> np.ndarray:
@@ -298,6 +388,32 @@ class LSTMPredictor:
     def predict_with_velocity(self, history: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Like :meth:`predict`, also returning the predicted velocities (N, 5, 3), m/s."""
         return self._forward_np(history)
+
+
+def _numpy_weights(net: LSTMNet) -> tuple[np.ndarray, ...]:
+    """The float32 weights of the numpy engine, as ``(out, in)`` matrices and column biases.
+
+    torch's gate order i, f, g, o is reordered to i, f, o, g, and the rows of
+    the three sigmoid gates are halved, so that one ``tanh`` over all four
+    gates gives ``tanh(x/2)`` for them (``σ(x) = (1 + tanh(x/2)) / 2``) and
+    ``tanh(x)`` for g.
+    """
+    lstm, head = net.lstm, net.head
+    hid = lstm.hidden_size
+    order = np.r_[0: 2 * hid, 3 * hid: 4 * hid, 2 * hid: 3 * hid]
+    scale = np.r_[np.full(3 * hid, 0.5), np.ones(hid)]
+
+    def _np(t: torch.Tensor) -> np.ndarray:
+        return t.detach().to(torch.float64).numpy()
+
+    def _f32(a: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(a, dtype=np.float32)
+
+    w_ih = _np(lstm.weight_ih_l0)[order] * scale[:, None]
+    w_hh = _np(lstm.weight_hh_l0)[order] * scale[:, None]
+    b = (_np(lstm.bias_ih_l0) + _np(lstm.bias_hh_l0))[order] * scale
+    return (_f32(w_ih), _f32(w_hh), _f32(b[:, None]), _f32(_np(head.weight)),
+            _f32(_np(head.bias)[:, None]))
 
 
 class ObstacleTracker:
@@ -338,13 +454,21 @@ class ObstacleTracker:
         self.dt_s = dt_s
         self.max_speed_mps = max_speed_mps
         self._keep_s = (self.history_len - 1) * dt_s + 1e-9
+        # grid offsets of the history, oldest first (the same product every call)
+        self._offsets = self.dt_s * np.arange(self.history_len - 1, -1, -1)
         self.reset()
 
     def reset(self) -> None:
         """Forget all histories (call at every episode start)."""
         self._times: list[float] = []
-        self._positions: list[np.ndarray] = []
+        self._buf = np.empty((0, 0, 3))  # (capacity, N, 3); rows _start … _start+len(_times)
+        self._start = 0
         self._n: int | None = None
+
+    @property
+    def _positions(self) -> np.ndarray:
+        """The kept samples, (T, N, 3), oldest first (a view of the buffer)."""
+        return self._buf[self._start: self._start + len(self._times)]
 
     def update(self, time_s: float, positions_m: np.ndarray) -> None:
         """Record the obstacles' positions (N, 3) at ``time_s`` (strictly increasing).
@@ -365,32 +489,43 @@ class ObstacleTracker:
             raise PredictorError(
                 f"ObstacleTracker.update: time {time_s} not after {self._times[-1]}"
             )
+        past = self._positions
         if self._times:
-            speed = np.linalg.norm(p - self._positions[-1], axis=1) / (time_s - self._times[-1])
-            for i in np.flatnonzero(speed > self.max_speed_mps):
-                for past in self._positions:
-                    past[i] = p[i]
+            speed = np.linalg.norm(p - past[-1], axis=1) / (time_s - self._times[-1])
+            jumped = speed > self.max_speed_mps
+            if jumped.any():
+                past[:, jumped] = p[jumped]
         self._n = p.shape[0]
         self._times.append(float(time_s))
-        self._positions.append(p.copy())
         # keep one sample older than the window so interpolation spans it
-        while len(self._times) > 2 and self._times[1] <= time_s - self._keep_s:
-            self._times.pop(0)
-            self._positions.pop(0)
+        drop = 0
+        while len(self._times) - drop > 2 and self._times[drop + 1] <= time_s - self._keep_s:
+            drop += 1
+        del self._times[:drop]
+        self._start += drop
+        end = self._start + len(self._times)
+        if end > len(self._buf):  # full: move the kept rows to the front of a larger buffer
+            kept = self._buf[self._start: end - 1]
+            buf = np.empty((max(64, 2 * len(self._times)), self._n, 3))
+            if len(kept):
+                buf[: len(kept)] = kept
+            self._buf = buf
+            self._start, end = 0, len(self._times)
+        self._buf[end - 1] = p
 
     def history(self) -> np.ndarray:
         """(N, history_len, 3) positions on the 0.1 s grid ending at the latest update."""
         if not self._times:
             raise PredictorError("ObstacleTracker: no positions recorded yet")
+        pos = self._positions  # (T, N, 3)
+        if len(self._times) == 1:
+            return np.repeat(pos[:1], self.history_len, axis=0).transpose(1, 0, 2)
         t = np.asarray(self._times)
-        pos = np.stack(self._positions, axis=1)  # (N, T, 3)
-        grid = t[-1] - self.dt_s * np.arange(self.history_len - 1, -1, -1)
-        if len(t) == 1:
-            return np.repeat(pos[:, :1], self.history_len, axis=1)
+        grid = t[-1] - self._offsets
         # np.interp clamps outside [t0, t_end]: the start-up padding
         idx = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 2)
-        w = np.clip((grid - t[idx]) / (t[idx + 1] - t[idx]), 0.0, 1.0)[None, :, None]
-        return pos[:, idx] * (1.0 - w) + pos[:, idx + 1] * w
+        w = np.clip((grid - t[idx]) / (t[idx + 1] - t[idx]), 0.0, 1.0)[:, None, None]
+        return (pos[idx] * (1.0 - w) + pos[idx + 1] * w).transpose(1, 0, 2)
 
     def predict(self) -> np.ndarray:
         """(N, 5, 3) predicted positions at +0.1 … +0.5 s after the latest update."""

@@ -1,18 +1,40 @@
-"""Bad input to the CLI gives one ``error:`` line and a non-zero exit, never a traceback."""
+"""The ``armreflex`` CLI: help and defaults, version, exit codes, progress on stderr, Ctrl-C.
+
+The table of refused inputs is in ``test_bad_input.py``.
+"""
 
 from __future__ import annotations
 
+import argparse
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
-from armreflex.app.cli import main
+from armreflex.app.cli import EXIT_CODES_EPILOG, build_parser, main
+from armreflex.app.version import __version__
+
+OWN_COMMANDS = ("demo", "scenes", "eval", "bench", "quantize")
 
 
 def _run(capsys, argv):
-    with pytest.raises(SystemExit) as exc:
-        raise SystemExit(main(argv))
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse: --help, --version and refused options
+        code = exc.code
     out, err = capsys.readouterr()
-    return exc.value.code, out, err
+    return code, out, err
+
+
+def _subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return dict(action.choices)
+    return {}
 
 
 def test_scenes_lists_every_shipped_scene(capsys):
@@ -22,23 +44,53 @@ def test_scenes_lists_every_shipped_scene(capsys):
         assert name in out
 
 
-@pytest.mark.parametrize(
-    ("argv", "needle"),
-    [
-        (["eval", "--planner", "astar-apf", "--scene", "no_such_scene", "--episodes", "1"],
-         "no_such_scene"),
-        (["eval", "--planner", "hrl", "--scene", "dynamic", "--episodes", "1",
-          "--backend", "fixed"], ""),
-    ],
-)
-def test_eval_errors_are_one_line(capsys, tmp_path, monkeypatch, argv, needle):
-    monkeypatch.chdir(tmp_path)  # no models/ here: learned planners must say so cleanly
-    code, _, err = _run(capsys, argv)
-    assert code == 2
+def test_version(capsys):
+    code, out, _ = _run(capsys, ["--version"])
+    assert code == 0
+    assert out.strip() == f"armreflex {__version__}"
+    assert __version__ and __version__[0].isdigit()
+
+
+@pytest.mark.parametrize("command", OWN_COMMANDS)
+def test_every_option_has_help_and_its_default(command):
+    p = _subcommands(build_parser())[command]
+    text = p.format_help()
+    for action in p._actions:
+        if isinstance(action, argparse._HelpAction):
+            continue
+        assert action.help, f"{command} {action.option_strings or action.dest}: no help"
+        shown = action.default not in (None, False, argparse.SUPPRESS)
+        if shown and action.option_strings:
+            assert f"default: {action.default}" in action.help or (
+                f"(default: {action.default})" in " ".join(text.split())
+            ), f"{command} {action.option_strings[0]}: default {action.default!r} not shown"
+    assert EXIT_CODES_EPILOG.splitlines()[0] in text
+
+
+def test_help_documents_the_exit_codes(capsys):
+    code, out, err = _run(capsys, ["eval", "--help"])
+    assert code == 0 and err == ""
+    for status in ("0 ", "1 ", "2 ", "130 "):
+        assert f"\n  {status}" in out
+    assert "(default: 20)" in out  # --episodes
+
+
+def test_errors_go_to_stderr(capsys):
+    code, out, err = _run(capsys, ["eval", "--planner", "astar-apf"])  # --scene missing
+    assert code == 2 and out == ""
+    assert err.startswith("error: armreflex eval: ") and "--scene" in err
+
+
+def test_missing_models_say_so_and_stop(capsys, tmp_path):
+    """An empty --models folder: the learned planner names the missing file, no fallback."""
+    env_before = os.environ.get("ARMREFLEX_MODELS")
+    code, _, err = _run(capsys, ["eval", "--planner", "hrl", "--scene", "dynamic",
+                                   "--episodes", "1", "--models", str(tmp_path), "--quiet"])
     lines = [ln for ln in err.strip().splitlines() if not ln.startswith("pybullet build")]
-    assert len(lines) == 1 and lines[0].startswith("error: ")
-    assert needle in lines[0]
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("error: ")
+    assert str(tmp_path) in lines[0]
     assert "Traceback" not in err
+    assert os.environ.get("ARMREFLEX_MODELS") == env_before  # restored after the run
 
 
 def test_malformed_scene_toml_is_refused(capsys, tmp_path):
@@ -49,21 +101,83 @@ def test_malformed_scene_toml_is_refused(capsys, tmp_path):
     assert code == 2 and "broken.toml" in err and "Traceback" not in err
 
 
-def test_negative_episode_count_is_refused(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["eval", "--planner", "astar-apf", "--scene", "static", "--episodes", "-3"])
-    assert exc.value.code == 2
-    assert "negative" in capsys.readouterr().err
-
-
-def test_eval_writes_json(capsys, tmp_path):
-    out = tmp_path / "res.json"
-    code, stdout, _ = _run(capsys, ["eval", "--planner", "astar-apf", "--scene", "static",
-                                    "--episodes", "1", "--seed", "2", "--json", str(out),
-                                    "--quiet"])
+def test_eval_writes_json_quietly(capsys, tmp_path):
+    out = tmp_path / "sub" / "res.json"
+    code, stdout, err = _run(capsys, ["eval", "--planner", "astar-apf", "--scene", "static",
+                                      "--episodes", "1", "--seed", "2", "--json", str(out),
+                                      "--quiet"])
     assert code == 0 and "astar-apf" in stdout
+    assert "ep/s" not in err and "astar-apf@static" not in err  # --quiet: no bar
+    assert (out.stat().st_mode & 0o777) == 0o644
     data = json.loads(out.read_text())
     assert data["episodes"] == 1 and data["scene"] == "static"
     assert 0.0 <= data["aggregate"]["success_rate"] <= 1.0
     assert data["per_episode"][0]["n_decisions"] > 0
     assert data["per_episode"][0]["seed"] == 2
+
+
+def test_progress_bar_goes_to_stderr(capsys):
+    code, stdout, err = _run(capsys, ["eval", "--planner", "astar-apf", "--scene", "static",
+                                      "--episodes", "1", "--seed", "3"])
+    assert code == 0
+    assert "astar-apf@static" in err and "1/1" in err
+    assert "astar-apf@static" not in stdout
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _is_our_eval(pid: int) -> bool:
+    """A live (not zombie) process running this test's ``armreflex.app.cli eval``."""
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+        state = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    return b"armreflex.app.cli" in cmd and "zombie" not in state
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
+@pytest.mark.parametrize("workers", [1, 2])
+def test_sigint_stops_eval_and_its_workers(tmp_path, workers):
+    """Ctrl-C mid-run: exit 130 within seconds, one line, no traceback, no worker left."""
+    err_path = tmp_path / "stderr.txt"
+    with err_path.open("w") as err_file:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "armreflex.app.cli", "eval", "--planner", "astar-apf",
+             "--scene", "static", "--episodes", "40", "--workers", str(workers), "--json",
+             str(tmp_path / "never.json")],
+            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=err_file,
+        )
+    children: list[int] = []
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # the bar is drawn just before the first episode
+            assert proc.poll() is None, err_path.read_text()
+            children = _children(proc.pid)
+            if "astar-apf@static" in err_path.read_text() and len(children) >= workers - 1:
+                break
+            time.sleep(0.1)
+        assert workers == 1 or len(children) >= workers, "the worker processes never started"
+        time.sleep(1.0)  # into the episodes
+        proc.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        proc.wait(timeout=30)
+        assert time.monotonic() - t0 < 15
+    finally:  # never leave processes behind, even when the test fails
+        if proc.poll() is None:
+            proc.kill()
+        for pid in children:
+            if _is_our_eval(pid):
+                os.kill(pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    err = err_path.read_text()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "error: interrupted" in err
+    assert not (tmp_path / "never.json").exists()
+    time.sleep(0.5)
+    assert [c for c in children if _is_our_eval(c)] == []

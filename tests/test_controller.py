@@ -59,8 +59,7 @@ def test_waypoints_end_at_the_goal_and_advance_on_eq1(models, actor, world):
     steps = np.linalg.norm(np.diff(ctl.waypoints, axis=0), axis=1)
     assert steps.max() < 0.25
     # put the end effector on the first waypoint: eq. 1 moves on to the second
-    ctl.waypoints = np.vstack([world.ee_pos, ctl.waypoints])
-    ctl.index = 0
+    ctl.task.set_waypoints(np.vstack([world.ee_pos, ctl.waypoints]), world.time_s)
     ctl.act(world)
     assert ctl.index == 1
     ctl.close()
@@ -100,7 +99,7 @@ def test_fixed_and_float_decisions_agree_over_an_episode(models, actor):
     while not w.done:
         dq = ctl.act(w)
         obs = ctl.last_obs
-        safety = ctl._safety(w, ctl.last_state)
+        safety = ctl.last_safety
         errs.append(np.max(np.abs(flt.decide(obs, safety).dq_rad - dq)))
         w.step(dq)
     ctl.close()
@@ -116,7 +115,36 @@ def test_interlock_is_off_only_where_the_spec_says(models, actor, world):
         spec = PlannerSpec("unused.npz", "cv", "fuzzy", False, interlock=interlock)
         ctl = HRLController(spec, actor, image, "fixed", models=models)
         ctl.reset(world)
-        _, state = ctl.observer.observe(world, world.goal_pos)
-        safety = ctl._safety(world, state)
+        ctl.act(world)
+        state, safety = ctl.last_state, ctl.last_safety
         assert safety.valid.any() == (interlock and state.dyn.any())
         ctl.close()
+
+
+def test_the_prior_only_planner_steps_by_the_observation_hint(world):
+    """``apf`` is the HRL controller with the APF step as the action (gated by the interlock)."""
+    from armreflex.sw.observation import FIELDS
+    from armreflex.sw.prior import PriorBackend
+
+    ctl = HRLController.shipped("apf", "fixed", models=REPO_MODELS)
+    try:
+        assert isinstance(ctl.watchdog.backend, PriorBackend)
+        world.reset(load_scene("static"), 3)
+        ctl.reset(world)
+        for _ in range(10):
+            before = ctl.status_counts.copy()
+            dq = ctl.act(world)
+            status = int(np.argmax(ctl.status_counts - before))
+            hint = np.asarray(ctl.last_obs, dtype=np.float64)[FIELDS["dq_hint"].slice] * 0.1
+            np.testing.assert_array_equal(dq, (hint, hint * 0.5, np.zeros(6))[status])
+            world.step(dq)
+        assert ctl.episode_stats()["holds"] == 0
+    finally:
+        ctl.close()
+
+
+def test_cli_planner_list_is_the_factory_list():
+    from armreflex.app.cli import PLANNERS as CLI_PLANNERS
+    from armreflex.sw.episode import PLANNERS
+
+    assert set(CLI_PLANNERS) == set(PLANNERS)

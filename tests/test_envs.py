@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
+from armreflex.sim.occupancy import OccupancyGrid
 from armreflex.sw.fuzzy import FIXED_WEIGHTS
-from armreflex.sw.global_plan import MOVES, GridMap, global_observation, plan_with_policy
+from armreflex.sw.global_plan import MOVES, global_observation, plan_with_policy
 from armreflex.sw.observation import FIELDS, OBS_DIM
 from armreflex.training import envs
 from armreflex.training.envs import (
@@ -160,12 +164,12 @@ def test_missing_lstm_file_raises():
         LocalAvoidEnv({**FAST, "predictor": "lstm", "lstm_path": "/nonexistent/lstm.pt"})
 
 
-def _corridor() -> GridMap:
+def _corridor() -> OccupancyGrid:
     occ = np.ones((7, 3, 3), dtype=bool)
     occ[:, 1, 1] = False  # a straight corridor along x
     occ[3, 1, 1] = True  # blocked in the middle ...
     occ[2:5, 1, 2] = False  # ... with a detour over the top
-    return GridMap(occ, np.zeros(3), 0.1)
+    return OccupancyGrid(occ, np.zeros(3), 0.1)
 
 
 def test_geodesic_distance_detour():
@@ -246,3 +250,46 @@ def test_no_revisit_decoding_breaks_oscillation():
     path = plan_with_policy(Oscillating(), grid, start, goal, max_steps=20)
     np.testing.assert_allclose(path[-1], goal)
     assert len({tuple(np.round(p, 6)) for p in path}) == len(path)  # no cell twice
+
+
+def test_gym_make_by_module_id_with_rgb_array_after_only_importing_gymnasium():
+    """gymnasium >= 1.0 has no plugin entry points: the ``module:id`` form registers on demand,
+    and the registration itself imports neither torch nor pybullet."""
+    code = (
+        "import sys, gymnasium as gym\n"
+        "import armreflex.training.envs\n"
+        "assert 'torch' not in sys.modules and 'pybullet' not in sys.modules, 'heavy import'\n"
+        "env = gym.make('armreflex.training.envs:armreflex/LocalAvoid-v0', render_mode='rgb_array',"
+        " config={'scenes': ['static'], 'predictor': 'none'})\n"
+        "env.reset(seed=0)\n"
+        "frame = env.render()\n"
+        "assert frame.ndim == 3 and frame.shape[2] == 3, frame.shape\n"
+        "assert frame.dtype.name == 'uint8'\n"
+        "g = gym.make('armreflex/GlobalPlan-v0', render_mode='rgb_array',"
+        " config={'scenes': [], 'random_map_fraction': 1.0})\n"
+        "g.reset(seed=0)\n"
+        "assert g.render().shape[2] == 3\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]
+
+
+def test_unknown_render_mode_raises():
+    with pytest.raises(EnvConfigError, match="render_mode"):
+        GlobalPlanEnv({"scenes": [], "random_map_fraction": 1.0}, render_mode="human")
+
+
+def test_random_maps_share_the_scene_grid_convention():
+    """Random training maps and World.static_occupancy put cell (i, j, k) at the same place."""
+    from armreflex.sim.world import World, WorldConfig
+
+    cfg = envs.GlobalEnvConfig()
+    with World(WorldConfig(kinematic=True)) as w:
+        w.reset("static", seed=0)
+        scene = w.static_occupancy(cfg.resolution_m)
+    rand = envs.random_grid(np.random.default_rng(0), cfg.grid_shape,
+                            np.array(cfg.grid_origin_m), cfg.resolution_m)
+    assert rand.shape == scene.shape
+    np.testing.assert_array_equal(rand.origin_m, scene.origin_m)
+    np.testing.assert_array_equal(rand.centre_of((3, 4, 5)), scene.centre_of((3, 4, 5)))

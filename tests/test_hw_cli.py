@@ -43,7 +43,15 @@ def test_verify_reports_zero_mismatches(small_image, capsys):
 def test_bad_image_is_one_line_error(tmp_path, capsys):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not an npz")
-    assert _run(["hw", "export", str(bad), "--out", str(tmp_path / "v")]) != 0
+    assert _run(["hw", "export", str(bad), "--out", str(tmp_path / "v")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "\n" not in err
-    assert _run(["hw", "verify", "--vectors", "0", "--image", str(bad)]) != 0
+    assert _run(["hw", "verify", "--vectors", "0", "--image", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err and "Traceback" not in err
+
+
+def test_layout_mismatch_is_noted(small_image, tmp_path, capsys):
+    assert _run(["hw", "export", str(small_image), "--out", str(tmp_path / "v"),
+                 "--lanes", "2"]) == 0
+    assert "observation layout v1" in capsys.readouterr().out

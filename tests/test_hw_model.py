@@ -53,3 +53,16 @@ def test_error_against_float_shipped_shape():
           f"p99 {np.quantile(err, 0.99):.2e} (action range ±0.1)")
     assert err.max() < 1e-3
     assert err.mean() < 2e-4
+
+
+def test_output_clip_fires_below_the_lut_maximum():
+    """With an action limit below the LUT's largest entry the clip, not the table, bounds y."""
+    import dataclasses
+
+    img = random_image(4, (4,), 0, n_spheres=1, n_obstacles=1, lut_bits=6)
+    small = dataclasses.replace(img, action_limit=int(img.lut.max()) // 2)
+    x = np.array([[32767] * 4, [-32768] * 4, [0] * 4])
+    y_full, y_small = mlp.forward_int(img, x), mlp.forward_int(small, x)
+    assert np.abs(y_small).max() == small.action_limit < np.abs(y_full).max()
+    np.testing.assert_array_equal(y_small, np.clip(y_full, -small.action_limit,
+                                                   small.action_limit))

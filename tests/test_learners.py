@@ -79,6 +79,11 @@ episodes = 3
 """
 
 
+@pytest.fixture(autouse=True)
+def _user_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))  # the manifest lock goes here
+
+
 def _write(tmp_path: Path, name: str, text: str) -> Path:
     p = tmp_path / name
     p.write_text(text)
@@ -98,20 +103,25 @@ def test_off_policy_smoke_save_load_resume(tmp_path, algo, env, predictor, per):
     entry = learners.train(cfg, seed=1, out_path=out, progress=False)
     ckpt = out.with_name(out.stem + ".ckpt")
     assert out.is_file() and (ckpt / "model.zip").is_file()
-    assert (ckpt / "replay_buffer.pkl").is_file() and (ckpt / "model_100.zip").is_file()
-    assert entry["steps"] >= 200 and entry["seed"] == 1
+    assert (ckpt / "replay_buffer.npz").is_file() and (ckpt / "model_100.zip").is_file()
+    assert not (ckpt / "replay_buffer.pkl").exists()
+    # total_steps = 200 learning steps after the 40 warm-start steps
+    assert entry["learning_steps"] == 200 and entry["warm_start_steps"] == 40
+    assert entry["steps"] == 240 and entry["seed"] == 1
     assert entry["warm_start"]["prefill_steps"] == 40
     res = entry["evaluation"]["static"]
     assert res["n_episodes"] == 1 and 0.0 <= res["success_rate"] <= 1.0
     manifest = json.loads((out.parent / "manifest.json").read_text())
     assert manifest["models"][out.stem]["steps"] == entry["steps"]
     state = json.loads((ckpt / "state.json").read_text())
-    assert state["steps"] == entry["steps"]
+    assert state["steps"] == entry["steps"] and state["learning_steps"] == 200
+    assert not list(out.parent.glob("*.lock"))  # no stray manifest lock
 
     # resume continues from the checkpoint (and its replay buffer) up to the new total
     entry2 = learners.train(cfg, seed=1, steps=300, out_path=out, resume=True,
                             progress=False, eval_episodes=0)
-    assert entry2["steps"] >= 300 and entry2["train_wall_s"] >= entry["train_wall_s"]
+    assert entry2["learning_steps"] == 300 and entry2["warm_start_steps"] == 40
+    assert entry2["train_wall_s"] >= entry["train_wall_s"]
 
     # the exported float policy is the model's deterministic action, in rad
     model = learners._algo_class(algo, bool(per)).load(out)
@@ -161,12 +171,14 @@ def test_shipped_configs_load():
     assert load_config(cli.CONFIG_DIR / "global.toml")["algo"]["gae_lambda"] == 0.95
 
 
-def test_cli_errors_are_one_line(tmp_path, capsys):
-    assert cli.main(["local", "--config", str(tmp_path / "missing.toml")]) == 2
-    out = capsys.readouterr().out.strip().splitlines()
-    assert len(out) == 1 and out[0].startswith("error:")
-    assert cli.main(["ddpg", "--config", str(cli.CONFIG_DIR / "global.toml")]) == 2
-    assert cli.main(["local", "--steps", "0"]) == 2
+def test_cli_errors_are_one_line_on_stderr(tmp_path, capsys):
+    for argv in (["local", "--config", str(tmp_path / "missing.toml")],
+                 ["ddpg", "--config", str(cli.CONFIG_DIR / "global.toml")],
+                 ["local", "--steps", "0"], ["lstm", "--seed", "-1"]):
+        assert cli.main(argv) == 2
+        captured = capsys.readouterr()
+        err = captured.err.strip().splitlines()
+        assert captured.out == "" and len(err) == 1 and err[0].startswith("error:"), argv
 
 
 def test_add_train_parser_imports_no_sb3():

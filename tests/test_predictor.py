@@ -48,6 +48,7 @@ def test_untrained_lstm_is_constant_velocity_and_translation_invariant() -> None
                                atol=1e-6)
     with torch.no_grad():  # a non-trivial head: still translation invariant
         net.head.weight.normal_(0.0, 0.3)
+    lstm = LSTMPredictor(net)  # the numpy engine copies the weights at construction
     # the numpy inference path is the training network's forward
     v_t, p_t = net(torch.from_numpy(hist.astype(np.float32)))
     v_np, p_np = lstm.predict_with_velocity(hist)
@@ -189,3 +190,87 @@ def test_bad_config_fails_cleanly(tmp_path: Path) -> None:
         lstm_training.load_config(tmp_path / "missing.toml")
     with pytest.raises(lstm_training.LSTMTrainError, match="seed"):
         lstm_training.train_lstm(None, -1, tmp_path / "x.pt")
+
+
+def test_direct_lstm_call_is_bit_identical_to_the_module() -> None:
+    """The torch engine's direct aten call gives exactly nn.LSTM's result (shipped weights)."""
+    pred = LSTMPredictor.load(engine="torch")
+    rng = np.random.default_rng(0)
+    for n in (1, 3, 5):
+        x = rng.normal(size=(n, pred.history_len - 1, 9)).astype(np.float32)
+        with torch.inference_mode():
+            _, (h_n, _) = pred.net.lstm(torch.from_numpy(x))
+            ref = pred.net.head(h_n[-1]).numpy()
+        np.testing.assert_array_equal(pred._head_torch(x), ref.astype(np.float64))
+
+
+def test_numpy_and_torch_engines_agree_on_the_shipped_model() -> None:
+    """The numpy engine's predicted positions are within 1e-5 m of torch's (and of the module)."""
+    fast, ref = LSTMPredictor.load(), LSTMPredictor.load(engine="torch")
+    assert (fast.engine, ref.engine) == ("numpy", "torch")
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for n in (1, 2, 3, 5):
+        for _ in range(5):
+            h = np.cumsum(rng.normal(scale=0.03, size=(n, fast.history_len, 3)), axis=1)
+            h += rng.uniform(-1.0, 1.0, size=(n, 1, 3))
+            v_np, p_np = fast.predict_with_velocity(h)
+            v_t, p_t = ref.predict_with_velocity(h)
+            with torch.inference_mode():
+                _, p_m = ref.net(torch.from_numpy(h - h[:, -1:]).float())
+            worst = max(worst, float(np.abs(p_np - p_t).max()),
+                        float(np.abs(p_np - h[:, -1:] - p_m.numpy()).max()))
+            assert np.abs(v_np - v_t).max() < 1e-4
+    assert worst < 1e-5
+    assert worst > 0.0  # not the same summation order: not the same bits
+
+
+def test_lstm_reuses_the_result_of_an_identical_history() -> None:
+    """An unchanged history returns the cached prediction (equal values, a fresh array)."""
+    pred = LSTMPredictor.load()
+    h = np.cumsum(np.random.default_rng(3).normal(scale=0.03, size=(3, pred.history_len, 3)),
+                  axis=1)
+    a = pred.predict(h)
+    a[:] = 0.0  # the caller's array is its own
+    b, c = pred.predict(h.copy()), pred.predict(h)
+    np.testing.assert_array_equal(b, c)
+    assert np.abs(b).max() > 0
+    h2 = h.copy()
+    h2[1, -1, 0] += 1e-3
+    assert not np.array_equal(pred.predict(h2)[1], b[1])
+
+
+def test_bad_engine_fails_cleanly() -> None:
+    with pytest.raises(PredictorError, match="engine='jax'"):
+        LSTMPredictor(LSTMNet(LSTMConfig()), engine="jax")
+    pred = LSTMPredictor(LSTMNet(LSTMConfig()))
+    with pytest.raises(PredictorError, match="engine='jax'"):
+        pred.engine = "jax"
+    assert pred.engine == "numpy"
+
+
+def test_changing_the_engine_drops_the_cached_result() -> None:
+    pred = LSTMPredictor.load()
+    h = np.cumsum(np.random.default_rng(4).normal(scale=0.03, size=(2, pred.history_len, 3)),
+                  axis=1)
+    a = pred.predict(h)
+    pred.engine = "torch"
+    np.testing.assert_array_equal(pred.predict(h), LSTMPredictor.load(engine="torch").predict(h))
+    assert not np.array_equal(pred.predict(h), a)
+
+
+def test_tracker_buffer_matches_a_plain_list_history() -> None:
+    """Long runs (buffer growth and window trimming) keep the exact interpolated history."""
+    tr = ObstacleTracker(ConstantVelocityPredictor(), history_len=20)
+    rng = np.random.default_rng(5)
+    times, samples = [], []
+    for k in range(300):
+        t, p = 0.04 * (k + 1), rng.uniform(-0.5, 0.5, (2, 3)) * 0.01 + 0.001 * k
+        tr.update(t, p)
+        times.append(t)
+        samples.append(p)
+        if k % 37 == 0 or k == 299:
+            grid = t - 0.1 * np.arange(19, -1, -1)
+            want = np.stack([[np.interp(grid, times, np.asarray(samples)[:, i, ax])
+                              for ax in range(3)] for i in range(2)], axis=0).transpose(0, 2, 1)
+            np.testing.assert_allclose(tr.history(), want, rtol=0, atol=1e-12)

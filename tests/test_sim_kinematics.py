@@ -103,3 +103,16 @@ def test_spheres_contain_collision_capsules():
             world = local @ F[cap.link, :3, :3].T + F[cap.link, :3, 3] + kin.BASE_POSITION_WORLD
             gap = np.linalg.norm(world[:, None] - centres[None], axis=2) - radii[None]
             assert np.all(gap.min(axis=1) <= 1e-9)
+
+
+def test_cross_and_link_frames_match_the_plain_numpy_forms_bit_for_bit():
+    """The gather-based cross product and the batched link frames change no bit."""
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(size=(4, 6, 3)), rng.normal(size=(4, 6, 3))
+    np.testing.assert_array_equal(kin._cross(a, b), np.cross(a, b))
+    for _ in range(20):
+        q = rng.uniform(-3, 3, 6)
+        T = kin.dh_frames(q)
+        want = np.stack([T[j] @ kin._rz(q[j]) for j in range(6)])
+        np.testing.assert_array_equal(kin.link_frames(q, T), want)
+        np.testing.assert_array_equal(kin.link_frames(q), want)

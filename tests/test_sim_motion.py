@@ -3,6 +3,9 @@
 import numpy as np
 import pytest
 from armreflex.sim.motion import (
+    MAX_PATH_POINTS,
+    MAX_SPEED_MPS,
+    MAX_YAW_RATE_RADPS,
     MOTION_KINDS,
     WORKSPACE_BOUNDS,
     MotionSpecError,
@@ -101,6 +104,26 @@ def test_seeded_reset_reproducible():
         ({"kind": "conveyor"}, "motion.path"),
         ({"kind": "conveyor", "path": [[0, 0, 0], [1, 0, 0]], "phase": 2}, "motion.phase"),
         ({"kind": "stop_and_go", "move_s": 0}, "move_s"),
+        ({"kind": ["turning"]}, "motion.kind"),
+        # a typo is refused like any other unknown key, in every kind
+        ({"kind": "linear_bounce", "sped_mps": [0.1, 0.5]}, "motion.sped_mps"),
+        ({"kind": "turning", "move_s": 1.0}, "motion.move_s"),
+        ({"kind": "stop_and_go", "yaw_rate_radps": 1.0}, "motion.yaw_rate_radps"),
+        ({"kind": "conveyor", "path": [[0, 0, 0], [1, 0, 0]], "planar": True}, "motion.planar"),
+        # caps
+        ({"kind": "linear_bounce", "speed_mps": [0.1, 1e6]}, "motion.speed_mps"),
+        ({"kind": "stop_and_go", "speed_mps": MAX_SPEED_MPS * 1.01}, "motion.speed_mps"),
+        (
+            {"kind": "conveyor", "path": [[0, 0, 0], [1, 0, 0]], "speed_mps": 10.0},
+            "motion.speed_mps",
+        ),
+        ({"kind": "turning", "yaw_rate_radps": MAX_YAW_RATE_RADPS + 1}, "motion.yaw_rate_radps"),
+        ({"kind": "conveyor", "path": [[0, 0, i] for i in range(MAX_PATH_POINTS + 1)]},
+         "motion.path"),
+        # flags are booleans, not truthy strings
+        ({"kind": "linear_bounce", "planar": "no"}, "motion.planar"),
+        ({"kind": "conveyor", "path": [[0, 0, 0], [1, 0, 0]], "closed": 1}, "motion.closed"),
+        ({"kind": "stop_and_go", "redirect": "false"}, "motion.redirect"),
     ],
 )
 def test_bad_specs(spec, field):
@@ -108,8 +131,69 @@ def test_bad_specs(spec, field):
         make_motion(spec, np.random.default_rng(0))
 
 
+def test_caps_are_inclusive():
+    rng = np.random.default_rng(0)
+    m = make_motion({"kind": "linear_bounce", "speed_mps": MAX_SPEED_MPS}, rng)
+    assert abs(np.linalg.norm(m.velocity) - MAX_SPEED_MPS) < 1e-12
+    make_motion({"kind": "turning", "yaw_rate_radps": MAX_YAW_RATE_RADPS}, rng)
+    path = [[0.3, 0.0, 0.1 + 0.001 * i] for i in range(MAX_PATH_POINTS)]
+    make_motion({"kind": "conveyor", "path": path}, rng)
+
+
 def test_bad_sample_args():
     with pytest.raises(MotionSpecError, match="unknown kind"):
         sample_trajectories("zigzag", 2, 1.0, 0.1, 0)
     with pytest.raises(MotionSpecError):
         sample_trajectories("turning", 2, -1.0, 0.1, 0)
+
+
+def _run(m, seconds: float, dt: float = 0.005) -> np.ndarray:
+    out = []
+    for _ in range(round(seconds / dt)):
+        m.step(dt)
+        out.append(m.position)
+    return np.array(out)
+
+
+def test_reach_darts_at_the_arm_from_the_far_face_and_comes_back():
+    bounds = [[0.3, -0.45, 0.15], [0.8, 0.45, 0.6]]
+    spec = {"kind": "reach", "speed_mps": 0.8, "hold_s": 0.3, "pause_s": 0.5,
+            "bounds": bounds}
+    m = make_motion(spec, np.random.default_rng(3))
+    home = m.position
+    assert home[0] == bounds[1][0]  # starts on the far face, away from the robot
+    arm = np.array([0.4, -0.3, 0.3])
+    m.set_targets(arm_m=arm)
+    path = _run(m, 0.5 + np.linalg.norm(arm - home) / 0.8 + 0.1)
+    assert np.min(np.linalg.norm(path - arm, axis=1)) < 1e-9  # it got there
+    speeds = np.linalg.norm(np.diff(path, axis=0), axis=1) / 0.005
+    assert speeds.max() <= 0.8 + 1e-9
+    back = _run(m, 0.3 + np.linalg.norm(arm - home) / 0.8 + 0.1)
+    assert np.min(np.linalg.norm(back - home, axis=1)) < 1e-9  # and back home
+
+
+def test_dwell_rests_beside_the_goal_for_its_dwell_time():
+    spec = {"kind": "dwell", "speed_mps": 0.3, "dwell_s": 2.0, "away_s": 1.0,
+            "offset_m": 0.05, "delay_s": 0.0}
+    m = make_motion(spec, np.random.default_rng(5))
+    goal = np.array([0.5, 0.3, 0.3])
+    m.set_targets(goal_m=goal)
+    path = _run(m, 6.0)
+    d = np.linalg.norm(path - goal, axis=1)
+    near = d < 0.05 + 1e-9
+    assert near.any()
+    first = int(np.argmax(near))
+    rest = path[first:first + round(2.0 / 0.005) - 1]
+    assert np.ptp(rest, axis=0).max() == 0.0  # still for the whole dwell
+    assert abs(np.linalg.norm(rest[0, :2] - goal[:2]) - 0.05) < 1e-9  # 5 cm beside the goal
+
+
+def test_targeted_kinds_repeat_from_the_same_seed():
+    for spec in ({"kind": "reach", "speed_mps": [0.5, 1.0]},
+                 {"kind": "dwell", "speed_mps": [0.2, 0.4]}):
+        runs = []
+        for _ in range(2):
+            m = make_motion(spec, np.random.default_rng(11))
+            m.set_targets(goal_m=np.array([0.5, 0.3, 0.3]), arm_m=np.array([0.4, -0.2, 0.3]))
+            runs.append(_run(m, 4.0))
+        np.testing.assert_array_equal(runs[0], runs[1])

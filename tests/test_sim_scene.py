@@ -4,6 +4,10 @@ import numpy as np
 import pytest
 from armreflex.sim import kinematics as kin
 from armreflex.sim.scene import (
+    MAX_OBSTACLES,
+    MAX_SAMPLING_TRIES,
+    MAX_SCENE_FILE_BYTES,
+    MAX_TIME_LIMIT_S,
     SceneError,
     arm_clearance_estimate,
     list_scenes,
@@ -20,18 +24,19 @@ EXPECTED = {  # name: (static, dynamic)
     "welding": (4, 4),
 }
 
-GOOD = """
+BOX = """[[static_obstacles]]
+shape = "box"
+position = [0.5, 0.0, 0.15]
+half_extents_m = [0.06, 0.06, 0.15]
+"""
+GOOD = f"""
 name = "t"
 [sampling]
 start_region = [[0.35, -0.5, 0.15], [0.6, -0.3, 0.45]]
 goal_region = [[0.35, 0.3, 0.15], [0.6, 0.5, 0.45]]
-[[static_obstacles]]
-shape = "box"
-position = [0.5, 0.0, 0.15]
-half_extents_m = [0.06, 0.06, 0.15]
-[[dynamic_obstacles]]
+{BOX}[[dynamic_obstacles]]
 radius_m = 0.05
-motion = { kind = "turning", bounds = [[0.3, -0.3, 0.2], [0.7, 0.3, 0.5]] }
+motion = {{ kind = "turning", bounds = [[0.3, -0.3, 0.2], [0.7, 0.3, 0.5]] }}
 """
 
 
@@ -154,6 +159,23 @@ def test_malformed_toml(tmp_path):
             "sampling.goal_region",
         ),
         ("[sampling]", "[sampling]\nmax_tries = 0", "sampling.max_tries"),
+        # caps
+        ("[sampling]", f"[sampling]\nmax_tries = {MAX_SAMPLING_TRIES + 1}", "sampling.max_tries"),
+        ('name = "t"', f'name = "t"\ntime_limit_s = {MAX_TIME_LIMIT_S + 1}', "time_limit_s"),
+        (BOX, BOX * (MAX_OBSTACLES + 1), "static_obstacles"),
+        (
+            'kind = "turning",',
+            'kind = "turning", speed_mps = [0.1, 1e6],',
+            "dynamic_obstacles[0].motion.speed_mps",
+        ),
+        # unknown keys in every table, the motion table included
+        (
+            'kind = "turning",',
+            'kind = "turning", sped_mps = 0.2,',
+            "dynamic_obstacles[0].motion.sped_mps",
+        ),
+        ("[sampling]", "[sampling]\nmax_try = 5", "sampling.max_try"),
+        ('shape = "box"', 'shape = "box"\ncolor = 1', "static_obstacles[0].color"),
     ],
 )
 def test_invalid_fields(tmp_path, old, new, field):
@@ -164,6 +186,27 @@ def test_invalid_fields(tmp_path, old, new, field):
     assert e.value.field == field
     assert str(e.value).startswith(f"{p}: {field}: ")
     assert "\n" not in str(e.value)
+
+
+def test_binary_file_names_the_file(tmp_path):
+    p = tmp_path / "scene.toml"
+    p.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe" * 10)
+    with pytest.raises(SceneError) as e:
+        load_scene(p)
+    assert str(e.value).startswith(f"{p}: file: not UTF-8")
+
+
+def test_oversized_file_is_refused_before_parsing(tmp_path):
+    p = _write(tmp_path, GOOD + "#" * MAX_SCENE_FILE_BYTES)
+    with pytest.raises(SceneError, match="file: larger than the cap"):
+        load_scene(p)
+
+
+def test_caps_admit_their_limits(tmp_path):
+    text = GOOD.replace('name = "t"', f'name = "t"\ntime_limit_s = {MAX_TIME_LIMIT_S}')
+    text = text.replace("[sampling]", f"[sampling]\nmax_tries = {MAX_SAMPLING_TRIES}")
+    s = load_scene(_write(tmp_path, text))
+    assert s.time_limit_s == MAX_TIME_LIMIT_S and s.sampling.max_tries == MAX_SAMPLING_TRIES
 
 
 def test_goal_region_inside_obstacle_is_unreachable(tmp_path):

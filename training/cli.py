@@ -4,9 +4,19 @@
 imports nothing heavy: SB3, torch and the envs are imported inside the
 handler, only when a train command runs.
 
+``--steps N`` counts learning (RL) steps: a SAC/DDPG run first does its
+warm start (``[warmstart] prefill_steps`` env steps of the hint follower,
+reported apart), then N learning steps. ``--resume`` continues from the
+checkpoint beside ``--out`` and exits 2 when there is none (it never starts
+over silently); without it, an earlier checkpoint there is replaced.
+
+Exit codes: 0 done, 2 bad input (config, option, missing or unreadable
+checkpoint), 130 interrupted (Ctrl-C; the message says whether a checkpoint
+is kept to ``--resume`` from). Errors go to stderr.
+
 Examples::
 
-    armreflex train local --seed 0 --steps 150000            # full SAC layer
+    armreflex train local --seed 0 --steps 140000            # full SAC layer
     armreflex train local --variant nolstm                   # ablation
     armreflex train global --config training/configs/global.toml --resume
     armreflex train ddpg --steps 500 --out /tmp/ddpg.zip
@@ -17,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 from pathlib import Path
 
 from armreflex.common.files import models_dir
@@ -60,11 +71,18 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
         p.add_argument("--config", type=Path, default=None,
                        help="training config (TOML); default: the shipped one")
         p.add_argument("--seed", type=int, default=None, help="seed (default: the config's)")
-        p.add_argument("--steps", type=int, default=None,
-                       help="total steps (default: the config's)")
-        p.add_argument("--out", type=Path, default=None, help="output model file")
-        p.add_argument("--resume", action="store_true", help="continue from the checkpoint")
-        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+        steps_help = ("training steps (default: the config's)" if target == "lstm" else
+                      "learning (RL) steps after the warm start, resumed ones included "
+                      "(default: the config's [run] total_steps)")
+        p.add_argument("--steps", type=int, default=None, help=steps_help)
+        out_default = "lstm.pt" if target == "lstm" else "<config [run] name>.zip"
+        p.add_argument("--out", type=Path, default=None,
+                       help=f"output model file (default: <models dir>/{out_default})")
+        p.add_argument("--resume", action="store_true",
+                       help="continue from the checkpoint; exit 2 if there is none "
+                            "(default: start fresh)")
+        p.add_argument("--no-progress", action="store_true",
+                       help="no progress bars (default: shown)")
         if target != "lstm":
             p.add_argument("--eval-episodes", type=int, default=None,
                            help="evaluation episodes per scene (default: the config's)")
@@ -72,7 +90,8 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
                            help="manifest to update (default: <out dir>/manifest.json)")
         if target == "local":
             p.add_argument("--variant", choices=sorted(LOCAL_VARIANTS), default="full",
-                           help="full system or an ablation (ignored with --config)")
+                           help="full system or an ablation (ignored with --config; "
+                                "default: full)")
         p.set_defaults(func=run_train, train_target=target)
     return train
 
@@ -83,6 +102,29 @@ def _config_path(args: argparse.Namespace) -> Path:
     if args.train_target == "local":
         return CONFIG_DIR / LOCAL_VARIANTS[args.variant]
     return CONFIG_DIR / DEFAULT_CONFIGS[args.train_target]
+
+
+def _error(message: str) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return 2
+
+
+def _interrupted(exc: KeyboardInterrupt, lstm_checkpoint: Path | None) -> int:
+    from armreflex.training.learners import TrainingInterrupted
+
+    if isinstance(exc, TrainingInterrupted):
+        where, kept = f" during the {exc.phase}", exc.checkpoint
+        detail = f" at {exc.learning_steps} learning steps" if kept else ""
+    else:
+        where, detail = "", ""
+        kept = lstm_checkpoint if lstm_checkpoint and lstm_checkpoint.is_file() else None
+    if kept is None:
+        print(f"interrupted{where}: no checkpoint was written yet; rerun without --resume",
+              file=sys.stderr)
+    else:
+        print(f"interrupted{where}: the checkpoint in {kept}{detail} is kept; continue with "
+              "--resume", file=sys.stderr)
+    return 130
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -96,41 +138,40 @@ def run_train(args: argparse.Namespace) -> int:
         logger.addHandler(handler)
     config = _config_path(args)
     if args.steps is not None and args.steps < 1:
-        print(f"error: --steps {args.steps}: must be >= 1")
-        return 2
+        return _error(f"--steps {args.steps}: must be >= 1")
     if args.seed is not None and args.seed < 0:
-        print(f"error: --seed {args.seed}: must be >= 0")
-        return 2
+        return _error(f"--seed {args.seed}: must be >= 0")
+    lstm_checkpoint = None
     try:
         if args.train_target == "lstm":
-            from armreflex.training.lstm import train_lstm
+            from armreflex.training import lstm
 
             out = args.out or models_dir() / "lstm.pt"
             lstm_config = config if (args.config is not None or config.is_file()) else None
-            train_lstm(lstm_config, 0 if args.seed is None else args.seed, out,
-                       resume=args.resume, progress=not args.no_progress)
+            seed = 0 if args.seed is None else args.seed
+            lstm_checkpoint = lstm.checkpoint_path(lstm.load_config(lstm_config), seed)
+            lstm.train_lstm(lstm_config, seed, out, resume=args.resume,
+                            progress=not args.no_progress)
             print(f"wrote {out}")
             return 0
-        from armreflex.training.learners import TrainConfigError, load_config, train
+        from armreflex.training.learners import load_config, train
 
         cfg = load_config(config)
         expected = {"local": ("local", "end_to_end"), "global": ("global",),
                     "ddpg": ("end_to_end",)}[args.train_target]
         if cfg["run"]["env"] not in expected or (args.train_target == "ddpg") != (
                 cfg["run"]["algo"] == "ddpg"):
-            print(f"error: {config}: [run] algo={cfg['run']['algo']}, env={cfg['run']['env']} "
-                  f"is not a '{args.train_target}' config")
-            return 2
+            return _error(f"{config}: [run] algo={cfg['run']['algo']}, "
+                          f"env={cfg['run']['env']} is not a '{args.train_target}' config")
         entry = train(config, seed=args.seed, steps=args.steps, out_path=args.out,
                       resume=args.resume, progress=not args.no_progress,
                       manifest_path=args.manifest, eval_episodes=args.eval_episodes)
-    except (TrainConfigError, ValueError, FileNotFoundError) as exc:
-        print(f"error: {exc}")
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: the last checkpoint is kept; continue with --resume")
-        return 130
-    print(f"trained {entry['file']}: {entry['steps']} steps, seed {entry['seed']}, "
+    except (ValueError, FileNotFoundError) as exc:  # TrainConfigError, CheckpointError, …
+        return _error(str(exc))
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc, lstm_checkpoint)
+    print(f"trained {entry['file']}: {entry['learning_steps']} learning steps after "
+          f"{entry['warm_start_steps']} warm-start steps, seed {entry['seed']}, "
           f"{entry['train_wall_s']:.0f} s")
     keys = ("n_episodes", "success_rate", "collision_rate", "path_length_m_mean_success",
             "min_clearance_m_mean", "mean_moves_over_optimum")

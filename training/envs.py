@@ -1,6 +1,15 @@
 """Gymnasium environments of the learning stack, registered under ``armreflex/``.
 
-Importing this module registers three environment ids:
+Importing this module registers three environment ids. gymnasium ≥ 1.0 has no
+plugin entry points, so a program that has imported only ``gymnasium`` names
+the module in the id, which imports it on demand::
+
+    gym.make("armreflex.training.envs:armreflex/LocalAvoid-v0", render_mode="rgb_array")
+
+The import is light (neither torch nor pybullet is loaded until an env is
+built). Every env declares ``metadata`` and supports ``render_mode="rgb_array"``:
+the local envs return the world's frame (``World.render_frame``), the grid env
+a top view of its map.
 
 ``armreflex/LocalAvoid-v0`` (:class:`LocalAvoidEnv`, the SAC layer)
     The arm follows waypoints to the goal while avoiding static and moving
@@ -17,11 +26,14 @@ Importing this module registers three environment ids:
     * Waypoints: a path from the start to the goal (straight-line
       subdivision, or A* over the static occupancy grid when
       ``armreflex.sw.astar_apf`` is available and ``waypoints = "astar"``),
-      spaced ``waypoint_spacing_m`` (≈ the global grid resolution). The
-      current waypoint advances when the end effector is within
-      ``waypoint_eps_m`` = 0.05 m of it (the paper's eq. 1 trigger). The last
-      waypoint is the goal itself; success is the end effector within
-      ``goal_tol_m`` = 0.02 m of the goal (``armreflex.sim.metrics``).
+      spaced ``waypoint_spacing_m`` (≈ the global grid resolution), held by
+      the env's :class:`armreflex.sim.task.ReachTask` (the same class the
+      HRL controller and A*+APF use): the current waypoint advances when the
+      end effector is within ``waypoint_eps_m`` = 0.05 m of it (the paper's
+      eq. 1 trigger). The last waypoint is the goal itself; success is the
+      task's ``is_success``: the end effector within ``goal_tol_m`` = 0.02 m
+      of the goal, ``≤`` as in the world's termination. The task has no
+      reward; the env adds it.
     * Reward, see :meth:`LocalAvoidEnv._reward`: the paper's eq. 9
       (``armreflex.training.rewards.reward_terms``: eq. 2 with the fuzzy or
       fixed weights plus the repulsion of eq. 8 over the dynamic obstacles),
@@ -89,15 +101,10 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 from armreflex.sim import kinematics as kin
+from armreflex.sim.occupancy import OccupancyGrid
+from armreflex.sim.task import ReachTask
 from armreflex.sw import observation as obsmod
-from armreflex.sw.global_plan import (
-    MOVES,
-    GridMap,
-    eq1_advance,
-    global_obs_dim,
-    global_observation,
-    grid_from_occupancy,
-)
+from armreflex.sw.global_plan import MOVES, global_obs_dim, global_observation
 from armreflex.sw.local_obs import PREDICTORS, WEIGHT_MODES, LocalObserver, ObserverConfigError
 from armreflex.training import rewards as rw
 
@@ -112,8 +119,22 @@ WAYPOINT_MODES = ("line", "astar", "goal")
 PREDICTION_HORIZON_S = 0.5
 
 
+TRAIN_SEED_BASE = 1_000_000
+"""Every training episode's world seed is drawn at or above this, so no training episode
+shares a seed with an evaluation (the bench's seeds start at 1000; training-time
+validation in :mod:`armreflex.training.learners` uses 100000 and up)."""
+
+
 class EnvConfigError(ValueError):
     """An environment setting is unknown or out of range (one-line message)."""
+
+
+def _check_render_mode(env: type, render_mode: str | None) -> str | None:
+    modes = env.metadata["render_modes"]
+    if render_mode is not None and render_mode not in modes:
+        raise EnvConfigError(f"{env.__name__}: render_mode={render_mode!r}: expected one of "
+                             f"{modes} or None")
+    return render_mode
 
 
 def _from_mapping(cls: type, values: dict[str, Any], where: str) -> Any:
@@ -244,10 +265,11 @@ def line_waypoints(start: np.ndarray, goal: np.ndarray, spacing_m: float) -> lis
     return [start + (goal - start) * (i / n) for i in range(1, n + 1)]
 
 
-def _default_world(max_dq_rad: float) -> Any:
+def _default_world(max_dq_rad: float, goal_tolerance_m: float = 0.02) -> Any:
     from armreflex.sim.world import World, WorldConfig
 
-    return World(WorldConfig(kinematic=True, max_dq_rad=max_dq_rad))
+    return World(WorldConfig(kinematic=True, max_dq_rad=max_dq_rad,
+                             goal_tolerance_m=goal_tolerance_m))
 
 
 class LocalAvoidEnv(gym.Env):
@@ -262,10 +284,12 @@ class LocalAvoidEnv(gym.Env):
         new kinematic ``World``; one PyBullet client per env).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 25}
 
-    def __init__(self, config: LocalEnvConfig | dict | None = None, world: Any = None) -> None:
+    def __init__(self, config: LocalEnvConfig | dict | None = None, world: Any = None,
+                 render_mode: str | None = None) -> None:
         super().__init__()
+        self.render_mode = _check_render_mode(type(self), render_mode)
         if config is None:
             config = LocalEnvConfig()
         elif isinstance(config, dict):
@@ -275,7 +299,8 @@ class LocalAvoidEnv(gym.Env):
             {"collision_penalty": config.collision_penalty, "reach_bonus": config.reach_bonus,
              **dict(config.reward)}
         )
-        self.world = world if world is not None else _default_world(config.max_dq_rad)
+        self.world = world if world is not None else _default_world(config.max_dq_rad,
+                                                                    config.goal_tol_m)
         self.observation_space = gym.spaces.Box(
             -obsmod.CLIP, obsmod.CLIP, (obsmod.OBS_DIM,), np.float32
         )
@@ -285,9 +310,7 @@ class LocalAvoidEnv(gym.Env):
                                            config.lstm_path or None, config.max_dq_rad)
         except ObserverConfigError as exc:
             raise EnvConfigError(f"env.{exc}") from None
-        self._waypoints: list[np.ndarray] = []
-        self._wp_index = 0
-        self._tail_m = np.zeros(0)
+        self.task = ReachTask(eps_m=config.waypoint_eps_m, goal_tolerance_m=config.goal_tol_m)
         self._scene = ""
         self._steps = 0
         self._occ_cache: dict[tuple[str, float], Any] = {}
@@ -308,8 +331,7 @@ class LocalAvoidEnv(gym.Env):
 
             grid = self._occupancy(spacing / 2)
             try:
-                pts = plan_waypoints(grid.occupied, grid.origin_m, grid.resolution_m,
-                                     start, goal, spacing_m=spacing)
+                pts = plan_waypoints(grid, start, goal, spacing_m=spacing)
                 return [np.asarray(p, dtype=np.float64) for p in pts]
             except PlanningError:
                 log.debug("A* found no path: straight-line waypoints")
@@ -322,15 +344,8 @@ class LocalAvoidEnv(gym.Env):
             self._occ_cache[key] = self.world.static_occupancy(resolution_m)
         return self._occ_cache[key]
 
-    def _set_tail(self) -> None:
-        wps = np.array(self._waypoints)
-        seg = np.linalg.norm(np.diff(wps, axis=0), axis=1) if len(wps) > 1 else np.zeros(0)
-        # tail[i]: path length from waypoint i to the goal along the waypoints.
-        self._tail_m = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
-
     def _potential(self, ee: np.ndarray) -> float:
-        wp = self._waypoints[self._wp_index]
-        return -(float(np.linalg.norm(wp - ee)) + float(self._tail_m[self._wp_index]))
+        return -self.task.remaining_path_m(ee)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -346,31 +361,24 @@ class LocalAvoidEnv(gym.Env):
         scene = options.get("scene") or scenes[int(self.np_random.integers(len(scenes)))]
         ep_seed = options.get("episode_seed")
         if ep_seed is None:
-            ep_seed = int(self.np_random.integers(0, 2**31 - 1))
+            ep_seed = int(self.np_random.integers(TRAIN_SEED_BASE, 2**31 - 1))
         self.world.reset(scene, seed=int(ep_seed))
         self._scene = scene
         self._steps = 0
         ee = np.asarray(self.world.ee_pos, dtype=np.float64)
         goal = np.asarray(self.world.goal_pos, dtype=np.float64)
-        self._waypoints = self._lay_waypoints(ee, goal)
-        self._wp_index = 0
-        self._advance(ee)
-        self._set_tail()
+        self.task.set_waypoints(self._lay_waypoints(ee, goal), float(self.world.time_s))
+        self.task.advance(ee, float(self.world.time_s))
         self._observer.reset()
         obs, self._state = self._observe()
-        info = {"scene": scene, "episode_seed": int(ep_seed), "n_waypoints": len(self._waypoints)}
+        info = {"scene": scene, "episode_seed": int(ep_seed),
+                "n_waypoints": len(self.task.waypoints)}
         return obs, info
 
     # -- world reads ----------------------------------------------------------
 
-    def _advance(self, ee: np.ndarray) -> int:
-        """Eq. 1: move on while within ε of the current waypoint; returns waypoints passed."""
-        before = self._wp_index
-        self._wp_index = eq1_advance(self._waypoints, before, ee, self.config.waypoint_eps_m)
-        return self._wp_index - before
-
     def _observe(self) -> tuple[np.ndarray, dict[str, Any]]:
-        obs, st = self._observer.observe(self.world, self._waypoints[self._wp_index])
+        obs, st, _ = self._observer.observe(self.world, self.task.waypoint)
         state = {"ee": st.ee, "d_min": st.d_min, "dist": st.dist, "dyn": st.dyn,
                  "weights": st.weights, "dist_goal": st.dist_goal}
         return obs, state
@@ -381,7 +389,7 @@ class LocalAvoidEnv(gym.Env):
                 collided: bool, success: bool) -> tuple[float, dict[str, float]]:
         """Eq. 9 + terminal extras + progress shaping, times ``reward_scale``."""
         terms = rw.reward_terms(
-            state["weights"], state["ee"], self._waypoints[self._wp_index],
+            state["weights"], state["ee"], self.task.waypoint,
             max(state["d_min"], 0.0), dq, np.maximum(state["dist"][state["dyn"]], 0.0),
             collided=collided, reached=success, params=self.params,
         )
@@ -406,20 +414,26 @@ class LocalAvoidEnv(gym.Env):
         self.world.step(dq)
         self._steps += 1
         ee = np.asarray(self.world.ee_pos, dtype=np.float64)
-        passed = self._advance(ee)
+        passed = self.task.advance(ee, float(self.world.time_s))
         collided = bool(self.world.in_collision())
         obs, state = self._observe()
-        success = (not collided) and state["dist_goal"] < self.config.goal_tol_m
+        success = (not collided) and self.task.is_success(state["ee"])
         reward, terms = self._reward(dq, phi_before, state, collided, success)
         self._state = state
         terminated = collided or success
         truncated = (not terminated) and float(self.world.time_s) >= self._time_limit_s() - 1e-9
         info = {
             "is_success": success, "collision": collided, "waypoints_passed": passed,
-            "waypoint_index": self._wp_index, "dist_goal_m": state["dist_goal"],
+            "waypoint_index": self.task.index, "dist_goal_m": state["dist_goal"],
             "clearance_m": state["d_min"], "scene": self._scene, "reward_terms": terms,
         }
         return obs, reward, terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """The world's RGB frame (``render_mode="rgb_array"``), else None."""
+        if self.render_mode is None:
+            return None
+        return self.world.render_frame()
 
     def close(self) -> None:
         """Release the world's PyBullet client."""
@@ -435,13 +449,14 @@ class EndToEndEnv(LocalAvoidEnv):
     everything else is :class:`LocalAvoidEnv`'s.
     """
 
-    def __init__(self, config: LocalEnvConfig | dict | None = None, world: Any = None) -> None:
+    def __init__(self, config: LocalEnvConfig | dict | None = None, world: Any = None,
+                 render_mode: str | None = None) -> None:
         if config is None:
             config = {}
         if isinstance(config, LocalEnvConfig):
             config = config.as_dict()
         config = {**config, "waypoints": "goal", "predictor": "none"}
-        super().__init__(config, world)
+        super().__init__(config, world, render_mode)
 
 
 # ---------------------------------------------------------------------------
@@ -496,7 +511,9 @@ class GlobalEnvConfig:
     grid_shape : tuple of int
         Shape of the random maps (and of all maps when no scene is given).
     grid_origin_m : tuple of float
-        World position of cell (0, 0, 0) of the random maps, m.
+        Lower corner of cell (0, 0, 0) of the random maps, m (the
+        :mod:`armreflex.sim.occupancy` convention; the default is the corner of
+        ``World.static_occupancy``'s default bounds).
     """
 
     scenes: tuple[str, ...] = ALL_SCENES
@@ -513,7 +530,7 @@ class GlobalEnvConfig:
     reach_max_m: float = 0.8
     min_start_goal_cells: int = 3
     grid_shape: tuple[int, ...] = (12, 16, 9)
-    grid_origin_m: tuple[float, ...] = (-0.15, -0.75, 0.05)
+    grid_origin_m: tuple[float, ...] = (-0.2, -0.8, 0.0)
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.random_map_fraction <= 1.0):
@@ -547,7 +564,7 @@ class GlobalEnvConfig:
 
 
 def random_grid(rng: np.random.Generator, shape: tuple[int, ...], origin_m: np.ndarray,
-                resolution_m: float, n_boxes: tuple[int, int] = (2, 7)) -> GridMap:
+                resolution_m: float, n_boxes: tuple[int, int] = (2, 7)) -> OccupancyGrid:
     """A random map of axis-aligned boxes (1–4 cells a side); the bottom layer is the table."""
     occ = np.zeros(shape, dtype=bool)
     occ[:, :, 0] = True
@@ -555,15 +572,15 @@ def random_grid(rng: np.random.Generator, shape: tuple[int, ...], origin_m: np.n
         size = rng.integers(1, 5, size=3)
         lo = rng.integers(0, np.maximum(np.array(shape) - size, 1))
         occ[lo[0]:lo[0] + size[0], lo[1]:lo[1] + size[1], lo[2]:lo[2] + size[2]] = True
-    return GridMap(occ, np.asarray(origin_m, dtype=np.float64), resolution_m)
+    return OccupancyGrid(occ, np.asarray(origin_m, dtype=np.float64), resolution_m)
 
 
-def scene_grid(scene: str, resolution_m: float) -> GridMap:
+def scene_grid(scene: str, resolution_m: float) -> OccupancyGrid:
     """The static occupancy grid of a scene (through a kinematic ``World``)."""
     world = _default_world(0.1)
     try:
         world.reset(scene, seed=0)
-        return grid_from_occupancy(world.static_occupancy(resolution_m))
+        return world.static_occupancy(resolution_m)
     finally:
         close = getattr(world, "close", None)
         if close is not None:
@@ -576,15 +593,19 @@ class GlobalPlanEnv(gym.Env):
     Parameters
     ----------
     config : GlobalEnvConfig or dict, optional
-    maps : list of GridMap, optional
+    maps : list of OccupancyGrid, optional
         Fixed maps to use instead of the scenes' (tests).
+    render_mode : {"rgb_array"}, optional
+        ``render()`` returns a top view of the map: occupied columns grey,
+        the current cell blue, the goal green.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, config: GlobalEnvConfig | dict | None = None,
-                 maps: list[GridMap] | None = None) -> None:
+                 maps: list[OccupancyGrid] | None = None, render_mode: str | None = None) -> None:
         super().__init__()
+        self.render_mode = _check_render_mode(type(self), render_mode)
         if config is None:
             config = GlobalEnvConfig()
         elif isinstance(config, dict):
@@ -594,19 +615,19 @@ class GlobalPlanEnv(gym.Env):
         dim = global_obs_dim(config.crop)
         self.observation_space = gym.spaces.Box(-4.0, 4.0, (dim,), np.float32)
         self.action_space = gym.spaces.Discrete(6)
-        self._grid: GridMap | None = None
+        self._grid: OccupancyGrid | None = None
         self._dist = np.zeros(0)
         self._cell = np.zeros(3, dtype=int)
         self._goal = np.zeros(3, dtype=int)
         self._steps = 0
         self._max_steps = 1
 
-    def _scene_maps(self) -> list[GridMap]:
+    def _scene_maps(self) -> list[OccupancyGrid]:
         if self._maps is None:
             self._maps = [scene_grid(s, self.config.resolution_m) for s in self.config.scenes]
         return self._maps
 
-    def _draw_map(self) -> GridMap:
+    def _draw_map(self) -> OccupancyGrid:
         cfg = self.config
         use_random = (not cfg.scenes and self._maps is None) or (
             self.np_random.random() < cfg.random_map_fraction)
@@ -616,7 +637,7 @@ class GlobalPlanEnv(gym.Env):
         maps = self._scene_maps()
         return maps[int(self.np_random.integers(len(maps)))]
 
-    def _candidate_cells(self, grid: GridMap) -> np.ndarray:
+    def _candidate_cells(self, grid: OccupancyGrid) -> np.ndarray:
         free = np.argwhere(~grid.occupied)
         centres = grid.centre_of(free)
         r = np.linalg.norm(centres - kin.BASE_POSITION_WORLD, axis=1)
@@ -677,9 +698,19 @@ class GlobalPlanEnv(gym.Env):
         return self._obs(), float(reward), at_goal, truncated, info
 
     @property
-    def grid(self) -> GridMap | None:
+    def grid(self) -> OccupancyGrid | None:
         """The current episode's map."""
         return self._grid
+
+    def render(self) -> np.ndarray | None:
+        """Top view (x down, y across) of the map, 16 px per cell, as RGB uint8."""
+        if self.render_mode is None or self._grid is None:
+            return None
+        column = self._grid.occupied.any(axis=2)
+        img = np.where(column[..., None], 110, 235).astype(np.uint8).repeat(3, axis=2)
+        img[tuple(self._goal[:2])] = (40, 180, 60)
+        img[tuple(self._cell[:2])] = (50, 90, 200)
+        return np.kron(img, np.ones((16, 16, 1), dtype=np.uint8))
 
 
 def _register() -> None:

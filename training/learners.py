@@ -3,10 +3,12 @@
 Every hyperparameter lives in the config (``training/configs/*.toml``)::
 
     [run]     algo ("sac" | "ddpg" | "ppo"), env ("local" | "end_to_end" | "global"),
-              total_steps, seed, n_envs, checkpoint_every, torch_threads,
-              log_every, save_replay_buffer, name, milestones (step counts at
-              which a copy of the model is kept, e.g. for equal-budget
-              ablation comparisons), note (free text for the manifest)
+              total_steps (learning steps, after the warm start), seed, n_envs,
+              checkpoint_every (learning steps), checkpoint_every_s (wall
+              seconds, 0 = off), torch_threads, log_every, save_replay_buffer,
+              name, milestones (learning-step counts at which a copy of the
+              model is kept, e.g. for equal-budget ablation comparisons),
+              note (free text for the manifest)
     [env]     the env's settings (LocalEnvConfig / GlobalEnvConfig)
     [algo]    keyword arguments of the SB3 algorithm (learning_rate, gamma, …)
     [policy]  network sizes: pi, qf (SAC/DDPG) or pi, vf (PPO), activation
@@ -17,22 +19,32 @@ Every hyperparameter lives in the config (``training/configs/*.toml``)::
     [warmstart]  SAC/DDPG on the local envs only: prefill_steps, noise_sigma,
               bc_steps, bc_lr, bc_batch, init_std, critic_steps (see :func:`warm_start`)
 
-:func:`train` runs one training with a tqdm progress bar, writes atomic
-checkpoints to ``<out>.ckpt/`` every ``checkpoint_every`` env steps (model,
-optionally the replay buffer, and a JSON state with the steps and the wall
-time so far), resumes from them with ``resume=True``, saves the final model
-(without replay buffer) to ``out``, evaluates it over seeded episodes and
-records everything in ``models/manifest.json`` (:func:`update_manifest`).
+:func:`train` runs one training with a tqdm progress bar and counts two
+kinds of env steps apart: the warm start's (:func:`warm_start`, SAC/DDPG on
+the local envs) and the learning (RL) steps after it. ``total_steps`` and
+``--steps N`` are learning steps: the run does N RL steps after the warm
+start, whatever its length. The model's SB3 ``num_timesteps`` (the
+manifest's ``steps``) is their sum.
+
+Checkpoints (:mod:`armreflex.training.checkpoint`: model, compressed replay
+buffer, JSON state) go to ``<out>.ckpt/``: right after the warm start, then
+whenever the learning steps cross a multiple of ``checkpoint_every`` or
+``checkpoint_every_s`` wall seconds have passed since the last one, and at
+the end. ``resume=True`` continues from them, and raises
+:class:`TrainConfigError` when there is nothing to resume (``armreflex
+train`` exits 2; it never starts over silently). A run without ``resume``
+clears an earlier checkpoint in that folder (logged). Ctrl-C raises
+:class:`TrainingInterrupted`, which says whether a checkpoint is kept. SB3's
+own log (``progress.csv``) goes to ``<out>.ckpt/sb3/session_<k>/``. The
+final model (without replay buffer) goes to ``out``; it is evaluated over
+seeded episodes and recorded in ``models/manifest.json``
+(:func:`~armreflex.training.checkpoint.update_manifest`).
 """
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
-import json
 import logging
 import math
-import os
 import time
 import tomllib
 from collections import deque
@@ -40,22 +52,53 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from armreflex.common.files import models_dir
+from armreflex.common.files import models_dir, write_atomic
+from armreflex.training.checkpoint import (
+    CURVE_FILE,
+    SB3_LOG_DIR,
+    CheckpointError,
+    clear_checkpoint,
+    has_checkpoint,
+    read_state,
+    restore_replay_buffer,
+    update_manifest,
+    write_checkpoint,
+)
 
 log = logging.getLogger(__name__)
 
 ALGOS = ("sac", "ddpg", "ppo")
 ENV_KINDS = ("local", "end_to_end", "global")
 _RUN_KEYS = {
-    "algo", "env", "total_steps", "seed", "n_envs", "checkpoint_every", "torch_threads",
-    "log_every", "save_replay_buffer", "name", "vec_env", "milestones", "note",
+    "algo", "env", "total_steps", "seed", "n_envs", "checkpoint_every", "checkpoint_every_s",
+    "torch_threads", "log_every", "save_replay_buffer", "name", "vec_env", "milestones", "note",
 }
 _SECTIONS = {"run", "env", "algo", "policy", "per", "noise", "eval", "warmstart"}
-MANIFEST_VERSION = 1
 
 
 class TrainConfigError(ValueError):
     """A training config is unreadable or has a bad field (one-line message)."""
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`train`, with what is left to resume from.
+
+    Parameters
+    ----------
+    checkpoint : Path or None
+        The checkpoint folder when it holds a checkpoint, else None (the run
+        was interrupted before its first one, e.g. during the warm start).
+    learning_steps : int
+        Learning steps in that checkpoint (0 without one).
+    phase : str
+        ``"warm start"`` or ``"learning"``.
+    """
+
+    def __init__(self, checkpoint: Path | None, learning_steps: int, phase: str) -> None:
+        super().__init__(phase)
+        self.checkpoint = checkpoint
+        self.learning_steps = learning_steps
+        self.phase = phase
 
 
 # ---------------------------------------------------------------------------
@@ -110,6 +153,15 @@ def load_config(path: str | Path) -> dict[str, Any]:
         value = run.setdefault(key, default)
         if not isinstance(value, int) or isinstance(value, bool) or value < low:
             raise TrainConfigError(f"{p}: [run] {key}={value!r}: must be an integer >= {low}")
+    every_s = run.setdefault("checkpoint_every_s", 600.0)
+    if not isinstance(every_s, int | float) or isinstance(every_s, bool) or not every_s >= 0:
+        raise TrainConfigError(f"{p}: [run] checkpoint_every_s={every_s!r}: must be a number "
+                               ">= 0 (0 = steps only)")
+    milestones = run.setdefault("milestones", [])
+    if not isinstance(milestones, list) or not all(
+            isinstance(m, int) and not isinstance(m, bool) and m >= 1 for m in milestones):
+        raise TrainConfigError(f"{p}: [run] milestones={milestones!r}: must be a list of "
+                               "integers >= 1 (learning steps)")
     run.setdefault("save_replay_buffer", True)
     run.setdefault("name", p.stem)
     run.setdefault("vec_env", "dummy")
@@ -228,6 +280,7 @@ def build_model(cfg: dict[str, Any], env: Any, seed: int) -> Any:
         sigma = float(cfg["noise"].get("sigma", 0.1))
         kwargs["action_noise"] = NormalActionNoise(np.zeros(6), np.full(6, sigma))
     cls = _algo_class(algo, per_enabled)
+    kwargs.update(_prior_kwargs(cfg, cls))
     try:
         return cls("MlpPolicy", env, seed=seed, policy_kwargs=policy_kwargs, verbose=0, **kwargs)
     except TypeError as exc:
@@ -235,68 +288,19 @@ def build_model(cfg: dict[str, Any], env: Any, seed: int) -> Any:
 
 
 # ---------------------------------------------------------------------------
-# atomic files
-# ---------------------------------------------------------------------------
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def save_model_atomic(model: Any, path: Path) -> None:
-    """``model.save`` to a temporary file, then ``os.replace`` (no replay buffer)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.zip")
-    model.save(tmp)
-    os.replace(tmp, path)
-
-
-def _save_buffer_atomic(model: Any, path: Path) -> None:
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.pkl")
-    model.save_replay_buffer(tmp)
-    os.replace(tmp, path)
-
-
-@contextlib.contextmanager
-def _locked(path: Path) -> Any:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.with_name(path.name + ".lock"), "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
-def update_manifest(manifest_path: str | Path, name: str, entry: dict[str, Any],
-                    section: str = "models") -> None:
-    """Set ``<section>[name] = entry`` in the manifest, atomically and under a file lock."""
-    path = Path(manifest_path)
-    with _locked(path):
-        data: dict[str, Any] = {"manifest_version": MANIFEST_VERSION, "models": {}}
-        if path.is_file():
-            with contextlib.suppress(json.JSONDecodeError):
-                data = json.loads(path.read_text())
-        data.setdefault("models", {})
-        data.setdefault(section, {})[name] = entry
-        data["manifest_version"] = MANIFEST_VERSION
-        _atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
-
-
-# ---------------------------------------------------------------------------
 # callbacks
 # ---------------------------------------------------------------------------
 
 
-def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, total: int, state: dict[str, Any],
+def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str, Any],
                progress: bool) -> Any:
     from stable_baselines3.common.callbacks import BaseCallback
 
+    run = cfg["run"]
+    warm = int(state["warm_start_steps"])
+
     class TrainCallback(BaseCallback):
-        """Progress bar, learning-curve log (CSV) and atomic checkpoints."""
+        """Progress bar (learning steps), learning curve (CSV), milestones and checkpoints."""
 
         def __init__(self) -> None:
             super().__init__()
@@ -304,23 +308,29 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, total: int, state: dict[str,
             self.returns: deque[float] = deque(maxlen=100)
             self.bar = None
             self.t0 = time.monotonic()
+            self.last_ckpt_t = self.t0
             self.last_ckpt = 0
             self.last_log = 0
-            self.curve = ckpt_dir / "curve.csv"
-            self.milestones = [int(m) for m in cfg["run"].get("milestones", [])]
+            self.curve = ckpt_dir / CURVE_FILE
+            self.milestones = sorted(int(m) for m in run["milestones"])
+
+        def learning_steps(self) -> int:
+            """Env steps since the warm start (what ``--steps`` counts)."""
+            return int(self.num_timesteps) - warm
 
         def _on_training_start(self) -> None:
-            self.last_ckpt = self.last_log = self.num_timesteps
+            self.last_ckpt = self.last_log = self.learning_steps()
             if progress:
                 from tqdm import tqdm
 
-                self.bar = tqdm(total=total, initial=self.num_timesteps, unit="step",
-                                desc=cfg["run"]["name"], dynamic_ncols=True)
+                self.bar = tqdm(total=target, initial=self.learning_steps(), unit="step",
+                                desc=f"{run['name']} learning", dynamic_ncols=True)
             if not self.curve.exists():
-                _atomic_write_text(self.curve, "steps,wall_s,episodes,success_rate,"
-                                               "collision_rate,mean_return\n")
+                write_atomic(self.curve, "steps,wall_s,episodes,success_rate,collision_rate,"
+                                         "mean_return,learning_steps\n")
 
-        def _wall(self) -> float:
+        def wall(self) -> float:
+            """Training wall time over all sessions, warm start included (s)."""
             return state["wall_s"] + time.monotonic() - self.t0
 
         def _on_step(self) -> bool:
@@ -331,17 +341,18 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, total: int, state: dict[str,
                     if "episode" in info:
                         self.returns.append(float(info["episode"]["r"]))
                     state["episodes"] = state.get("episodes", 0) + 1
-            n = self.model.n_envs
+            learned = self.learning_steps()
             if self.bar is not None:
-                self.bar.update(n)
-            if self.num_timesteps - self.last_log >= cfg["run"]["log_every"]:
-                self.last_log = self.num_timesteps
+                self.bar.update(self.model.n_envs)
+            if learned - self.last_log >= run["log_every"]:
+                self.last_log = learned
                 self._log_row()
             for m in self.milestones:
-                if self.num_timesteps >= m and not (ckpt_dir / f"model_{m}.zip").exists():
-                    save_model_atomic(self.model, ckpt_dir / f"model_{m}.zip")
-            if self.num_timesteps - self.last_ckpt >= cfg["run"]["checkpoint_every"]:
-                self.last_ckpt = self.num_timesteps
+                if learned >= m and not (ckpt_dir / f"model_{m}.zip").exists():
+                    write_atomic(ckpt_dir / f"model_{m}.zip", self.model.save)
+            every, every_s = run["checkpoint_every"], float(run["checkpoint_every_s"])
+            if (learned // every > self.last_ckpt // every
+                    or (every_s > 0 and time.monotonic() - self.last_ckpt_t >= every_s)):
                 self.checkpoint()
             return True
 
@@ -355,19 +366,21 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, total: int, state: dict[str,
         def _log_row(self) -> None:
             sr, cr, ret = self._rates()
             with self.curve.open("a") as fh:
-                fh.write(f"{self.num_timesteps},{self._wall():.1f},{state.get('episodes', 0)},"
-                         f"{sr:.3f},{cr:.3f},{ret:.3f}\n")
+                fh.write(f"{self.num_timesteps},{self.wall():.1f},{state.get('episodes', 0)},"
+                         f"{sr:.3f},{cr:.3f},{ret:.3f},{self.learning_steps()}\n")
             if self.bar is not None:
                 self.bar.set_postfix(success=f"{sr:.2f}", collision=f"{cr:.2f}")
-            log.info("%s: %d steps, success %.2f, collision %.2f, return %.2f",
-                     cfg["run"]["name"], self.num_timesteps, sr, cr, ret)
+            log.info("%s: %d learning steps (+%d warm start), success %.2f, collision %.2f, "
+                     "return %.2f", run["name"], self.learning_steps(), warm, sr, cr, ret)
 
         def checkpoint(self) -> None:
-            save_model_atomic(self.model, ckpt_dir / "model.zip")
-            if cfg["run"]["save_replay_buffer"] and hasattr(self.model, "replay_buffer"):
-                _save_buffer_atomic(self.model, ckpt_dir / "replay_buffer.pkl")
-            snap = {**state, "steps": int(self.num_timesteps), "wall_s": round(self._wall(), 1)}
-            _atomic_write_text(ckpt_dir / "state.json", json.dumps(snap, indent=2) + "\n")
+            """Write model, replay buffer and state to the checkpoint folder."""
+            self.last_ckpt, self.last_ckpt_t = self.learning_steps(), time.monotonic()
+            snap = {**state, "steps": int(self.num_timesteps),
+                    "learning_steps": self.learning_steps(), "wall_s": round(self.wall(), 1)}
+            write_checkpoint(self.model, ckpt_dir, snap, bool(run["save_replay_buffer"]))
+            log.info("%s: checkpoint at %d learning steps in %s", run["name"],
+                     self.learning_steps(), ckpt_dir)
 
         def _on_training_end(self) -> None:
             if self.bar is not None:
@@ -493,13 +506,23 @@ def evaluate_global(model: Any, cfg: dict[str, Any], episodes: int, seed: int) -
 # ---------------------------------------------------------------------------
 
 
-def _hint_actions(obs: np.ndarray) -> np.ndarray:
+def hint_slice() -> slice:
+    """Where the observation layout keeps ``dq_hint`` (the APF step, in the unit action box).
+
+    The learner hands it to :class:`~armreflex.training.per.PERSAC` as its
+    ``prior_slice``; the warm start and :class:`HintPolicy` read the hint there.
+    """
     from armreflex.sw.observation import FIELDS
 
-    return np.asarray(obs, dtype=np.float64)[:, FIELDS["dq_hint"].slice]
+    return FIELDS["dq_hint"].slice
 
 
-def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int) -> dict[str, Any]:
+def _hint_actions(obs: np.ndarray) -> np.ndarray:
+    return np.asarray(obs, dtype=np.float64)[:, hint_slice()]
+
+
+def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int,
+               progress: bool = False) -> dict[str, Any]:
     """Seed the replay buffer with hint-following episodes and clone the hint into the actor.
 
     Off-policy RL from scratch spends its first tens of thousands of steps
@@ -511,7 +534,8 @@ def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int) -> dict[str
     model (SAC, its ablations, DDPG):
 
     1. runs ``prefill_steps`` env steps with ``clip(hint + N(0, noise_sigma²))``
-       and stores them in the replay buffer (counted in the model's steps);
+       and stores them in the replay buffer (counted in the model's
+       ``num_timesteps``, and reported apart from the learning steps);
     2. fits the actor's mean action to the hint on those observations
        (``bc_steps`` Adam steps, MSE; for SAC its log-std to ``init_std``);
     3. fits the critics for ``critic_steps`` updates with the actor reset
@@ -521,10 +545,21 @@ def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int) -> dict[str
     policy is free to ignore the hint at any time; it is a starting point,
     not an action prior.
 
+    Parameters
+    ----------
+    model : SAC or DDPG
+    env : VecEnv
+    cfg : dict
+        From :func:`load_config`; ``[warmstart]`` is read.
+    seed : int
+    progress : bool
+        Show a tqdm bar over the prefill steps.
+
     Returns
     -------
     dict
-        What was done (for the manifest).
+        What was done (for the manifest); ``prefill_steps`` is the number of
+        env steps taken (a multiple of ``n_envs``).
     """
     import torch as th
 
@@ -537,6 +572,13 @@ def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int) -> dict[str
     obs = env.reset()
     buffer = model.replay_buffer
     done_steps, outcomes = 0, []
+    log.info("%s: warm start, %d prefill steps", cfg["run"]["name"], n_steps)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_steps, unit="step", desc=f"{cfg['run']['name']} warm start",
+                   dynamic_ncols=True)
     while done_steps < n_steps:
         act = np.clip(_hint_actions(obs) + rng.normal(0.0, sigma, (env.num_envs, 6)), -1, 1)
         act = act.astype(np.float32)
@@ -549,6 +591,10 @@ def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int) -> dict[str
         buffer.add(obs, next_obs, act, rew, dones, infos)
         obs = new_obs
         done_steps += env.num_envs
+        if bar is not None:
+            bar.update(env.num_envs)
+    if bar is not None:
+        bar.close()
     model.num_timesteps += done_steps
     model._last_obs = None  # learn() resets the env
 
@@ -603,9 +649,7 @@ class HintPolicy:
 
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, None]:
         """SB3-style ``predict``: the hint (already in the unit action box)."""
-        from armreflex.sw.observation import FIELDS
-
-        return np.asarray(obs, dtype=np.float32)[..., FIELDS["dq_hint"].slice], None
+        return np.asarray(obs, dtype=np.float32)[..., hint_slice()], None
 
 
 def evaluate_reference(config_path: str | Path, manifest_path: str | Path,
@@ -631,15 +675,46 @@ def evaluate_reference(config_path: str | Path, manifest_path: str | Path,
     return entry
 
 
+def _prior_kwargs(cfg: dict[str, Any], cls: type) -> dict[str, Any]:
+    from armreflex.training.per import PERSAC
+
+    if issubclass(cls, PERSAC) and cfg["run"]["env"] != "global":
+        return {"prior_slice": hint_slice()}
+    return {}
+
+
 def _load_for_resume(cfg: dict[str, Any], ckpt_dir: Path, env: Any) -> Any:
+    import zipfile
+
     cls = _algo_class(cfg["run"]["algo"], bool(cfg["per"].get("enabled", False)))
     # the schedule-free settings may change between sessions (e.g. a slower machine)
     overrides = {k: cfg["algo"][k] for k in ("gradient_steps", "batch_size") if k in cfg["algo"]}
-    model = cls.load(ckpt_dir / "model.zip", env=env, **overrides)
-    buf = ckpt_dir / "replay_buffer.pkl"
-    if hasattr(model, "replay_buffer") and buf.is_file():
-        model.load_replay_buffer(buf)
+    path = ckpt_dir / "model.zip"
+    try:
+        model = cls.load(path, env=env, **overrides, **_prior_kwargs(cfg, cls))
+    except (zipfile.BadZipFile, KeyError, ValueError, EOFError) as exc:
+        raise CheckpointError(f"{path}: unreadable checkpoint model ({exc})") from None
+    loaded = restore_replay_buffer(model, ckpt_dir)
+    log.info("resumed %s: model at %d env steps, replay buffer %s", ckpt_dir,
+             model.num_timesteps, loaded or "none")
     return model
+
+
+def _sb3_logger(ckpt_dir: Path, session: int) -> Any:
+    from stable_baselines3.common.logger import configure
+
+    return configure(str(ckpt_dir / SB3_LOG_DIR / f"session_{session}"), ["csv"])
+
+
+def _interrupted(ckpt_dir: Path, phase: str) -> TrainingInterrupted:
+    if not has_checkpoint(ckpt_dir):
+        return TrainingInterrupted(None, 0, phase)
+    try:
+        state = read_state(ckpt_dir)
+    except CheckpointError:
+        state = {}
+    learned = int(state.get("learning_steps", 0))
+    return TrainingInterrupted(ckpt_dir, learned, phase)
 
 
 def train(
@@ -652,7 +727,7 @@ def train(
     manifest_path: str | Path | None = None,
     eval_episodes: int | None = None,
 ) -> dict[str, Any]:
-    """Train, checkpoint, evaluate and record one model.
+    """Warm-start, train, checkpoint, evaluate and record one model (module docstring).
 
     Parameters
     ----------
@@ -661,13 +736,15 @@ def train(
     seed : int, optional
         Overrides ``[run] seed``.
     steps : int, optional
-        Overrides ``[run] total_steps`` (total env steps, including resumed ones).
+        Overrides ``[run] total_steps``: learning (RL) steps after the warm
+        start, counting the resumed ones.
     out_path : str or Path, optional
-        Final model (default ``models/<name>.zip``).
+        Final model (default ``<models_dir()>/<name>.zip``).
     resume : bool
-        Continue from ``<out>.ckpt/`` when a checkpoint is there.
+        Continue from ``<out>.ckpt/``; :class:`TrainConfigError` when it holds
+        no checkpoint. Without it, an earlier checkpoint there is cleared.
     progress : bool
-        Show a tqdm progress bar.
+        Show tqdm progress bars (warm start, learning).
     manifest_path : str or Path, optional
         Manifest to update (default ``<out dir>/manifest.json``; ``""`` = none).
     eval_episodes : int, optional
@@ -676,49 +753,88 @@ def train(
     Returns
     -------
     dict
-        The manifest entry written.
+        The manifest entry written: ``steps`` (all env steps, SB3's
+        ``num_timesteps``) = ``warm_start_steps`` + ``learning_steps``.
+
+    Raises
+    ------
+    TrainConfigError
+        Bad config or arguments, or ``resume`` with nothing to resume.
+    CheckpointError
+        An unreadable checkpoint.
+    TrainingInterrupted
+        On Ctrl-C; its ``checkpoint`` is None when none was written yet.
     """
     import torch
 
     cfg = load_config(config_path)
     run = cfg["run"]
     seed = run["seed"] if seed is None else int(seed)
-    total = run["total_steps"] if steps is None else int(steps)
-    if total < 1:
-        raise TrainConfigError(f"--steps {total}: must be >= 1")
+    target = run["total_steps"] if steps is None else int(steps)
+    if target < 1:
+        raise TrainConfigError(f"--steps {target}: must be >= 1 (learning steps)")
     out = Path(out_path) if out_path else models_dir() / f"{run['name']}.zip"
     ckpt_dir = out.with_name(out.stem + ".ckpt")
+    if resume and not has_checkpoint(ckpt_dir):
+        raise TrainConfigError(f"--resume: no checkpoint in {ckpt_dir}; run without --resume "
+                               "to start fresh")
+    if not resume:
+        removed = clear_checkpoint(ckpt_dir)
+        if removed:
+            log.warning("%s: starting fresh, removed the previous run's %s", ckpt_dir,
+                        ", ".join(removed))
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(run["torch_threads"])
 
     env = make_vec_env(cfg, seed)
-    state: dict[str, Any] = {"steps": 0, "wall_s": 0.0, "episodes": 0, "seed": seed}
-    if resume and (ckpt_dir / "model.zip").is_file():
-        model = _load_for_resume(cfg, ckpt_dir, env)
-        with contextlib.suppress(FileNotFoundError, json.JSONDecodeError):
-            state.update(json.loads((ckpt_dir / "state.json").read_text()))
-        log.info("resuming %s from %d steps", run["name"], model.num_timesteps)
-    else:
-        model = build_model(cfg, env, seed)
-        if cfg["run"]["algo"] in ("sac", "ddpg") and cfg["warmstart"]:
+    phase = "learning" if resume else "warm start"
+    try:
+        state: dict[str, Any] = {"steps": 0, "learning_steps": 0, "warm_start_steps": 0,
+                                 "wall_s": 0.0, "episodes": 0, "seed": seed}
+        if resume:
+            model = _load_for_resume(cfg, ckpt_dir, env)
+            saved = read_state(ckpt_dir)
+            state.update(saved)
+            if "warm_start_steps" not in saved:  # a checkpoint from before the split count
+                state["warm_start_steps"] = int(state.get("warm_start", {})
+                                                .get("prefill_steps", 0))
+        else:
+            model = build_model(cfg, env, seed)
+        model.set_logger(_sb3_logger(ckpt_dir, len(state.get("sessions", []))))
+        if not resume and run["algo"] in ("sac", "ddpg") and cfg["warmstart"]:
             t_ws = time.monotonic()
-            state["warm_start"] = warm_start(model, env, cfg, seed)
+            state["warm_start"] = warm_start(model, env, cfg, seed, progress=progress)
             # the warm start is part of the training's wall time
             state["warm_start"]["wall_s"] = round(time.monotonic() - t_ws, 1)
             state["wall_s"] += state["warm_start"]["wall_s"]
-    state.setdefault("sessions", []).append(
-        {"config_file": cfg["path"], "start_steps": int(model.num_timesteps),
-         "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
-    callback = _callbacks(cfg, ckpt_dir, total, state, progress)
-    remaining = total - int(model.num_timesteps)
-    t0 = time.monotonic()
-    if remaining > 0:
-        model.learn(remaining, callback=callback, reset_num_timesteps=False)
-    wall_s = callback._wall() if remaining > 0 else float(state["wall_s"])
-    if remaining > 0:
-        callback.checkpoint()
-    save_model_atomic(model, out)
-    env.close()
+            state["warm_start_steps"] = int(state["warm_start"].get("prefill_steps", 0))
+            if state["warm_start_steps"]:  # resumable from here on, not only after 1 interval
+                state["steps"] = int(model.num_timesteps)
+                write_checkpoint(model, ckpt_dir, state, bool(run["save_replay_buffer"]))
+                log.info("%s: checkpoint after the warm start (%d steps) in %s", run["name"],
+                         state["warm_start_steps"], ckpt_dir)
+        phase = "learning"
+        warm = int(state["warm_start_steps"])
+        learned = int(model.num_timesteps) - warm
+        state.setdefault("sessions", []).append(
+            {"config_file": cfg["path"], "start_steps": int(model.num_timesteps),
+             "start_learning_steps": learned,
+             "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+        callback = _callbacks(cfg, ckpt_dir, target, state, progress)
+        remaining = target - learned
+        log.info("%s: %d warm-start steps, %d of %d learning steps done, %d to go", run["name"],
+                 warm, learned, target, max(remaining, 0))
+        t0 = time.monotonic()
+        if remaining > 0:
+            model.learn(remaining, callback=callback, reset_num_timesteps=False)
+            if callback.last_ckpt != callback.learning_steps():  # not written at the last step
+                callback.checkpoint()
+        wall_s = callback.wall() if remaining > 0 else float(state["wall_s"])
+    except KeyboardInterrupt:
+        raise _interrupted(ckpt_dir, phase) from None
+    finally:
+        env.close()
+    write_atomic(out, model.save)
     policy_file = out.with_suffix(".npz")
     action_scale = 1.0 if run["env"] == "global" else float(cfg["env"].get("max_dq_rad", 0.1))
     export_policy(model, run["algo"], policy_file, action_scale,
@@ -744,6 +860,8 @@ def train(
         "config_file": cfg["path"],
         "config": {k: v for k, v in cfg.items() if k != "path"},
         "steps": int(model.num_timesteps),
+        "warm_start_steps": warm,
+        "learning_steps": int(model.num_timesteps) - warm,
         "seed": seed,
         "train_wall_s": round(wall_s, 1),
         "this_session_wall_s": round(train_wall, 1),
@@ -754,7 +872,8 @@ def train(
         "warm_start": state.get("warm_start", {}),
         "note": run.get("note", ""),
         "sessions": state.get("sessions", []),
-        "learning_curve": str(ckpt_dir / "curve.csv"),
+        "learning_curve": str(ckpt_dir / CURVE_FILE),
+        "sb3_log": str(ckpt_dir / SB3_LOG_DIR),
         "trained_at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "obs_layout_version": _obs_layout_version(run["env"]),
     }

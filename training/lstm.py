@@ -60,7 +60,6 @@ import argparse
 import json
 import logging
 import math
-import os
 import sys
 import time
 import tomllib
@@ -70,6 +69,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from armreflex.common.files import write_atomic, write_json
 from armreflex.sim.motion import MOTION_KINDS, sample_trajectories
 from armreflex.sw.predictor import (
     HORIZON_STEPS,
@@ -340,27 +340,6 @@ def evaluate_and_time(predictor: LSTMPredictor, cfg: LSTMTrainConfig) -> dict[st
 
 
 # -- files --------------------------------------------------------------------
-def _atomic_write_bytes(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def atomic_torch_save(obj: Any, path: Path) -> None:
-    """``torch.save`` to a temporary file, then ``os.replace``."""
-    _atomic_write_bytes(path, lambda p: torch.save(obj, p))
-
-
-def atomic_write_text(text: str, path: Path) -> None:
-    """Write text to a temporary file, then ``os.replace``."""
-    _atomic_write_bytes(path, lambda p: p.write_text(text))
-
-
 def checkpoint_path(cfg: LSTMTrainConfig, seed: int) -> Path:
     """Where the periodic checkpoint of a run lives."""
     return Path(cfg.train.checkpoint_dir) / f"lstm_seed{seed}.ckpt"
@@ -404,7 +383,8 @@ def train_lstm(
     out_path : path
         Model file to write (``{"config", "state_dict"}``).
     resume : bool
-        Continue from this seed's checkpoint if there is one.
+        Continue from this seed's checkpoint; :class:`LSTMTrainError` when
+        there is none (no silent fresh start).
     progress : bool
         Show a tqdm progress bar.
     manifest_path : path, optional
@@ -456,8 +436,9 @@ def train_lstm(
         except (KeyError, RuntimeError, ValueError, TypeError) as exc:
             raise LSTMTrainError(f"{ckpt}: incomplete or corrupt checkpoint ({exc})") from exc
         log.info("resumed %s at step %d", ckpt, step)
-    elif resume:
-        log.warning("no checkpoint at %s; training from scratch", ckpt)
+    elif resume:  # no silent fresh start: the caller asked to continue something
+        raise LSTMTrainError(f"--resume: no checkpoint at {ckpt}; run without --resume "
+                             "to start fresh")
 
     t_data = time.perf_counter()
     traj = training_trajectories(cfg, seed)
@@ -466,14 +447,14 @@ def train_lstm(
     t0, c0 = time.perf_counter(), time.process_time()
 
     def save_checkpoint() -> None:
-        atomic_torch_save({
+        write_atomic(ckpt, lambda tmp: torch.save({
             "config": cfg.as_dict(), "seed": seed, "step": step,
             "wall_s": wall_before + time.perf_counter() - t0,
             "cpu_s": cpu_before + time.process_time() - c0,
             "model": net.state_dict(), "optimizer": opt.state_dict(),
             "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
             "losses": losses,
-        }, ckpt)
+        }, tmp))
 
     bar = None
     if progress:
@@ -516,7 +497,8 @@ def train_lstm(
         return {"complete": False, "step": step, "checkpoint": str(ckpt)}
 
     net.eval()
-    atomic_torch_save({"config": asdict(cfg.model), "state_dict": net.state_dict()}, out_path)
+    final = {"config": asdict(cfg.model), "state_dict": net.state_dict()}
+    write_atomic(out_path, lambda tmp: torch.save(final, tmp))
     predictor = LSTMPredictor.load(out_path)
     t_eval = time.perf_counter()
     results = evaluate_and_time(predictor, cfg)
@@ -539,7 +521,7 @@ def train_lstm(
         **results,
     }
     log.info("held-out evaluation and timing in %.1f s", time.perf_counter() - t_eval)
-    atomic_write_text(json.dumps(manifest, indent=2) + "\n", manifest_path)
+    write_json(manifest_path, manifest)
     if report_dir is not None:
         write_prediction_report(manifest, Path(report_dir))
     return manifest
@@ -571,7 +553,7 @@ def reevaluate(
     if manifest.get("config") != cfg.as_dict():
         raise LSTMTrainError(f"{manifest_path}: made with another config than {config_path}")
     manifest.update(evaluate_and_time(LSTMPredictor.load(model_path), cfg))
-    atomic_write_text(json.dumps(manifest, indent=2) + "\n", manifest_path)
+    write_json(manifest_path, manifest)
     if report_dir is not None:
         write_prediction_report(manifest, Path(report_dir))
     return manifest
@@ -584,12 +566,15 @@ def inference_timing(
     calls = TIMING_CALLS if calls is None else calls
     rng = np.random.default_rng(0)
     h = np.cumsum(rng.normal(scale=0.02, size=(n_obstacles, predictor.history_len, 3)), axis=1)
-    for _ in range(50):
-        predictor.predict(h)
+    # a different history per call: the LSTM predictor returns a repeated history's cached result
+    shifts = 1e-6 * rng.standard_normal((50 + calls, 1, 1, 3))
+    for k in range(50):
+        predictor.predict(h + shifts[k])
     times = []
-    for _ in range(calls):
+    for k in range(calls):
+        hk = h + shifts[50 + k]
         t = time.perf_counter()
-        predictor.predict(h)
+        predictor.predict(hk)
         times.append(time.perf_counter() - t)
     return float(np.median(times) * 1e3)
 
@@ -610,7 +595,7 @@ def write_prediction_report(manifest: dict[str, Any], report_dir: Path) -> None:
         "cpu_time_s": manifest.get("cpu_time_s"),
         "inference_ms_5_obstacles": timing, "evaluation": ev,
     }
-    atomic_write_text(json.dumps(data, indent=2) + "\n", report_dir / "prediction.json")
+    write_json(report_dir / "prediction.json", data)
     cpu = manifest.get("cpu_time_s")
     cpu_text = f"{cpu} s CPU" if cpu is not None else "CPU time not recorded"
     lines = [
@@ -675,7 +660,7 @@ def write_prediction_report(manifest: dict[str, Any], report_dir: Path) -> None:
     lines += ["", "Reproduce: `python -m armreflex.training.lstm --config "
               "training/configs/lstm.toml --seed "
               f"{manifest['seed']} --out models/lstm.pt --report-dir reports`", ""]
-    atomic_write_text("\n".join(lines), report_dir / "prediction.md")
+    write_atomic(report_dir / "prediction.md", "\n".join(lines))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -47,17 +47,28 @@ O(N) pass.
 ``SAC.train`` and three changes, each marked ``# PER:`` — the critic loss is
 the IS-weighted mean squared TD error, TD priorities are written back, and
 β is annealed. The actor and entropy losses are unchanged (unweighted), as
-in Schaul et al., where only the value update is corrected.
+in Schaul et al., where only the value update is corrected; one change marked
+``# PRIOR:`` adds the optional behaviour-cloning term (``prior_alpha``) toward
+a prior action the caller locates in the observation (``prior_slice``; this
+module knows nothing of the observation layout). pyproject pins SB3 to the
+followed minor version (:data:`SB3_FOLLOWED_VERSION`), and
+tests/test_sb3_train_loop.py fails when the installed ``SAC.train`` is no
+longer the one copied, and checks that with uniform priorities, unit IS
+weights and ``prior_alpha = 0`` a PERSAC step equals SAC's bit for bit.
 """
 
 from __future__ import annotations
 
+import ast
+import hashlib
+import inspect
 import logging
+import textwrap
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
-from armreflex.sw.observation import FIELDS
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
@@ -65,8 +76,15 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecNormalize
 from torch.nn import functional as fn
 
-PRIOR_SLICE = FIELDS["dq_hint"].slice  # the APF prior action, already in the unit action box
 log = logging.getLogger(__name__)
+
+#: The SB3 minor version whose ``SAC.train`` :meth:`PERSAC.train` follows
+#: (pyproject pins ``stable-baselines3`` to it), and the fingerprint
+#: (:func:`source_fingerprint`) of that ``SAC.train``. A test fails when the
+#: installed SB3's loop differs: re-read PERSAC.train against the new code,
+#: port the change, then record the new fingerprint and version here.
+SB3_FOLLOWED_VERSION = "2.9"
+SB3_SAC_TRAIN_FINGERPRINT = "950ffefd5b1d209e5013d8d2e9ddec743877b28848265c5b1b3c4a41c2eca27e"
 
 ALPHA = 0.6
 BETA_START = 0.4
@@ -77,6 +95,31 @@ PER_MODES = ("reward", "td")
 
 class PERConfigError(ValueError):
     """A prioritised-replay setting is invalid."""
+
+
+def source_fingerprint(func: Callable[..., Any]) -> str:
+    """SHA-256 of a function's syntax tree, blind to comments, layout and docstring.
+
+    Parameters
+    ----------
+    func : callable
+        A function defined in Python source (e.g. ``stable_baselines3.SAC.train``).
+
+    Returns
+    -------
+    str
+        Hex digest of ``ast.dump`` of the function without its name, its
+        docstring and line numbers, so only a change of the code changes it.
+    """
+    tree = ast.parse(textwrap.dedent(inspect.getsource(func)))
+    node = tree.body[0]
+    body = getattr(node, "body", [])
+    if (body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+            and isinstance(body[0].value.value, str)):
+        node.body = body[1:]  # type: ignore[attr-defined]
+    if hasattr(node, "name"):
+        node.name = "_"  # type: ignore[attr-defined]
+    return hashlib.sha256(ast.dump(node, include_attributes=False).encode()).hexdigest()
 
 
 def eq10_probabilities(
@@ -403,28 +446,53 @@ class PERSAC(SAC):
         0 (default): plain SAC actor loss. > 0: the actor loss becomes
         ``λ·L_SAC + ‖a_π − a_prior‖²`` with ``λ = prior_alpha / mean|Q|``,
         the behaviour-cloning regulariser of TD3+BC (Fujimoto & Gu 2021,
-        α = 2.5 there) applied to SAC, where ``a_prior`` is the observation's
-        ``dq_hint`` (the APF step, in the unit action box). It keeps the
-        fine-tuned actor near the potential-field prior it was warm-started
-        on, except where the critic clearly prefers a deviation; without it,
-        short SAC runs on this CPU drifted from the prior into self and table
-        collisions.
+        α = 2.5 there) applied to SAC, where ``a_prior`` is
+        ``observation[prior_slice]``. It keeps the fine-tuned actor near the
+        prior it was warm-started on, except where the critic clearly prefers
+        a deviation; without it, short SAC runs on this CPU drifted from the
+        prior into self and table collisions.
+    prior_slice : slice, optional
+        Where the prior action sits in the observation, already in the unit
+        action box (the learner passes the observation layout's ``dq_hint``
+        slice, the APF step). Required when ``prior_alpha > 0``; its width
+        must be the action dimension.
     """
 
-    def __init__(self, *args: Any, prior_alpha: float = 0.0, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, prior_alpha: float = 0.0, prior_slice: slice | None = None,
+                 **kwargs: Any) -> None:
         if not (isinstance(prior_alpha, int | float) and prior_alpha >= 0):
             raise PERConfigError(f"PERSAC: prior_alpha={prior_alpha!r} must be a number >= 0")
+        if prior_slice is not None and not isinstance(prior_slice, slice):
+            raise PERConfigError(f"PERSAC: prior_slice={prior_slice!r} must be a slice")
+        if prior_alpha > 0 and prior_slice is None:
+            raise PERConfigError(f"PERSAC: prior_alpha={prior_alpha} needs a prior_slice")
         self.prior_alpha = float(prior_alpha)
+        self.prior_slice = prior_slice
         if kwargs.get("replay_buffer_class") is None:
             kwargs["replay_buffer_class"] = PrioritizedReplayBuffer
         if not issubclass(kwargs["replay_buffer_class"], PrioritizedReplayBuffer):
             raise PERConfigError("PERSAC: replay_buffer_class must be a PrioritizedReplayBuffer")
         super().__init__(*args, **kwargs)
+        if kwargs.get("_init_setup_model", True):
+            self._check_prior_slice()
+
+    def _check_prior_slice(self) -> None:
+        if self.prior_alpha <= 0:
+            return
+        if self.prior_slice is None:
+            raise PERConfigError(f"PERSAC: prior_alpha={self.prior_alpha} needs a prior_slice")
+        obs_dim = int(np.prod(self.observation_space.shape))
+        width = len(range(obs_dim)[self.prior_slice])
+        act_dim = int(np.prod(self.action_space.shape))
+        if width != act_dim:
+            raise PERConfigError(f"PERSAC: prior_slice={self.prior_slice} selects {width} of "
+                                 f"{obs_dim} observation entries; the action has {act_dim}")
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """SAC's update with IS-weighted critic loss and TD-priority write-back."""
         buffer = self.replay_buffer
         assert isinstance(buffer, PrioritizedReplayBuffer)
+        self._check_prior_slice()  # a loaded model gets prior_slice from load(..., prior_slice=)
         # PER: anneal β from beta_start to 1 over the run.
         buffer.set_progress(1.0 - self._current_progress_remaining)
         self.policy.set_training_mode(True)
@@ -473,10 +541,12 @@ class PERSAC(SAC):
 
             current_q_values = self.critic(replay_data.observations, replay_data.actions)
 
-            # PER: IS-weighted mean squared TD error instead of F.mse_loss.
+            # PER: IS-weighted mean squared TD error, mean(w·(q − y)²), written as the MSE
+            # of √w·q against √w·y: with all weights 1 it is SB3's loss bit for bit.
             weights = replay_data.weights
+            root_w = weights.sqrt()
             critic_loss = 0.5 * sum(
-                (weights * (current_q - target_q_values) ** 2).mean()
+                fn.mse_loss(root_w * current_q, root_w * target_q_values)
                 for current_q in current_q_values
             )
             assert isinstance(critic_loss, th.Tensor)
@@ -496,9 +566,9 @@ class PERSAC(SAC):
             q_values_pi = th.cat(self.critic(replay_data.observations, actions_pi), dim=1)
             min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
             actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
-            # PRIOR: SAC+BC regulariser toward the observation's APF step.
+            # PRIOR: SAC+BC regulariser toward the prior action in the observation.
             if self.prior_alpha > 0:
-                prior = replay_data.observations[:, PRIOR_SLICE].clamp(-1.0, 1.0)
+                prior = replay_data.observations[:, self.prior_slice].clamp(-1.0, 1.0)
                 lam = self.prior_alpha / min_qf_pi.abs().mean().detach().clamp_min(1e-6)
                 actor_loss = lam * actor_loss + fn.mse_loss(actions_pi, prior)
             actor_losses.append(actor_loss.item())

@@ -6,7 +6,7 @@
    float actor in the kinematic world (the same encoder as training), so the
    hidden-layer formats are chosen on the inputs the actor really sees.
 3. :func:`armreflex.hw_model.image.image_from_float` quantises it, with the
-   interlock thresholds below and the UR5's arm-sphere count.
+   shipped :class:`~armreflex.hw_model.interlock.InterlockConfig` (``INTERLOCK``).
 4. Two measurements on the same seeds: the action error between float and
    fixed point over the calibration and held-out observations, and the
    closed-loop success of the float and the fixed backend (dynamic physics).
@@ -24,15 +24,17 @@ from pathlib import Path
 import numpy as np
 from armreflex.hw_model import mlp as hwm
 from armreflex.hw_model.image import AcceleratorImage, image_from_float
+from armreflex.hw_model.interlock import InterlockConfig
 from armreflex.sim import kinematics as kin
 from armreflex.sw.observation import OBS_LAYOUT_VERSION
 from armreflex.sw.policy_io import MLPPolicy
 
 logger = logging.getLogger(__name__)
 
-# Interlock thresholds, centre to centre (they include both radii; arm spheres are
-# 0.064-0.100 m, moving obstacles 0.05-0.07 m). Chosen on a 20-episode probe of the
-# dynamic scene (seeds 0-19, the full HRL, fixed backend):
+# The interlock: InterlockConfig's defaults (hw_model/interlock.py) are the shipped
+# settings, centre to centre (they include both radii; arm spheres are 0.064-0.100 m,
+# moving obstacles 0.05-0.07 m). Chosen on a 20-episode probe of the dynamic scene
+# (seeds 0-19, the full HRL, fixed backend):
 #   no interlock                          85 % success, 5 % collisions
 #   stop 0.19, slow 0.26, pred-slow 0.22  70 % / 25 % (holding still lets obstacles hit)
 #   slow 0.20 only                        90 % / 0 %
@@ -40,11 +42,7 @@ logger = logging.getLogger(__name__)
 #   stop 0.12, slow 0.20, pred-slow 0.20  85 % / 0 %
 # "Stop" holds the arm, which cannot dodge an obstacle that keeps coming, so it is
 # kept for near contact only; "slow" halves every joint step near an obstacle.
-STOP_DISTANCE_M = 0.12
-SLOW_DISTANCE_M = 0.20
-PRED_SLOW_DISTANCE_M = 0.0
-SLOW_FACTOR = 0.5
-N_INTERLOCK_OBSTACLES = 5
+INTERLOCK = InterlockConfig(n_spheres=kin.N_SPHERES)
 CALIBRATION_SCENES = ("static", "dynamic", "assembly", "warehouse", "narrow", "welding")
 
 
@@ -88,15 +86,28 @@ def calibration_observations(actor: MLPPolicy, episodes: int, seed: int) -> np.n
     return np.array(out)
 
 
-def quantize(actor: MLPPolicy, calibration_x: np.ndarray, description: str) -> AcceleratorImage:
-    """Quantise a float actor with the project's interlock settings."""
+def quantize(actor: MLPPolicy, calibration_x: np.ndarray, description: str,
+             interlock: InterlockConfig = INTERLOCK) -> AcceleratorImage:
+    """Quantise a float actor with the project's interlock configuration.
+
+    Parameters
+    ----------
+    actor : MLPPolicy
+        The float actor (tanh head).
+    calibration_x : ndarray (B, D)
+        Observations for the hidden-layer formats.
+    description : str
+        Stored in the image.
+    interlock : InterlockConfig
+        The interlock written into the image (by default the shipped one).
+
+    Returns
+    -------
+    AcceleratorImage
+    """
     return image_from_float(
-        actor.weights, actor.biases, OBS_LAYOUT_VERSION,
-        n_spheres=kin.N_SPHERES, n_obstacles=N_INTERLOCK_OBSTACLES,
-        stop_distance_m=STOP_DISTANCE_M, slow_distance_m=SLOW_DISTANCE_M,
-        pred_stop_distance_m=0.0, pred_slow_distance_m=PRED_SLOW_DISTANCE_M,
-        slow_factor=SLOW_FACTOR, action_max_rad=actor.action_scale,
-        calibration_x=calibration_x, description=description,
+        actor.weights, actor.biases, OBS_LAYOUT_VERSION, interlock=interlock,
+        action_max_rad=actor.action_scale, calibration_x=calibration_x, description=description,
     )
 
 

@@ -4,11 +4,11 @@
 
 Steps the local-layer env (``armreflex.training.envs.LocalAvoidEnv``, kinematic
 world) with the observation's own ``dq_hint`` plus seeded noise, and records
-per decision the normalised observation, the arm-sphere centres
-(``armreflex.sim.kinematics.arm_spheres``) and the nearest obstacles' current
-and constant-velocity predicted (0.5 s) positions, packed as the backends pack
-them (``armreflex.sw.backends.SafetyInput.build``). The file is read by
-``tests/rtl/test_cosim.py::test_recorded_episode_vectors``.
+per decision the normalised observation and the interlock input that a
+constant-velocity :class:`armreflex.sw.local_obs.LocalObserver` derives from
+the same world (the arm-sphere centres and the nearest moving obstacles'
+current and predicted positions, under the observer's one nearest-obstacle
+rule). The file is read by ``tests/rtl/test_cosim.py::test_recorded_episode_vectors``.
 """
 
 from __future__ import annotations
@@ -17,29 +17,25 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from armreflex.rtl.vectors import save_recorded
-from armreflex.sim import kinematics as kin
+from armreflex.hw_model.interlock import InterlockConfig
+from armreflex.rtl.harness.vectors import save_recorded
 from armreflex.sw import observation as obsmod
-from armreflex.sw.backends import SafetyInput
+from armreflex.sw.local_obs import LocalObserver
 from armreflex.training.envs import LocalAvoidEnv
-
-N_OBSTACLE_SLOTS = 5
-HORIZON_S = 0.5
 
 
 def record(decisions: int, seed: int) -> dict[str, np.ndarray]:
     """Run episodes until ``decisions`` decisions are recorded."""
     env = LocalAvoidEnv()
+    safety_observer = LocalObserver("cv", "fixed",
+                                    interlock_slots=InterlockConfig().n_obstacles)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
+    safety_observer.reset()
     rows: dict[str, list] = {"obs": [], "spheres": [], "obstacles": [], "valid": []}
     episode = 0
     while len(rows["obs"]) < decisions:
-        w = env.world
-        spheres, _ = kin.arm_spheres(np.asarray(w.q, dtype=np.float64))
-        cur = np.asarray(w.obstacle_positions, dtype=np.float64).reshape(-1, 3)
-        vel = np.asarray(w.obstacle_velocities, dtype=np.float64).reshape(-1, 3)
-        safety = SafetyInput.build(spheres, cur, cur + HORIZON_S * vel, N_OBSTACLE_SLOTS)
+        _, _, safety = safety_observer.observe(env.world, env.world.goal_pos)
         rows["obs"].append(np.asarray(obs, dtype=np.float64))
         rows["spheres"].append(safety.spheres_m)
         rows["obstacles"].append(safety.obstacles_m)
@@ -50,6 +46,7 @@ def record(decisions: int, seed: int) -> dict[str, np.ndarray]:
         if term or trunc:
             episode += 1
             obs, _ = env.reset(seed=seed + episode)
+            safety_observer.reset()
     env.close()
     return {k: np.stack(v) for k, v in rows.items()}
 

@@ -11,7 +11,7 @@ from armreflex.sim import kinematics as kin
 from armreflex.sim.world import World, WorldConfig
 from armreflex.sw.backends import FixedBackend, SafetyInput
 from armreflex.sw.local_obs import LocalObserver
-from armreflex.sw.observation import OBS_DIM
+from armreflex.sw.observation import OBS_DIM, OBS_LAYOUT_VERSION
 
 pytestmark = pytest.mark.skipif(shutil.which("iverilog") is None, reason="iverilog missing")
 
@@ -19,24 +19,24 @@ pytestmark = pytest.mark.skipif(shutil.which("iverilog") is None, reason="iveril
 def test_rtl_backend_matches_fixed_over_an_episode():
     from armreflex.sw.rtl_backend import RTLBackend
 
-    image = random_image(OBS_DIM, (16, 16), seed=5, n_spheres=kin.N_SPHERES, n_obstacles=5)
+    image = random_image(OBS_DIM, (16, 16), seed=5, n_spheres=kin.N_SPHERES, n_obstacles=5,
+                         obs_layout_version=OBS_LAYOUT_VERSION)
     fixed, rtl = FixedBackend(image), RTLBackend(image, lanes=4)
     world = World(WorldConfig(kinematic=True))
-    observer = LocalObserver("cv", "fuzzy")
+    observer = LocalObserver("cv", "fuzzy", interlock_slots=image.n_obstacles)
     statuses, compared = set(), 0
     try:
         world.reset("dynamic", seed=3)
         observer.reset()
         while not world.done and compared < 60:
-            obs, state = observer.observe(world, world.goal_pos)
-            spheres, _ = kin.arm_spheres(world.q)
-            pos = world.obstacle_positions[state.dyn]
-            # a tight slow threshold in the image is not needed: pull one obstacle
-            # onto the arm every tenth decision so that stop decisions are compared too
+            obs, _, safety = observer.observe(world, world.goal_pos)
+            # pull one obstacle onto the arm every tenth decision so that stop
+            # decisions are compared too
             if compared % 10 == 9:
-                pos = pos.copy()
-                pos[0] = spheres[4]
-            safety = SafetyInput.build(spheres, pos, pos + state.pred_disp[state.dyn], 5)
+                obstacles, valid = safety.obstacles_m.copy(), safety.valid.copy()
+                obstacles[:, 0] = safety.spheres_m[4]
+                valid[:, 0] = True
+                safety = SafetyInput(safety.spheres_m, obstacles, valid)
             a, b = fixed.decide(obs, safety), rtl.decide(obs, safety)
             np.testing.assert_array_equal(b.raw_int, a.raw_int)
             assert b.status == a.status

@@ -5,12 +5,13 @@ from __future__ import annotations
 import logging
 import os
 import re
-import tempfile
 from pathlib import Path
 
 from amaranth.back import verilog
+from armreflex.common.files import write_atomic
 from armreflex.hw_model.image import AcceleratorImage
-from armreflex.rtl.top import Accelerator
+from armreflex.rtl.gateware.schedule import DEFAULT_LANES
+from armreflex.rtl.gateware.top import Accelerator
 
 log = logging.getLogger(__name__)
 TOP_NAME = "armreflex_accel"
@@ -45,7 +46,8 @@ def verilog_text(
     return text
 
 
-def export_verilog(image: AcceleratorImage, out_dir: str | os.PathLike, lanes: int = 16) -> Path:
+def export_verilog(image: AcceleratorImage, out_dir: str | os.PathLike,
+                   lanes: int = DEFAULT_LANES) -> Path:
     """Write ``armreflex_accel.v`` (memories initialised from ``image``) atomically.
 
     Parameters
@@ -55,21 +57,15 @@ def export_verilog(image: AcceleratorImage, out_dir: str | os.PathLike, lanes: i
     out_dir : path-like
         Destination folder (created).
     lanes : int
-        MAC lanes.
+        MAC lanes (default :data:`~armreflex.rtl.gateware.schedule.DEFAULT_LANES`).
 
     Returns
     -------
     Path
         The written Verilog file.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{TOP_NAME}.v"
+    path = Path(out_dir) / f"{TOP_NAME}.v"
     text = verilog_text(image, lanes)
-    fd, tmp = tempfile.mkstemp(dir=out, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+    write_atomic(path, text)
     log.info("wrote %s (%d lanes, %d bytes)", path, lanes, len(text))
     return path

@@ -1,8 +1,11 @@
 """Run the exported Verilog on Icarus through cocotb and compare with hw_model.
 
-One Icarus build per (image, lanes) configuration is cached under
-``build_root``; a run feeds a whole vector set through one simulation. The
-testbench is :mod:`armreflex.rtl.cosim_bench`.
+One Icarus build per distinct Verilog text is cached under ``build_root``
+(by default the user cache, ``armreflex.common.files.cache_dir("cosim")``);
+a run feeds a whole vector set through one simulation. The testbench is
+:mod:`armreflex.rtl.harness.batch_bench`; requests are framed by
+:mod:`armreflex.hw_model.codec`, and every decision has a cycle budget
+(:func:`timeout_cycles`) after which the testbench fails with a message.
 """
 
 from __future__ import annotations
@@ -16,14 +19,36 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from armreflex.common.files import cache_dir, write_atomic
+from armreflex.hw_model import codec
 from armreflex.hw_model.image import AcceleratorImage
-from armreflex.rtl import schedule as sch
-from armreflex.rtl import vectors as vecs
-from armreflex.rtl.export import TOP_NAME, verilog_text
-from armreflex.rtl.top import accelerator_latency
+from armreflex.rtl.flow.export import TOP_NAME, verilog_text
+from armreflex.rtl.gateware import schedule as sch
+from armreflex.rtl.gateware.top import accelerator_latency
+from armreflex.rtl.harness import vectors as vecs
 
 log = logging.getLogger(__name__)
-DEFAULT_BUILD_ROOT = Path("build") / "cosim"
+TIMESCALE = ("1ns", "1ps")
+
+
+def default_build_root() -> Path:
+    """Where Icarus builds are cached: ``cache_dir("cosim")``."""
+    return cache_dir("cosim")
+
+
+def timeout_cycles(image: AcceleratorImage, lanes: int) -> int:
+    """Cycle budget of one decision in the testbenches: 20× the stall-free latency."""
+    return 20 * accelerator_latency(image, lanes) + 1000
+
+
+def failure_reason(log_file: Path) -> str:
+    """The last error-like line of a simulator log (one line)."""
+    text = log_file.read_text(errors="replace") if log_file.exists() else ""
+    keys = ("Error", "error", "FAIL")
+    lines = [ln.strip() for ln in text.splitlines() if any(k in ln for k in keys)]
+    if text:
+        log.error("co-simulation log tail:\n%s", text[-3000:])
+    return lines[-1] if lines else "see the simulator log"
 
 
 class CosimError(RuntimeError):
@@ -59,11 +84,20 @@ class CosimResult:
     want: dict = field(repr=False)
 
 
-def build(image: AcceleratorImage, lanes: int, build_root: Path = DEFAULT_BUILD_ROOT) -> Path:
+def build(image: AcceleratorImage, lanes: int, build_root: Path | None = None) -> Path:
     """Export Verilog and compile it with Icarus once per distinct Verilog text.
 
     The cache key is the SHA-256 of the generated Verilog itself, so a stale
     build can never be reused.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        The actor built into the memories.
+    lanes : int
+        MAC lanes.
+    build_root : Path, optional
+        Cache folder (default :func:`default_build_root`).
 
     Returns
     -------
@@ -76,14 +110,14 @@ def build(image: AcceleratorImage, lanes: int, build_root: Path = DEFAULT_BUILD_
         raise CosimError("Icarus Verilog (iverilog) is not installed: apt-get install iverilog")
     text = verilog_text(image, lanes, for_icarus=True)
     key = hashlib.sha256(text.encode()).hexdigest()[:16]
-    bdir = Path(build_root).resolve() / f"{TOP_NAME}_{lanes}_{key}"
+    root = default_build_root() if build_root is None else Path(build_root)
+    bdir = root.resolve() / f"{TOP_NAME}_{lanes}_{key}"
     vfile = bdir / f"{TOP_NAME}.v"
     if not (bdir / "sim.vvp").exists():
-        bdir.mkdir(parents=True, exist_ok=True)
-        vfile.write_text(text)
+        write_atomic(vfile, text)
         runner = get_runner("icarus")
         runner.build(sources=[vfile], hdl_toplevel=TOP_NAME, build_dir=bdir,
-                     timescale=("1ns", "1ps"), always=True, log_file=bdir / "build.log")
+                     timescale=TIMESCALE, always=True, log_file=bdir / "build.log")
     return bdir
 
 
@@ -97,7 +131,7 @@ def run(
     resets: int = 0,
     reload_image: AcceleratorImage | None = None,
     reload_at: int | None = None,
-    build_root: Path = DEFAULT_BUILD_ROOT,
+    build_root: Path | None = None,
 ) -> CosimResult:
     """Co-simulate a vector set and compare every output with hw_model.
 
@@ -108,7 +142,7 @@ def run(
     lanes : int
         MAC lanes.
     vec : dict of ndarray
-        From :func:`armreflex.rtl.vectors.random_vectors` (or recorded).
+        From :func:`armreflex.rtl.harness.vectors.random_vectors` (or recorded).
     seed : int
         Testbench RNG seed (backpressure, reset points).
     backpressure : bool
@@ -120,8 +154,8 @@ def run(
         decisions are checked against it.
     reload_at : int, optional
         Decision index of the reload.
-    build_root : Path
-        Cache of Icarus builds.
+    build_root : Path, optional
+        Cache of Icarus builds (default :func:`default_build_root`).
 
     Returns
     -------
@@ -145,28 +179,25 @@ def run(
     latency = accelerator_latency(image, lanes)
     rng = np.random.default_rng(seed)
     reset_at = np.sort(rng.choice(n, size=min(resets, n), replace=False)) if resets else []
-    geo = np.array([vecs.geometry_words(image, vec["spheres"][b], vec["obstacles"][b],
-                                     vec["valid"][b]) for b in range(n)], dtype=np.int64)
+    geo = codec.encode_geometry(image, vec["spheres"], vec["obstacles"], vec["valid"])
     with tempfile.TemporaryDirectory(dir=bdir) as td:
         inp, outp = Path(td) / "in.npz", Path(td) / "out.npz"
         np.savez(inp, obs=vec["obs"], geo=geo, reset_at=np.asarray(reset_at, dtype=np.int64),
                  **extra)
         meta = {"seed": int(seed), "backpressure": bool(backpressure),
-                "act_dim": image.act_dim, "latency": int(latency)}
+                "act_dim": image.act_dim, "latency": int(latency),
+                "timeout_cycles": timeout_cycles(image, lanes)}
         env = {"ARMREFLEX_COSIM_IN": str(inp), "ARMREFLEX_COSIM_OUT": str(outp),
                "ARMREFLEX_COSIM_META": json.dumps(meta)}
         runner = get_runner("icarus")
         try:
-            runner.test(test_module="armreflex.rtl.cosim_bench", hdl_toplevel=TOP_NAME,
+            runner.test(test_module="armreflex.rtl.harness.batch_bench", hdl_toplevel=TOP_NAME,
                         hdl_toplevel_lang="verilog", build_dir=bdir, test_dir=td, extra_env=env,
-                        timescale=("1ns", "1ps"), log_file=Path(td) / "sim.log")
+                        timescale=TIMESCALE, log_file=Path(td) / "sim.log")
         except SystemExit:  # cocotb_tools reports a failed testbench this way
             pass
         if not outp.exists():
-            log_text = (Path(td) / "sim.log").read_text(errors="replace")
-            lines = [ln.strip() for ln in log_text.splitlines() if "Error" in ln or "error" in ln]
-            reason = lines[-1] if lines else "see the simulator log"
-            log.error("co-simulation log tail:\n%s", log_text[-3000:])
+            reason = failure_reason(Path(td) / "sim.log")
             raise CosimError(f"co-simulation produced no results ({reason})")
         with np.load(outp, allow_pickle=False) as z:
             got = {k: z[k] for k in z.files}
@@ -177,10 +208,12 @@ def run(
     return CosimResult(n, int(bad.sum()), got["cycles"], int(latency), resets_done, got, want)
 
 
-def clean(build_root: Path = DEFAULT_BUILD_ROOT) -> None:
+def clean(build_root: Path | None = None) -> None:
     """Remove cached builds."""
-    if Path(build_root).exists():
-        shutil.rmtree(build_root)
+    root = default_build_root() if build_root is None else Path(build_root)
+    if root.exists():
+        shutil.rmtree(root)
 
 
-__all__ = ["CosimError", "CosimResult", "build", "clean", "run"]
+__all__ = ["CosimError", "CosimResult", "build", "clean", "default_build_root", "run",
+           "timeout_cycles"]

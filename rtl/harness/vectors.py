@@ -14,9 +14,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from armreflex.hw_model import interlock as il
-from armreflex.hw_model import mlp
+from armreflex.common.files import write_atomic
+from armreflex.hw_model import codec, mlp
 from armreflex.hw_model.image import AcceleratorImage
+from armreflex.hw_model.interlock import quantize_positions
+
+THRESHOLD_EVERY = 2  # every second vector places one pair at a threshold -1/0/+1
 
 
 def _three_squares(v: int) -> tuple[int, int, int] | None:
@@ -39,8 +42,9 @@ def random_vectors(image: AcceleratorImage, n: int, seed: int) -> dict[str, np.n
 
     A quarter of the observations are full-range int16 (saturating the
     requantisers), a few are all ±32768/32767, the rest lie inside the ±4
-    clip. Every third geometry puts one valid pair at exactly a threshold
-    ± {0, 1} squared units.
+    clip. Every second geometry puts one valid pair of the threshold's own
+    kind (current or predicted) at exactly that threshold −1, 0 or +1
+    squared units (:func:`threshold_coverage` counts them).
 
     Parameters
     ----------
@@ -67,15 +71,15 @@ def random_vectors(image: AcceleratorImage, n: int, seed: int) -> dict[str, np.n
     spheres = rng.integers(-4000, 4000, size=(n, S, 3))
     obstacles = rng.integers(-6000, 6000, size=(n, 2, M, 3))
     valid = rng.random((n, 2, M)) < 0.7
-    thresholds = [t for t in (*image.stop_sq, *image.slow_sq) if t > 0]
-    for b in range(0, n, 3):
+    thresholds = _thresholds(image)
+    for b in range(0, n, THRESHOLD_EVERY):
         if not thresholds:
             break
-        t = thresholds[(b // 3) % len(thresholds)] + int(rng.integers(-1, 2))
-        sq = _three_squares(max(t, 0))
+        t, kind = thresholds[(b // THRESHOLD_EVERY) % len(thresholds)]
+        sq = _three_squares(max(t + int(rng.integers(-1, 2)), 0))
         if sq is None:
             continue
-        s_i, kind, m_i = int(rng.integers(S)), int(rng.integers(2)), int(rng.integers(M))
+        s_i, m_i = int(rng.integers(S)), int(rng.integers(M))
         signs = rng.choice([-1, 1], size=3)
         obstacles[b, kind, m_i] = spheres[b, s_i] + signs * np.array(sq)
         valid[b, kind, m_i] = True
@@ -84,22 +88,42 @@ def random_vectors(image: AcceleratorImage, n: int, seed: int) -> dict[str, np.n
             "obstacles": obstacles.astype(np.int64), "valid": valid}
 
 
+def _thresholds(image: AcceleratorImage) -> list[tuple[int, int]]:
+    """The enabled thresholds as (squared value, kind) pairs, kind 0 current, 1 predicted."""
+    return [(t, k) for sq in (image.stop_sq, image.slow_sq) for k, t in enumerate(sq) if t > 0]
+
+
+def threshold_coverage(image: AcceleratorImage, vec: dict[str, np.ndarray]) -> float:
+    """Share of vectors with a valid pair at a threshold of its own kind −1, 0 or +1.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        Thresholds.
+    vec : dict of ndarray
+        A vector set.
+
+    Returns
+    -------
+    float
+        In [0, 1].
+    """
+    s = np.asarray(vec["spheres"], dtype=np.int64)
+    o = np.asarray(vec["obstacles"], dtype=np.int64)
+    d2 = np.sum((o[:, :, :, None, :] - s[:, None, None, :, :]) ** 2, axis=-1)  # (B, 2, M, S)
+    valid = np.asarray(vec["valid"], dtype=bool)[:, :, :, None]
+    hit = np.zeros(len(s), dtype=bool)
+    for t, kind in _thresholds(image):
+        near = np.abs(d2[:, kind] - t) <= 1
+        hit |= np.any(near & valid[:, kind], axis=(1, 2))
+    return float(hit.mean()) if len(hit) else 0.0
+
+
 def expected(image: AcceleratorImage, vec: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """hw_model outputs for a vector set: gated ``action``, ``status``, ``min_d2``."""
-    y = mlp.forward_int(image, vec["obs"])
-    status, min_d2 = il.interlock(image, vec["spheres"], vec["obstacles"], vec["valid"])
-    return {"action": il.gate(image, y, status), "status": status, "min_d2": min_d2}
-
-
-def geometry_words(image: AcceleratorImage, spheres, obstacles, valid) -> list[int]:
-    """Geometry stream of one decision (see :mod:`armreflex.rtl.interlock`)."""
-    words = [int(v) for v in np.asarray(spheres).reshape(-1)]
-    words += [int(v) for v in np.asarray(obstacles).reshape(-1)]
-    bits = np.asarray(valid, dtype=bool).reshape(-1)
-    for w in range(-(-2 * image.n_obstacles // 16)):
-        v = sum(int(b) << i for i, b in enumerate(bits[16 * w: 16 * w + 16]))
-        words.append(v - (1 << 16) if v >= 1 << 15 else v)
-    return words
+    geo = codec.encode_geometry(image, vec["spheres"], vec["obstacles"], vec["valid"])
+    out = codec.evaluate(image, vec["obs"], geo)
+    return {k: out[k] for k in ("action", "status", "min_d2")}
 
 
 def save_recorded(path, obs: np.ndarray, spheres_m: np.ndarray, obstacles_m: np.ndarray,
@@ -119,20 +143,11 @@ def save_recorded(path, obs: np.ndarray, spheres_m: np.ndarray, obstacles_m: np.
     valid : ndarray (B, 2, M) of bool
         Valid bits.
     """
-    import os
-    import tempfile
-    from pathlib import Path
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
-    os.close(fd)
-    np.savez(tmp, obs=np.asarray(obs, dtype=np.float64),
-             spheres_m=np.asarray(spheres_m, dtype=np.float64),
-             obstacles_m=np.asarray(obstacles_m, dtype=np.float64),
-             valid=np.asarray(valid, dtype=bool))
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+    arrays = {"obs": np.asarray(obs, dtype=np.float64),
+              "spheres_m": np.asarray(spheres_m, dtype=np.float64),
+              "obstacles_m": np.asarray(obstacles_m, dtype=np.float64),
+              "valid": np.asarray(valid, dtype=bool)}
+    write_atomic(path, lambda tmp: np.savez(tmp, **arrays))
 
 
 def load_recorded(path, image: AcceleratorImage) -> dict[str, np.ndarray]:
@@ -143,8 +158,6 @@ def load_recorded(path, image: AcceleratorImage) -> dict[str, np.ndarray]:
     ValueError
         When the file's shapes do not match the image (D, S, M).
     """
-    from armreflex.hw_model.interlock import quantize_positions
-
     with np.load(path, allow_pickle=False) as z:
         obs, sph, ob, valid = z["obs"], z["spheres_m"], z["obstacles_m"], z["valid"]
     S, M = image.n_spheres, image.n_obstacles

@@ -3,14 +3,8 @@
 Bit-exact with :func:`armreflex.hw_model.interlock.interlock`. One multiplier
 squares one axis difference per cycle; a pair (sphere, obstacle point) takes
 three cycles, all pairs ``3·S·2M`` cycles after the geometry has loaded.
-
-Geometry stream order (int16 words, ``pos_frac`` fraction bits, m):
-
-1. S sphere centres, x y z each;
-2. M current obstacle positions, x y z each;
-3. M predicted obstacle positions, x y z each;
-4. ``ceil(2M/16)`` valid words: bit ``b`` of word ``w`` is point ``16w + b``
-   (points ``0..M-1`` current, ``M..2M-1`` predicted).
+The geometry stream's word order is :mod:`armreflex.hw_model.codec`'s; the
+thresholds are the image's (its :class:`~armreflex.hw_model.interlock.InterlockConfig`).
 """
 
 from __future__ import annotations
@@ -19,19 +13,16 @@ from amaranth.hdl import Array, Cat, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 from armreflex.hw_model import formats as fmt
-from armreflex.hw_model.image import D2_BITS, STATUS_OK, STATUS_SLOW, STATUS_STOP, AcceleratorImage
+from armreflex.hw_model.codec import geometry_length, valid_words
+from armreflex.hw_model.image import AcceleratorImage
+from armreflex.hw_model.interlock import D2_BITS, D2_NONE, Status
 
 ResultLayout = data.StructLayout({"status": unsigned(2), "min_d2": unsigned(D2_BITS)})
 
 
-def geometry_words(n_spheres: int, n_obstacles: int) -> int:
-    """Beats of the geometry stream per decision."""
-    return 3 * n_spheres + 6 * n_obstacles + -(-2 * n_obstacles // 16)
-
-
 def interlock_latency(n_spheres: int, n_obstacles: int) -> int:
     """Cycles from the first geometry word to the result beat (no stalls, both ends counted)."""
-    return geometry_words(n_spheres, n_obstacles) + 3 * n_spheres * 2 * n_obstacles + 4
+    return geometry_length(n_spheres, n_obstacles) + 3 * n_spheres * 2 * n_obstacles + 4
 
 
 class Interlock(wiring.Component):
@@ -45,7 +36,7 @@ class Interlock(wiring.Component):
     Members
     -------
     geo : In(stream.Signature(signed(16)))
-        Geometry words, :func:`geometry_words` beats per decision.
+        Geometry words, :func:`~armreflex.hw_model.codec.geometry_length` beats per decision.
     result : Out(stream.Signature(ResultLayout))
         One beat per decision: ``status`` (0 ok, 1 slow, 2 stop) and ``min_d2``.
     """
@@ -67,8 +58,8 @@ class Interlock(wiring.Component):
         img = self.image
         S, M = img.n_spheres, img.n_obstacles
         P = 2 * M
-        nvw = -(-P // 16)
-        nwords = geometry_words(S, M)
+        nvw = valid_words(M)
+        nwords = geometry_length(S, M)
         sph = [Signal(signed(16), name=f"sph{i}") for i in range(3 * S)]
         pts = [Signal(signed(16), name=f"pt{i}") for i in range(3 * P)]
         vwords = [Signal(16, name=f"vw{i}") for i in range(nvw)]
@@ -92,7 +83,7 @@ class Interlock(wiring.Component):
         v3 = Signal()
         p3 = Signal.like(p)
         stop, slow = Signal(), Signal()
-        min_d2 = Signal(unsigned(D2_BITS), init=(1 << D2_BITS) - 1)
+        min_d2 = Signal(unsigned(D2_BITS), init=D2_NONE)
         done = Signal()
 
         with m.FSM(name="il"):
@@ -119,7 +110,7 @@ class Interlock(wiring.Component):
                 with m.If(done):
                     m.next = "RESULT"
             with m.State("RESULT"):
-                status = Mux(stop, STATUS_STOP, Mux(slow, STATUS_SLOW, STATUS_OK))
+                status = Mux(stop, Status.STOP, Mux(slow, Status.SLOW, Status.OK))
                 m.d.comb += [
                     self.result.valid.eq(1),
                     self.result.payload.status.eq(status),
@@ -127,7 +118,7 @@ class Interlock(wiring.Component):
                 ]
                 with m.If(self.result.ready):
                     m.d.sync += [stop.eq(0), slow.eq(0), done.eq(0),
-                                 min_d2.eq((1 << D2_BITS) - 1)]
+                                 min_d2.eq(D2_NONE)]
                     m.next = "LOAD"
 
         # two-level arrays: no index multiplication (it would cost a DSP)

@@ -24,6 +24,8 @@ import numpy as np
 from armreflex.hw_model import formats as fmt
 from armreflex.hw_model.image import AcceleratorImage
 
+DEFAULT_LANES = 24  # MAC lanes of the shipped build: the one default (export, cosim, rtl backend)
+
 
 @dataclass(frozen=True)
 class LayerPlan:

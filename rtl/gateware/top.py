@@ -12,10 +12,11 @@ from amaranth.hdl import Module, Mux, Signal, signed, unsigned
 from amaranth.lib import stream, wiring
 from amaranth.lib.wiring import In, Out, connect, flipped
 from armreflex.hw_model import formats as fmt
-from armreflex.hw_model.image import D2_BITS, SLOW_FRAC, STATUS_SLOW, STATUS_STOP, AcceleratorImage
-from armreflex.rtl import schedule as sch
-from armreflex.rtl.interlock import Interlock, interlock_latency
-from armreflex.rtl.mlp import MlpEngine, config_signature
+from armreflex.hw_model.image import AcceleratorImage
+from armreflex.hw_model.interlock import D2_BITS, SLOW_FRAC, Status
+from armreflex.rtl.gateware import schedule as sch
+from armreflex.rtl.gateware.interlock import Interlock, interlock_latency
+from armreflex.rtl.gateware.mlp import MlpEngine, config_signature
 
 ACT = signed(fmt.ACT_BITS)
 
@@ -48,7 +49,7 @@ class Accelerator(wiring.Component):
     obs : In(stream.Signature(signed(16)))
         Observation words (``D_0`` per decision).
     geo : In(stream.Signature(signed(16)))
-        Geometry words (see :mod:`armreflex.rtl.interlock`).
+        Geometry words (see :mod:`armreflex.rtl.gateware.interlock`).
     act : Out(stream.Signature(signed(16)))
         Gated action words (``D_L`` per decision).
     cfg : In(config_signature(...))
@@ -110,7 +111,7 @@ class Accelerator(wiring.Component):
             slowed.eq(prod >> SLOW_FRAC),
             self.act.valid.eq(eng.act.valid & have),
             eng.act.ready.eq(self.act.ready & have),
-            self.act.payload.eq(Mux(st == STATUS_STOP, 0, Mux(st == STATUS_SLOW, slowed, a))),
+            self.act.payload.eq(Mux(st == Status.STOP, 0, Mux(st == Status.SLOW, slowed, a))),
             self.busy.eq(eng.busy),
             self.cycles.eq(eng.cycles),
             self.decisions.eq(eng.decisions),

@@ -1,0 +1,290 @@
+"""The accelerator's one wire codec: decision requests and replies, as words.
+
+A **request** is what the host sends for one decision: the ``D_0`` quantised
+observation words and the geometry words of the interlock, all int16 values.
+Geometry order (int16 words, ``pos_frac`` fraction bits, m):
+
+1. S sphere centres, x y z each;
+2. M current obstacle positions, x y z each;
+3. M predicted obstacle positions, x y z each;
+4. ``ceil(2M/16)`` valid words: bit ``b`` of word ``w`` is point ``16w + b``
+   (points ``0..M-1`` current, ``M..2M-1`` predicted).
+
+A **reply** is the gated action words, the :class:`~armreflex.hw_model.interlock.Status`,
+the smallest squared distance and, from hardware, the cycle count.
+
+On a byte stream (the rtl backend's pipe to the simulator) both are
+little-endian int64 vectors: a request is ``[n_obs, n_geo, obs…, geo…]``
+(``n_obs = -1`` ends the session) and a reply ``[status, min_d2, cycles,
+action…]`` (``cycles = -1``: none). :func:`evaluate` is the normative answer
+to a request (hw_model), which the fixed backend returns and the RTL must
+match bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from armreflex.hw_model import formats as fmt
+from armreflex.hw_model import interlock as il
+from armreflex.hw_model import mlp
+
+if TYPE_CHECKING:
+    from armreflex.hw_model.image import AcceleratorImage
+
+WIRE_DTYPE = "<i8"
+REQUEST_HEADER_WORDS = 2
+REPLY_HEADER_WORDS = 3
+NO_CYCLES = -1
+
+__all__ = ["END_OF_SESSION", "Reply", "Request", "decode_geometry", "encode_geometry",
+           "evaluate", "geometry_length", "quantize_request", "read_request", "reply_of",
+           "valid_words"]
+
+
+def geometry_length(n_spheres: int, n_obstacles: int) -> int:
+    """Geometry words per decision for S spheres and M obstacles."""
+    return 3 * n_spheres + 6 * n_obstacles + valid_words(n_obstacles)
+
+
+def valid_words(n_obstacles: int) -> int:
+    """Words that carry the ``2M`` valid bits."""
+    return -(-2 * n_obstacles // 16)
+
+
+def _to_s16(v: np.ndarray) -> np.ndarray:
+    return np.where(v >= 1 << 15, v - (1 << 16), v)
+
+
+def encode_geometry(image: AcceleratorImage, spheres_int: np.ndarray, obstacles_int: np.ndarray,
+                    valid: np.ndarray) -> np.ndarray:
+    """Geometry words of one decision or a batch.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        Supplies S and M.
+    spheres_int : ndarray (..., S, 3)
+        Arm-sphere centres, int16 values.
+    obstacles_int : ndarray (..., 2, M, 3)
+        Current and predicted obstacle positions, int16 values.
+    valid : ndarray of bool (..., 2, M)
+        Valid bit of every obstacle point.
+
+    Returns
+    -------
+    ndarray of int64 (..., geometry_length(S, M))
+    """
+    S, M = image.n_spheres, image.n_obstacles
+    s = np.asarray(spheres_int, dtype=np.int64)
+    o = np.asarray(obstacles_int, dtype=np.int64)
+    v = np.asarray(valid, dtype=bool)
+    batch = s.shape[:-2]
+    if s.shape[-2:] != (S, 3) or o.shape != (*batch, 2, M, 3) or v.shape != (*batch, 2, M):
+        raise ValueError(f"geometry needs spheres (...,{S},3), obstacles (...,2,{M},3) and "
+                         f"valid (...,2,{M}); got {s.shape}, {o.shape}, {v.shape}")
+    for a, what in ((s, "sphere centres"), (o, "obstacle positions")):
+        if a.size and (a.min() < fmt.INT16_MIN or a.max() > fmt.INT16_MAX):
+            raise ValueError(f"geometry: {what} outside int16")
+    nvw = valid_words(M)
+    bits = np.zeros((*batch, 16 * nvw), dtype=np.int64)
+    bits[..., : 2 * M] = v.reshape(*batch, 2 * M)
+    weights = np.int64(1) << np.arange(16, dtype=np.int64)
+    vw = _to_s16((bits.reshape(*batch, nvw, 16) * weights).sum(axis=-1))
+    return np.concatenate([s.reshape(*batch, 3 * S), o.reshape(*batch, 6 * M), vw], axis=-1)
+
+
+def decode_geometry(image: AcceleratorImage, geo: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse of :func:`encode_geometry`: ``(spheres, obstacles, valid)``.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        Supplies S and M.
+    geo : ndarray (..., geometry_length(S, M))
+        Geometry words.
+
+    Returns
+    -------
+    spheres : ndarray of int64 (..., S, 3)
+    obstacles : ndarray of int64 (..., 2, M, 3)
+    valid : ndarray of bool (..., 2, M)
+    """
+    S, M = image.n_spheres, image.n_obstacles
+    g = np.asarray(geo, dtype=np.int64)
+    n = geometry_length(S, M)
+    if g.shape[-1] != n:
+        raise ValueError(f"geometry has {g.shape[-1]} words, S={S}, M={M} need {n}")
+    batch = g.shape[:-1]
+    spheres = g[..., : 3 * S].reshape(*batch, S, 3)
+    obstacles = g[..., 3 * S: 3 * S + 6 * M].reshape(*batch, 2, M, 3)
+    vw = g[..., 3 * S + 6 * M:] & 0xFFFF
+    bits = (vw[..., :, None] >> np.arange(16, dtype=np.int64)) & 1
+    valid = bits.reshape(*batch, -1)[..., : 2 * M].reshape(*batch, 2, M).astype(bool)
+    return spheres, obstacles, valid
+
+
+@dataclass(frozen=True)
+class Request:
+    """One decision's input words.
+
+    Attributes
+    ----------
+    obs : ndarray of int64 (D_0,)
+        Quantised observation words.
+    geo : ndarray of int64 (G,)
+        Geometry words (:func:`encode_geometry`).
+    """
+
+    obs: np.ndarray
+    geo: np.ndarray
+
+    def to_bytes(self) -> bytes:
+        """The request on a byte stream: ``[n_obs, n_geo, obs…, geo…]``, int64 LE."""
+        head = np.array([len(self.obs), len(self.geo)], dtype=np.int64)
+        return np.concatenate([head, self.obs, self.geo]).astype(WIRE_DTYPE).tobytes()
+
+
+END_OF_SESSION = np.array([-1, 0], dtype=WIRE_DTYPE).tobytes()
+
+
+def read_request(read_exact) -> Request | None:
+    """Read one request from a byte stream.
+
+    Parameters
+    ----------
+    read_exact : callable
+        ``read_exact(n_bytes) -> bytes``, blocking until exactly ``n_bytes``.
+
+    Returns
+    -------
+    Request or None
+        None at the end of the session.
+    """
+    n_obs, n_geo = (int(v) for v in np.frombuffer(read_exact(8 * REQUEST_HEADER_WORDS),
+                                                  dtype=WIRE_DTYPE))
+    if n_obs < 0:
+        return None
+    if n_geo < 0:
+        raise ValueError(f"request header: n_geo = {n_geo} is negative")
+    words = np.frombuffer(read_exact(8 * (n_obs + n_geo)), dtype=WIRE_DTYPE).astype(np.int64)
+    return Request(words[:n_obs], words[n_obs:])
+
+
+@dataclass(frozen=True)
+class Reply:
+    """One decision's output.
+
+    Attributes
+    ----------
+    action : ndarray of int64 (D_L,)
+        Gated action words (``action_frac`` fraction bits, rad).
+    status : Status
+        Interlock status.
+    min_d2 : int
+        Smallest squared sphere–obstacle distance (``D2_NONE`` when none valid).
+    cycles : int or None
+        Accelerator cycles of the decision (hardware only).
+    """
+
+    action: np.ndarray
+    status: il.Status
+    min_d2: int
+    cycles: int | None = None
+
+    def to_bytes(self) -> bytes:
+        """The reply on a byte stream: ``[status, min_d2, cycles, action…]``, int64 LE."""
+        head = [int(self.status), int(self.min_d2),
+                NO_CYCLES if self.cycles is None else int(self.cycles)]
+        return np.asarray([*head, *(int(a) for a in self.action)], dtype=WIRE_DTYPE).tobytes()
+
+    @staticmethod
+    def n_bytes(act_dim: int) -> int:
+        """Bytes of a reply with ``act_dim`` action words."""
+        return 8 * (REPLY_HEADER_WORDS + act_dim)
+
+    @classmethod
+    def from_bytes(cls, raw: bytes, act_dim: int) -> Reply:
+        """Parse :meth:`to_bytes` output.
+
+        Raises
+        ------
+        ValueError
+            When ``raw`` is not a whole reply or its status is unknown.
+        """
+        if len(raw) != cls.n_bytes(act_dim):
+            raise ValueError(f"reply has {len(raw)} bytes, need {cls.n_bytes(act_dim)}")
+        w = np.frombuffer(raw, dtype=WIRE_DTYPE).astype(np.int64)
+        try:
+            status = il.Status(int(w[0]))
+        except ValueError:
+            raise ValueError(f"reply status {int(w[0])} is not a Status") from None
+        cycles = None if int(w[2]) == NO_CYCLES else int(w[2])
+        return cls(w[REPLY_HEADER_WORDS:], status, int(w[1]), cycles)
+
+
+def quantize_request(image: AcceleratorImage, obs: np.ndarray, spheres_m: np.ndarray,
+                     obstacles_m: np.ndarray, valid: np.ndarray) -> Request:
+    """Quantise one decision's float inputs into a request.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        Input scaling and position format.
+    obs : ndarray (D_0,)
+        Encoded observation (``armreflex.sw.observation``).
+    spheres_m : ndarray (S, 3)
+        Arm-sphere centres, m.
+    obstacles_m : ndarray (2, M, 3)
+        Current and predicted obstacle centres, m.
+    valid : ndarray of bool (2, M)
+        Valid rows.
+
+    Returns
+    -------
+    Request
+    """
+    x = mlp.quantize_input(image, np.asarray(obs, dtype=np.float64)[None])[0]
+    geo = encode_geometry(image, il.quantize_positions(image, spheres_m),
+                          il.quantize_positions(image, obstacles_m), valid)
+    return Request(x, geo)
+
+
+def evaluate(image: AcceleratorImage, obs_int: np.ndarray, geo: np.ndarray
+             ) -> dict[str, np.ndarray]:
+    """hw_model's answer to a batch of requests (the normative outputs).
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        The actor and interlock.
+    obs_int : ndarray (B, D_0)
+        Observation words.
+    geo : ndarray (B, G)
+        Geometry words.
+
+    Returns
+    -------
+    dict of ndarray
+        ``action`` (gated, (B, D_L)), ``actor`` (ungated, (B, D_L)),
+        ``status`` (B,) and ``min_d2`` (B,).
+    """
+    y = mlp.forward_int(image, obs_int)
+    spheres, obstacles, valid = decode_geometry(image, geo)
+    status, min_d2 = il.interlock(image, spheres, obstacles, valid)
+    return {"action": il.gate(image, y, status), "actor": y, "status": status, "min_d2": min_d2}
+
+
+def reply_of(image: AcceleratorImage, request: Request) -> tuple[Reply, np.ndarray]:
+    """hw_model's reply to one request, and the ungated actor output.
+
+    Returns
+    -------
+    (Reply, ndarray of int64 (D_L,))
+    """
+    out = evaluate(image, request.obs[None], request.geo[None])
+    return (Reply(out["action"][0], il.Status(int(out["status"][0])), int(out["min_d2"][0])),
+            out["actor"][0])

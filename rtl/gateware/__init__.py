@@ -1,0 +1,1 @@
+"""The accelerator's gateware: MLP engine, interlock, top, and the engine's schedule."""

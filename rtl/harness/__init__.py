@@ -1,0 +1,1 @@
+"""Simulation harness: cocotb runner, testbenches, stream driver and test vectors."""

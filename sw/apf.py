@@ -1,0 +1,136 @@
+"""The artificial-potential-field joint step: the prior of the local layer and the A*+APF tracker.
+
+:func:`apf_step` is the one potential field of the project. The SAC layer sees
+it as the observation's ``dq_hint`` (:mod:`armreflex.sw.observation`), and the
+classical baseline (:class:`armreflex.sw.astar_apf.AStarAPFPlanner`) applies it
+as its action:
+
+* attraction of the end effector to the current waypoint, mapped to the
+  joints with a damped pseudo-inverse of the flange Jacobian;
+* a Khatib repulsion from every obstacle whose surface is within
+  ``d0 = 0.5 m`` of the arm, applied at the arm's closest point, mapped with
+  the Jacobian transpose of the collision sphere nearest to it and faded out
+  near the goal;
+* the sum clipped to ±``max_dq_rad`` per joint.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from armreflex.sim import kinematics
+
+D0_M = 0.5  # paper: influence radius of the potential field
+_DAMPING = 0.05**2 * np.eye(3)  # damped least squares, λ = 0.05 m
+
+
+@dataclass
+class APFGains:
+    """Gains of the potential-field tracker.
+
+    Attributes
+    ----------
+    k_att : float
+        Attraction gain, 1/decision: Cartesian step = k_att × (waypoint − EE).
+    max_step_m : float
+        Largest Cartesian attraction step per decision, m.
+    eta : float
+        Repulsion coefficient (the paper's η = 10 sets the scale of eq. 8).
+    rep_scale : float
+        Converts the repulsive force into a joint step, rad per (N·m-equivalent).
+    d0_m : float
+        Influence radius, m.
+    goal_fade_m : float
+        Within this distance of the goal the repulsion fades as (d/goal_fade)², m.
+    """
+
+    k_att: float = 0.5
+    max_step_m: float = 0.04
+    eta: float = 10.0
+    rep_scale: float = 2e-5
+    d0_m: float = D0_M
+    goal_fade_m: float = 0.1
+
+
+_DEFAULT_GAINS = APFGains()
+
+
+def apf_step(
+    q: np.ndarray,
+    ee: np.ndarray,
+    waypoint: np.ndarray,
+    goal: np.ndarray,
+    arm_points: np.ndarray,
+    obstacle_points: np.ndarray,
+    gains: APFGains | None = None,
+    max_dq_rad: float = 0.1,
+    *,
+    frames: np.ndarray | None = None,
+    spheres_m: np.ndarray | None = None,
+) -> np.ndarray:
+    """The potential-field joint step: attraction to the waypoint plus repulsion.
+
+    Attraction: the Cartesian step ``k_att·(waypoint − EE)``, capped at
+    ``max_step_m``, through a damped pseudo-inverse of the flange Jacobian.
+    Repulsion (Khatib): for every obstacle whose closest point is within
+    ``d0`` of the arm, ``η (1/d − 1/d0) / d²`` along the outward normal at the
+    arm's closest point, mapped with that point's Jacobian transpose and
+    faded out near the goal (Ge & Cui). The sum is clipped to ±max_dq.
+
+    Parameters
+    ----------
+    q : ndarray (6,)
+        Joint angles, rad.
+    ee, waypoint, goal : ndarray (3,)
+        End effector, current waypoint and final goal, m.
+    arm_points, obstacle_points : ndarray (N, 3)
+        Closest arm point and closest obstacle point per obstacle, m.
+    gains : APFGains, optional
+    max_dq_rad : float
+        Per-joint clip, rad.
+    frames : ndarray (7, 4, 4), optional
+        :func:`~armreflex.sim.kinematics.dh_frames` at ``q`` (e.g.
+        :attr:`armreflex.sim.world.WorldState.dh_frames`), so that no kinematics is repeated.
+    spheres_m : ndarray (S, 3), optional
+        The arm's collision-sphere centres at ``q``.
+
+    Returns
+    -------
+    ndarray (6,), rad.
+    """
+    # every reduction below is the one np.linalg.norm / np.clip would do (the same
+    # values bit for bit), without their per-call wrappers: this runs every decision
+    g = gains or _DEFAULT_GAINS
+    q = np.asarray(q, dtype=np.float64)
+    ee = np.asarray(ee, dtype=np.float64)
+    step = g.k_att * (np.asarray(waypoint, dtype=np.float64) - ee)
+    norm = math.sqrt(step.dot(step))
+    if norm > g.max_step_m:
+        step *= g.max_step_m / norm
+    if frames is None:
+        frames = kinematics.dh_frames(q)
+    J = kinematics.position_jacobian(q, frames)
+    dq = J.T @ np.linalg.solve(J @ J.T + _DAMPING, step)
+    a = np.asarray(arm_points, dtype=np.float64).reshape(-1, 3)
+    away = a - np.asarray(obstacle_points, dtype=np.float64).reshape(-1, 3)
+    d = np.sqrt(np.add.reduce(away * away, axis=1))
+    near = np.flatnonzero((d < g.d0_m) & (d > 1e-9))
+    if len(near):
+        dn = d[near]
+        di = np.maximum(dn, 0.01)
+        n = away[near] / dn[:, None]
+        magnitude = g.eta * (1.0 / di - 1.0 / g.d0_m) / di**2
+        centres = kinematics.arm_spheres(q, frames)[0] if spheres_m is None else spheres_m
+        an = a[near]
+        gap = centres[None, :, :] - an[:, None, :]
+        nearest = np.argmin(np.sqrt(np.add.reduce(gap * gap, axis=2)), axis=1)
+        Jp = kinematics.point_jacobians(q, an, kinematics.SPHERE_LINKS[nearest], frames)
+        rep = g.rep_scale * np.einsum("p,pij,pi->j", magnitude, Jp, n)
+        # Ge & Cui's modified repulsion: fade it out near the goal, so that the
+        # goal is not left at an equilibrium beside an obstacle (GNRON).
+        to_goal = np.asarray(goal, dtype=np.float64) - ee
+        fade = min(1.0, math.sqrt(to_goal.dot(to_goal)) / g.goal_fade_m) ** 2
+        dq = dq + fade * rep
+    return np.minimum(np.maximum(dq, -max_dq_rad), max_dq_rad)

@@ -1,0 +1,60 @@
+"""The engine's static schedule: lane plans, memory contents, latency, reload rules."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from armreflex.hw_model.image import random_image
+from armreflex.hw_model.interlock import InterlockConfig
+from armreflex.rtl.gateware import schedule as sch
+
+
+def test_shipped_shape_latency_at_default_lanes():
+    img = random_image(69, (96, 96), seed=0)
+    assert sch.DEFAULT_LANES == 24
+    assert sch.latency_cycles(img, sch.DEFAULT_LANES) == 714
+    assert sch.latency_cycles(img, sch.DEFAULT_LANES) <= 1.10 * sch.ideal_cycles(img, 24)
+
+
+@pytest.mark.parametrize(("sizes", "lanes"), [((7, (9, 5), 2), 4), ((13, (11,), 1), 5),
+                                              ((6, (8, 4), 3), 8), ((69, (96, 96), 6), 24)])
+def test_weight_words_hold_every_weight_once(sizes, lanes):
+    obs, hidden, act = sizes
+    img = random_image(obs, hidden, seed=1, act_dim=act, n_spheres=1, n_obstacles=1)
+    mem = sch.weight_words(img, lanes)
+    plans = sch.plan(img, lanes)
+    for lp, w in zip(plans, img.weights, strict=True):
+        block = mem[:, lp.weight_base: lp.weight_base + lp.passes * lp.issues]
+        # the lanes hold this layer's weights and zeros only (padding)
+        assert sorted(block[block != 0].tolist()) == sorted(w[w != 0].tolist())
+        if lp.groups > 1:
+            assert lp.passes == 1 and lp.issues == -(-lp.d_in // lp.groups)
+        else:
+            assert lp.passes == -(-lp.d_out // lanes) and lp.issues == lp.d_in
+
+
+def test_config_map_addresses_are_distinct():
+    img = random_image(7, (9, 5), seed=2, act_dim=2, n_spheres=1, n_obstacles=1)
+    writes = sch.config_writes(img, 4)
+    addrs = [a for a, _ in writes]
+    assert len(addrs) == len(set(addrs))
+    assert max(addrs) < 1 << sch.config_map(img, 4).addr_bits
+
+
+def test_reload_compatibility_covers_the_interlock():
+    a = random_image(7, (9, 5), seed=4, act_dim=2, n_spheres=1, n_obstacles=1)
+    assert sch.reload_compatible(a, random_image(7, (9, 5), seed=5, act_dim=2, n_spheres=1,
+                                                 n_obstacles=1))
+    other = InterlockConfig(stop_distance_m=0.05, n_spheres=1, n_obstacles=1)
+    assert not sch.reload_compatible(a, random_image(7, (9, 5), seed=5, act_dim=2,
+                                                     interlock=other))
+    assert not sch.reload_compatible(a, dataclasses.replace(a, action_limit=a.action_limit - 1))
+
+
+def test_lanes_must_be_positive():
+    img = random_image(4, (4,), seed=0, act_dim=2, n_spheres=1, n_obstacles=1)
+    with pytest.raises(ValueError, match="lanes"):
+        sch.plan(img, 0)
+    assert np.isclose(sch.ideal_cycles(img, 2), img.total_macs / 2)

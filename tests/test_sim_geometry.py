@@ -1,0 +1,90 @@
+"""Analytic arm–sphere clearance against PyBullet's getClosestPoints; the per-decision snapshot."""
+
+import numpy as np
+import pybullet as pb
+import pytest
+from armreflex.sim import geometry
+from armreflex.sim import kinematics as kin
+from armreflex.sim.world import World, WorldConfig
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = World(WorldConfig(kinematic=True))
+    w.reset("dynamic", seed=3)
+    yield w
+    w.close()
+
+
+def test_capsule_sphere_distance_matches_pybullet_to_1e6(world):
+    """Over random arm configurations and sphere positions, every link's distance and
+    closest points agree with getClosestPoints to 1e-6 m."""
+    rng = np.random.default_rng(0)
+    c, arm = world.client_id, world.arm_id
+    body = world._dyn_ids[0]
+    rho = float(world.obstacle_radii[world.dynamic_mask][0])
+    checked = 0
+    for _ in range(200):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        pb.resetJointStatesMultiDof(arm, list(range(6)), [[v] for v in q], [[0.0]] * 6,
+                                    physicsClientId=c)
+        centre = rng.uniform([-0.7, -0.7, -0.1], [0.9, 0.7, 1.0])
+        pb.resetBasePositionAndOrientation(body, centre.tolist(), (0, 0, 0, 1),
+                                           physicsClientId=c)
+        a, b = geometry.capsule_segments(kin.link_frames(q))
+        d, _ = geometry.capsule_sphere_distances(a, b, geometry.CAPSULE_RADII_M,
+                                                 centre[None], np.array([rho]))
+        dmin, cap, cp, sp = geometry.nearest_capsule_points(
+            a, b, geometry.CAPSULE_RADII_M, centre[None], np.array([rho]))
+        pts = [p for p in pb.getClosestPoints(arm, body, 2.0, physicsClientId=c) if p[3] >= 0]
+        for p in pts:
+            k = int(np.flatnonzero(geometry.CAPSULE_LINKS == p[3])[0])
+            assert abs(d[k, 0] - p[8]) < 1e-6
+            checked += 1
+        if pts:  # the nearest link's closest points
+            p = min(pts, key=lambda p: p[8])
+            assert geometry.CAPSULE_LINKS[cap[0]] == p[3] and abs(dmin[0] - p[8]) < 1e-6
+            assert np.max(np.abs(cp[0] - p[5])) < 1e-6
+            assert np.max(np.abs(sp[0] - p[6])) < 1e-6
+        base = pb.getClosestPoints(arm, body, 2.0, linkIndexA=-1, physicsClientId=c)
+        lb = geometry.base_lower_bound(centre[None], np.array([rho]))[0]
+        assert all(lb <= p[8] + 1e-9 for p in base)
+    assert checked > 500
+
+
+def test_snapshot_clearance_matches_world_clearance(world):
+    """The snapshot's analytic clearance agrees with the PyBullet truth over an episode."""
+    world.reset("dynamic", seed=5)
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        st = world.snapshot()
+        assert world.snapshot() is st  # cached per decision
+        cl = world.clearance()
+        assert np.max(np.abs(st.clearance_m - cl.per_obstacle_m)) < 1e-6
+        assert np.max(np.abs(st.arm_points_m - cl.arm_points)) < 1e-6
+        assert np.max(np.abs(st.obstacle_points_m - cl.obstacle_points)) < 1e-6
+        np.testing.assert_array_equal(st.ee_pos, world.ee_pos)
+        np.testing.assert_array_equal(st.spheres_m, kin.arm_spheres(world.q)[0])
+        np.testing.assert_array_equal(st.dh_frames, kin.dh_frames(world.q))
+        assert st.time_s == world.time_s
+        world.step(rng.uniform(-0.1, 0.1, 6))
+        if world.done:
+            break
+        assert world.snapshot() is not st
+
+
+def test_snapshot_is_read_only(world):
+    world.reset("dynamic", seed=2)
+    st = world.snapshot()
+    with pytest.raises(ValueError):
+        st.q[0] = 1.0
+    with pytest.raises(AttributeError):
+        st.time_s = 3.0  # frozen
+
+
+def test_static_scene_snapshot_uses_pybullet_for_static_shapes():
+    with World(WorldConfig(kinematic=True)) as w:
+        w.reset("static", seed=0)
+        st, cl = w.snapshot(), w.clearance()
+        np.testing.assert_array_equal(st.clearance_m, cl.per_obstacle_m)
+        np.testing.assert_array_equal(st.arm_points_m, cl.arm_points)

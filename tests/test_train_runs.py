@@ -1,0 +1,224 @@
+"""Training runs you can trust: learning steps apart from the warm start, checkpoints from
+the start, resume (or a clear refusal), Ctrl-C messages, a compressed replay buffer that
+restores exactly, SB3 logs in the run's folder, errors on stderr."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from armreflex.training import checkpoint as ck
+from armreflex.training import cli, learners
+from armreflex.training.per import PrioritizedReplayBuffer
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+
+RUN = """
+[run]
+name = "run"
+algo = "sac"
+env = "local"
+total_steps = {steps}
+n_envs = 2
+checkpoint_every = {every}
+checkpoint_every_s = {every_s}
+log_every = 1000
+
+[env]
+scenes = ["static"]
+predictor = "cv"
+time_limit_s = 1.0
+
+[algo]
+buffer_size = 4000
+learning_starts = 0
+batch_size = 16
+gradient_steps = 1
+prior_alpha = 2.5
+
+[policy]
+pi = [8]
+qf = [8]
+
+[per]
+enabled = true
+mode = "td"
+
+[warmstart]
+prefill_steps = {prefill}
+bc_steps = 5
+critic_steps = 2
+
+[eval]
+episodes = 0
+"""
+
+
+@pytest.fixture(autouse=True)
+def _user_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+
+
+def _config(tmp_path: Path, steps: int = 40, every: int = 10**6, every_s: float = 0.0,
+            prefill: int = 20) -> Path:
+    p = tmp_path / "run.toml"
+    p.write_text(RUN.format(steps=steps, every=every, every_s=every_s, prefill=prefill))
+    return p
+
+
+def _checkpoint_steps(caplog) -> list[int]:
+    return [r.args[1] for r in caplog.records if r.msg.startswith("%s: checkpoint at")]
+
+
+def _fill(buffer: ReplayBuffer, n: int, rng: np.random.Generator) -> None:
+    """Episodes of 5 steps: next_obs is the following obs except at episode ends."""
+    obs = rng.normal(size=(buffer.n_envs, 3)).astype(np.float32)
+    for t in range(n):
+        nxt = rng.normal(size=obs.shape).astype(np.float32)
+        done = np.full(buffer.n_envs, t % 5 == 4)
+        buffer.add(obs, nxt, rng.normal(size=(buffer.n_envs, 2)).astype(np.float32),
+                   rng.normal(size=buffer.n_envs), done, [{} for _ in range(buffer.n_envs)])
+        obs = rng.normal(size=obs.shape).astype(np.float32) if done[0] else nxt
+
+
+def _assert_same_buffer(a: ReplayBuffer, b: ReplayBuffer) -> None:
+    assert (a.pos, a.full) == (b.pos, b.full)
+    for name in ("observations", "next_observations", "actions", "rewards", "dones",
+                 "timeouts"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    if isinstance(a, PrioritizedReplayBuffer):
+        n = a.n_filled()
+        np.testing.assert_array_equal(a.tree.get(np.arange(n)), b.tree.get(np.arange(n)))
+        assert (a.tree.total, a.tree.min, a.max_priority, a._r_min) == (
+            b.tree.total, b.tree.min, b.max_priority, b._r_min)
+
+
+@pytest.mark.parametrize(("cls", "kwargs", "n"), [
+    (ReplayBuffer, {}, 7),                                # partly filled
+    (PrioritizedReplayBuffer, {"mode": "td"}, 23),        # wrapped around
+    (PrioritizedReplayBuffer, {"mode": "reward"}, 16),
+])
+def test_replay_buffer_round_trip_is_exact(tmp_path, cls, kwargs, n) -> None:
+    obs, act = spaces.Box(-5, 5, (3,), np.float32), spaces.Box(-1, 1, (2,), np.float32)
+    rng = np.random.default_rng(0)
+    src = cls(20, obs, act, device="cpu", n_envs=2, **kwargs)
+    _fill(src, n, rng)
+    if kwargs.get("mode") == "td":
+        src.update_priorities(np.arange(6), rng.normal(size=6))
+    path = ck.save_replay_buffer(src, tmp_path / "buf.npz")
+    assert oct(path.stat().st_mode & 0o777) == "0o644"
+    with np.load(path, allow_pickle=False) as z:  # only episode ends and the newest are kept
+        assert 0 < len(z["next_observations_kept"]) < 2 * min(n, 10)
+    dst = cls(20, obs, act, device="cpu", n_envs=2, **kwargs)
+    _fill(dst, 3, np.random.default_rng(9))  # stale content must not survive
+    ck.load_replay_buffer(dst, path)
+    _assert_same_buffer(src, dst)
+    wrong = ReplayBuffer(30, obs, act, device="cpu", n_envs=2)
+    with pytest.raises(ck.CheckpointError, match="buffer_size=10"):
+        ck.load_replay_buffer(wrong, path)
+
+
+def test_resume_restores_the_checkpointed_buffer_and_is_small(tmp_path) -> None:
+    cfg = learners.load_config(_config(tmp_path, prefill=60))
+    env = learners.make_vec_env(cfg, 0)
+    model = learners.build_model(cfg, env, 0)
+    ckpt = tmp_path / "ckpt"
+    model.set_logger(learners._sb3_logger(ckpt, 0))
+    learners.warm_start(model, env, cfg, 0)
+    ck.write_checkpoint(model, ckpt, {"steps": int(model.num_timesteps)})
+    model.save_replay_buffer(tmp_path / "sb3.pkl")
+    assert (ckpt / "replay_buffer.npz").stat().st_size < (tmp_path / "sb3.pkl").stat().st_size / 4
+    resumed = learners._load_for_resume(cfg, ckpt, env)
+    _assert_same_buffer(model.replay_buffer, resumed.replay_buffer)
+    assert resumed.prior_slice == learners.hint_slice()  # the learner passes the prior slice
+    env.close()
+
+
+def test_steps_are_learning_steps_with_step_checkpoints_and_sb3_log(tmp_path, caplog,
+                                                                    monkeypatch) -> None:
+    sb3_default = tmp_path / "tmp"
+    sb3_default.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(sb3_default))  # SB3's default log folder
+    caplog.set_level(logging.INFO, logger="armreflex")
+    out = tmp_path / "models" / "run.zip"
+    entry = learners.train(_config(tmp_path, every=20), out_path=out, progress=False)
+    # 40 learning steps after a 20-step warm start: RL updates happened
+    assert (entry["warm_start_steps"], entry["learning_steps"], entry["steps"]) == (20, 40, 60)
+    ckpt = out.with_name("run.ckpt")
+    assert _checkpoint_steps(caplog) == [20, 40]  # every 20 learning steps from the start
+    assert any("checkpoint after the warm start" in r.getMessage() for r in caplog.records)
+    assert (ckpt / "sb3" / "session_0").is_dir() and not list(sb3_default.glob("SB3-*"))
+    assert entry["sb3_log"] == str(ckpt / "sb3")
+    assert not list(out.parent.glob("*.lock")) and list((tmp_path / "cache").rglob("*.lock"))
+    for f in [out, *(ckpt / n for n in ("model.zip", "replay_buffer.npz", "state.json",
+                                        "curve.csv"))]:
+        assert f.stat().st_mode & 0o777 == 0o644, f
+    # a time interval also checkpoints (here: after every step), a step interval alone does not
+    caplog.clear()
+    learners.train(_config(tmp_path, every_s=1e-9), out_path=out, progress=False)
+    assert len(_checkpoint_steps(caplog)) >= 10
+    caplog.clear()
+    entry = learners.train(_config(tmp_path), out_path=out, progress=False)
+    assert _checkpoint_steps(caplog) == [40]  # the final one only
+    assert not (ckpt / "sb3" / "session_1").exists()  # a fresh run cleared the old log
+
+
+def test_resume_with_nothing_to_resume_exits_2(tmp_path, capsys) -> None:
+    cfg = _config(tmp_path)
+    out = tmp_path / "run.zip"
+    with pytest.raises(learners.TrainConfigError, match="--resume: no checkpoint in"):
+        learners.train(cfg, out_path=out, resume=True, progress=False)
+    assert cli.main(["local", "--config", str(cfg), "--out", str(out), "--resume"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1
+    assert "--resume: no checkpoint" in captured.err and not out.exists()
+
+
+class _CtrlCOn(logging.Handler):
+    """Sends this process a real SIGINT when a log line contains ``marker`` (once)."""
+
+    def __init__(self, marker: str) -> None:
+        super().__init__()
+        self.marker = marker
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self.marker in record.getMessage():
+            self.marker = "\0never"
+            os.kill(os.getpid(), signal.SIGINT)
+
+
+def _interrupted_cli(tmp_path: Path, marker: str, cfg: Path, out: Path, capsys) -> str:
+    handler = _CtrlCOn(marker)
+    logger = logging.getLogger("armreflex")
+    logger.addHandler(handler)
+    try:
+        rc = cli.main(["local", "--config", str(cfg), "--out", str(out), "--no-progress"])
+    finally:
+        logger.removeHandler(handler)
+    err = capsys.readouterr().err
+    assert rc == 130, err
+    return err
+
+
+def test_ctrl_c_says_whether_a_checkpoint_is_kept(tmp_path, capsys) -> None:
+    out = tmp_path / "run.zip"
+    # during the warm start: nothing to resume from, and it says so
+    cfg = _config(tmp_path, steps=10**6, prefill=10**6)
+    err = _interrupted_cli(tmp_path, "warm start,", cfg, out, capsys)
+    assert "during the warm start: no checkpoint was written yet" in err
+    assert "is kept" not in err
+    # during learning: the warm-start checkpoint is kept, and --resume continues from it
+    cfg = _config(tmp_path, steps=10**6, prefill=20)
+    err = _interrupted_cli(tmp_path, "to go", cfg, out, capsys)
+    assert "during the learning: the checkpoint in" in err
+    assert "at 0 learning steps is kept; continue with --resume" in err
+    state = json.loads((out.with_name("run.ckpt") / "state.json").read_text())
+    assert (state["warm_start_steps"], state["learning_steps"]) == (20, 0)
+    entry = learners.train(cfg, steps=10, out_path=out, resume=True, progress=False)
+    assert (entry["warm_start_steps"], entry["learning_steps"]) == (20, 10)
