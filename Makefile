@@ -4,7 +4,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
-.PHONY: all install demo test lint bench bench-kinematic hw-report clean iverilog
+.PHONY: all install demo test lint bench bench-kinematic bench-decision hw-report board clean iverilog
 
 all: test
 
@@ -34,13 +34,19 @@ test: $(STAMP) iverilog
 	$(VPY) -m pytest -q -x --timeout=900
 
 bench: $(STAMP) iverilog
-	$(VENV)/bin/armreflex bench --episodes $${EPISODES:-20} --workers $${WORKERS:-2}
+	$(VENV)/bin/armreflex bench --episodes $${EPISODES:-20} --workers $${WORKERS:-$$(nproc)}
 
 bench-kinematic: $(STAMP)
 	$(VPY) benchmarks/bench_kinematic.py
 
 hw-report: $(STAMP)
 	$(VENV)/bin/armreflex hw report
+
+board: $(STAMP)
+	$(VENV)/bin/armreflex hw build --board ulx3s-25f --out reports/hw/board
+
+bench-decision: $(STAMP)
+	$(VPY) benchmarks/bench_decision.py --episodes 10
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

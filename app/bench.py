@@ -100,7 +100,7 @@ class Bench:
     fresh : bool
         Ignore the cell cache.
     ray : str, optional
-        Run the cells' episodes as Ray tasks (see :mod:`armreflex.app.distributed`).
+        Run the cells' episodes as Ray tasks (see :mod:`armreflex.common.distributed`).
     """
 
     def __init__(self, episodes: int, seed: int, workers: int, out: Path,

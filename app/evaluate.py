@@ -119,7 +119,7 @@ def evaluate(
     ray_address : str, optional
         Run the episodes as Ray tasks instead of local processes: ``"local"``
         for a private Ray instance, else a cluster address
-        (:mod:`armreflex.app.distributed`). The scene travels with each task.
+        (:mod:`armreflex.common.distributed`). The scene travels with each task.
     realtime : bool
         Hold decisions that miss their wall-clock deadline, as on a robot.
         Off (default), late decisions are counted in each row
@@ -169,7 +169,7 @@ def evaluate(
     )
     try:
         if ray_address is not None:
-            from armreflex.app.distributed import ray_map
+            from armreflex.common.distributed import ray_map
 
             chunks = [seeds[j : j + RAY_CHUNK] for j in range(0, len(seeds), RAY_CHUNK)]
             argsets = [(planner, backend, src, c, realtime, sensor) for c in chunks]

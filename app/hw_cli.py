@@ -75,8 +75,6 @@ def _verify(args: argparse.Namespace) -> int:
     img, note = default_image(args.image)
     print(f"using {note}")
     print(f"interlock: {img.interlock.summary()}")
-    if args.vectors < 1:
-        raise ValueError(f"--vectors must be >= 1, got {args.vectors}")
     vec = vectors.random_vectors(img, args.vectors, args.seed)
     print(f"interlock threshold coverage: {vectors.threshold_coverage(img, vec):.1%} of vectors "
           "have a pair at a threshold -1/0/+1")
@@ -119,6 +117,48 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+MAX_LANES = 27
+"""Cap on MAC lanes: each takes a MULT18, the LFE5U-25F has 28 and the interlock needs one."""
+MAX_VECTORS = 100_000
+"""Cap on co-simulation vectors (about an hour of Icarus)."""
+BOARDS = ("ulx3s-25f",)
+
+
+def _lanes(text: str) -> int:
+    return _bounded_int(text, 1, MAX_LANES, "the LFE5U-25F has 28 MULT18 and the interlock "
+                        "needs one")
+
+
+def _vectors(text: str) -> int:
+    return _bounded_int(text, 1, MAX_VECTORS, "about an hour of Icarus")
+
+
+def _bounded_int(text: str, lo: int, hi: int, why: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not lo <= value <= hi:
+        raise argparse.ArgumentTypeError(f"{value} is outside {lo}..{hi} ({why})")
+    return value
+
+
+def _build(args: argparse.Namespace) -> int:
+    from armreflex.rtl.flow import board
+
+    img, note = default_image(args.image)
+    print(f"using {note}")
+    print(f"building {args.board}: {args.lanes} lanes, nextpnr seeds "
+          f"{' '.join(map(str, args.seeds))} (synthesis and each seed take minutes)...",
+          flush=True)
+    rep = board.build_board(args.board, Path(args.out), img, args.lanes, args.seeds,
+                            sys_clk_hz=args.sys_clk_mhz * 1e6)
+    print(board.markdown_report(rep))
+    print(f"wrote {Path(args.out) / rep['bitstream']}, board_report.json and board_report.md "
+          f"in {args.out}")
+    return 0
+
+
 def _guard(func):
     def run(args: argparse.Namespace) -> int:
         from armreflex.rtl.flow.synth import SynthError
@@ -135,7 +175,7 @@ def _guard(func):
 
 
 def add_hw_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``hw export``, ``hw verify`` and ``hw report``.
+    """Register ``hw export``, ``hw verify``, ``hw report`` and ``hw build``.
 
     Parameters
     ----------
@@ -153,27 +193,41 @@ def add_hw_parser(subparsers) -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="write the accelerator's Verilog for an image")
     p.add_argument("image", help="accelerator image (.npz)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--lanes", type=int, default=DEFAULT_LANES,
-                   help=f"MAC lanes (default {DEFAULT_LANES})")
+    p.add_argument("--lanes", type=_lanes, default=DEFAULT_LANES,
+                   help=f"MAC lanes, 1..{MAX_LANES} (default {DEFAULT_LANES})")
     p.set_defaults(func=_guard(_export))
 
     p = sub.add_parser("verify", help="co-simulate on Icarus and compare bit for bit")
-    p.add_argument("--vectors", type=int, default=1000, help="random vectors (default 1000)")
+    p.add_argument("--vectors", type=_vectors, default=1000,
+                   help=f"random vectors, 1..{MAX_VECTORS} (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="vector and stall seed")
     p.add_argument("--image", default=None, help="image (default: shipped or seeded random)")
-    p.add_argument("--lanes", type=int, default=DEFAULT_LANES,
-                   help=f"MAC lanes (default {DEFAULT_LANES})")
+    p.add_argument("--lanes", type=_lanes, default=DEFAULT_LANES,
+                   help=f"MAC lanes, 1..{MAX_LANES} (default {DEFAULT_LANES})")
     p.add_argument("--no-backpressure", action="store_true", help="no random stalls")
     p.set_defaults(func=_guard(_verify))
 
     p = sub.add_parser("report", help="synthesis + timing report (Markdown and JSON)")
     p.add_argument("--image", default=None, help="image (default: shipped or seeded random)")
     p.add_argument("--out", default="reports/hw", help="output folder (default reports/hw)")
-    p.add_argument("--lanes", type=int, nargs="+", default=list(REPORT_LANES),
+    p.add_argument("--lanes", type=_lanes, nargs="+", default=list(REPORT_LANES),
                    help="lane counts to compare (default 16 24)")
     p.add_argument("--baseline", action="store_true",
                    help="also rewrite synth_baseline.json (the drift test's reference)")
     p.set_defaults(func=_guard(_report))
+
+    p = sub.add_parser("build", help="bitstream for a board with the SPI host link, "
+                                     "utilisation and timing report")
+    p.add_argument("--board", required=True, choices=BOARDS, help="the board")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--image", default=None, help="image (default: shipped or seeded random)")
+    p.add_argument("--lanes", type=_lanes, default=DEFAULT_LANES,
+                   help=f"MAC lanes, 1..{MAX_LANES} (default {DEFAULT_LANES})")
+    p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3],
+                   help="nextpnr seeds; Fmax is reported as min/median/max (default 1 2 3)")
+    p.add_argument("--sys-clk-mhz", type=float, default=75.0,
+                   help="system clock made by the PLL from 25 MHz (default 75)")
+    p.set_defaults(func=_guard(_build))
     return hw
 
 

@@ -197,6 +197,22 @@ OPTION_CASES: dict[str, tuple[list[str], list[str]]] = {
     "models folder missing": (
         [*EVAL, "--models", "{tmp}/none"], ["--models", "{tmp}/none", "no such folder"]
     ),
+    "dropout 1.5": ([*EVAL, "--dropout", "1.5"], ["--dropout", "1.5"]),
+    "sensor noise 1 m": ([*EVAL, "--sensor-noise-m", "1"], ["--sensor-noise-m", "1"]),
+    "sensor rate 0": ([*EVAL, "--sensor-rate-hz", "0"], ["--sensor-rate-hz", "0"]),
+    "hw verify 1e9 vectors": (
+        ["hw", "verify", "--vectors", "1000000000"], ["--vectors", "1000000000", "100000"]
+    ),
+    "hw export 1000 lanes": (
+        ["hw", "export", "{tmp}/img.npz", "--out", "{tmp}", "--lanes", "1000"],
+        ["--lanes", "1000", "27"],
+    ),
+    "hw build unknown board": (
+        ["hw", "build", "--board", "de10", "--out", "{tmp}"], ["--board", "de10"]
+    ),
+    "train sweep bad seeds": (
+        ["train", "local", "--seeds", "1,x"], ["--seeds", "'1,x'"]
+    ),
 }
 
 

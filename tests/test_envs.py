@@ -12,7 +12,7 @@ from armreflex.sim.occupancy import OccupancyGrid
 from armreflex.sw.fuzzy import FIXED_WEIGHTS
 from armreflex.sw.global_plan import MOVES, global_observation, plan_with_policy
 from armreflex.sw.observation import FIELDS, OBS_DIM
-from armreflex.training import envs
+from armreflex.training import envs, registration
 from armreflex.training.envs import (
     EnvConfigError,
     GlobalPlanEnv,
@@ -34,11 +34,11 @@ def local_env():
 
 
 def test_registered_ids():
-    for env_id in (envs.LOCAL_ENV_ID, envs.GLOBAL_ENV_ID, envs.END_TO_END_ENV_ID):
+    for env_id in registration.ENTRY_POINTS:
         assert env_id in gym.registry
 
 
-@pytest.mark.parametrize("env_id", [envs.LOCAL_ENV_ID, envs.END_TO_END_ENV_ID])
+@pytest.mark.parametrize("env_id", [registration.LOCAL_ENV_ID, registration.END_TO_END_ENV_ID])
 def test_local_envs_pass_checkers(env_id):
     env = gym.make(env_id, config=dict(FAST))
     try:
@@ -49,7 +49,7 @@ def test_local_envs_pass_checkers(env_id):
 
 
 def test_global_env_passes_checkers():
-    env = gym.make(envs.GLOBAL_ENV_ID, config={"scenes": [], "random_map_fraction": 1.0})
+    env = gym.make(registration.GLOBAL_ENV_ID, config={"scenes": [], "random_map_fraction": 1.0})
     gym_check_env(env.unwrapped, skip_render_check=True)
     sb3_check_env(env.unwrapped, warn=False)
 
@@ -140,7 +140,7 @@ def test_cv_predictor_shifts_moving_obstacles():
 
 
 def test_end_to_end_env_targets_goal():
-    env = gym.make(envs.END_TO_END_ENV_ID, config=dict(FAST)).unwrapped
+    env = gym.make(registration.END_TO_END_ENV_ID, config=dict(FAST)).unwrapped
     try:
         obs, info = env.reset(seed=4)
         assert info["n_waypoints"] == 1 and env.config.predictor == "none"
@@ -252,12 +252,13 @@ def test_no_revisit_decoding_breaks_oscillation():
     assert len({tuple(np.round(p, 6)) for p in path}) == len(path)  # no cell twice
 
 
-def test_gym_make_by_module_id_with_rgb_array_after_only_importing_gymnasium():
-    """gymnasium >= 1.0 has no plugin entry points: the ``module:id`` form registers on demand,
-    and the registration itself imports neither torch nor pybullet."""
+def test_importing_the_training_package_registers_the_envs_with_rgb_array():
+    """``import armreflex.training`` registers the envs without loading torch or pybullet;
+    the ``module:id`` form works too (gymnasium >= 1.0 has no plugin entry points)."""
     code = (
         "import sys, gymnasium as gym\n"
-        "import armreflex.training.envs\n"
+        "import armreflex.training\n"
+        "assert 'armreflex/LocalAvoid-v0' in gym.registry\n"
         "assert 'torch' not in sys.modules and 'pybullet' not in sys.modules, 'heavy import'\n"
         "env = gym.make('armreflex.training.envs:armreflex/LocalAvoid-v0', render_mode='rgb_array',"
         " config={'scenes': ['static'], 'predictor': 'none'})\n"

@@ -45,7 +45,7 @@ def cluster():
              "--disable-usage-stats")
         yield address
     finally:
-        from armreflex.app.distributed import shutdown
+        from armreflex.common.distributed import shutdown
 
         shutdown()
         subprocess.run([RAY, "stop", "--force"], capture_output=True, timeout=120)

@@ -222,3 +222,33 @@ def test_ctrl_c_says_whether_a_checkpoint_is_kept(tmp_path, capsys) -> None:
     assert (state["warm_start_steps"], state["learning_steps"]) == (20, 0)
     entry = learners.train(cfg, steps=10, out_path=out, resume=True, progress=False)
     assert (entry["warm_start_steps"], entry["learning_steps"]) == (20, 10)
+
+
+def test_a_seed_sweep_as_ray_tasks_writes_one_model_per_seed(tmp_path, capsys):
+    pytest.importorskip("ray")
+    from armreflex.common.distributed import shutdown
+
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(RUN.format(steps=40, every=1000, every_s=600, prefill=20))
+    out = tmp_path / "models" / "run.zip"
+    try:
+        code = cli.main(["local", "--config", str(cfg), "--seeds", "3,4", "--ray",
+                         "--out", str(out), "--no-progress"])
+    finally:
+        shutdown()
+    assert code == 0, capsys.readouterr().err
+    manifest = json.loads((tmp_path / "models" / "manifest.json").read_text())
+    for seed in (3, 4):
+        assert (tmp_path / "models" / f"run_seed{seed}.zip").is_file()
+        assert (tmp_path / "models" / f"run_seed{seed}.npz").is_file()
+        assert manifest["models"][f"run_seed{seed}"]["seed"] == seed
+    assert oct(os.stat(tmp_path / "models" / "run_seed3.zip").st_mode & 0o777) == "0o644"
+
+
+def test_ray_without_seeds_and_seed_with_seeds_are_refused(tmp_path, capsys):
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(RUN.format(steps=40, every=1000, every_s=600, prefill=20))
+    assert cli.main(["local", "--config", str(cfg), "--ray"]) == 2
+    assert "--ray runs a sweep" in capsys.readouterr().err
+    assert cli.main(["local", "--config", str(cfg), "--seeds", "1,2", "--seed", "1"]) == 2
+    assert "--seed and --seeds" in capsys.readouterr().err

@@ -21,6 +21,14 @@ Examples::
     armreflex train global --config training/configs/global.toml --resume
     armreflex train ddpg --steps 500 --out /tmp/ddpg.zip
     armreflex train lstm --out models/lstm.pt
+    armreflex train local --seeds 0,1,2 --ray                # three seeds as Ray tasks
+
+A sweep (``--seeds``) trains one model per seed, ``<out stem>_seed<K>.zip``
+(and its ``.npz``), each recorded in the manifest. Locally the runs go one
+after another, each with its checkpoint (``--resume`` applies); with
+``--ray [ADDRESS]`` they are Ray tasks (:mod:`armreflex.common.distributed`)
+on a private instance or a cluster: each trains in a private folder of its
+node and sends its model files back, so a sweep task that dies starts over.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ import logging
 import sys
 from pathlib import Path
 
+from armreflex.common.distributed import DistributedError
 from armreflex.common.files import models_dir
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
@@ -84,6 +93,13 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
         p.add_argument("--no-progress", action="store_true",
                        help="no progress bars (default: shown)")
         if target != "lstm":
+            p.add_argument("--seeds", type=_seed_list, default=None, metavar="K,K,…",
+                           help="a sweep: one run per seed, <out stem>_seed<K>.zip "
+                           "(default: one run with --seed)")
+            p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                           help="run the sweep's runs as Ray tasks: alone, on a private "
+                           "instance; with ADDRESS (HOST:PORT or 'auto'), on that cluster "
+                           "(default: one after another here)")
             p.add_argument("--eval-episodes", type=int, default=None,
                            help="evaluation episodes per scene (default: the config's)")
             p.add_argument("--manifest", type=Path, default=None,
@@ -94,6 +110,65 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
                                 "default: full)")
         p.set_defaults(func=run_train, train_target=target)
     return train
+
+
+MAX_SWEEP_SEEDS = 64
+"""Cap on the runs of one sweep."""
+
+
+def _seed_list(text: str) -> list[int]:
+    try:
+        seeds = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of "
+                                         "integers") from None
+    if not seeds or len(seeds) > MAX_SWEEP_SEEDS or min(seeds) < 0 or len(set(seeds)) != \
+            len(seeds):
+        raise argparse.ArgumentTypeError(f"{text!r}: need 1 to {MAX_SWEEP_SEEDS} distinct "
+                                         "seeds >= 0")
+    return seeds
+
+
+def _sweep_task(config: str, seed: int, steps: int | None, eval_episodes: int | None,
+                file_name: str) -> dict:
+    """One run of a sweep in a (Ray) worker: train in a private folder, return its files."""
+    import tempfile
+
+    from armreflex.training.learners import train
+
+    with tempfile.TemporaryDirectory(prefix="armreflex-sweep-") as d:
+        out = Path(d) / file_name
+        entry = train(config, seed=seed, steps=steps, out_path=out, progress=False,
+                      manifest_path="", eval_episodes=eval_episodes)
+        files = {p.name: p.read_bytes() for p in (out, out.with_suffix(".npz")) if p.is_file()}
+    return {"entry": entry, "files": files}
+
+
+def _run_sweep(args: argparse.Namespace, config: Path) -> list[dict]:
+    """Every seed of ``--seeds``: locally one by one, or as Ray tasks."""
+    from armreflex.common.files import write_atomic
+    from armreflex.training.checkpoint import update_manifest
+    from armreflex.training.learners import load_config, train
+
+    run = load_config(config)["run"]
+    base = Path(args.out) if args.out else models_dir() / f"{run['name']}.zip"
+    outs = {s: base.with_name(f"{base.stem}_seed{s}.zip") for s in args.seeds}
+    manifest = Path(args.manifest) if args.manifest else base.parent / "manifest.json"
+    if args.ray is None:
+        return [train(config, seed=s, steps=args.steps, out_path=outs[s], resume=args.resume,
+                      progress=not args.no_progress, manifest_path=manifest,
+                      eval_episodes=args.eval_episodes) for s in args.seeds]
+    from armreflex.common.distributed import ray_map
+
+    entries = []
+    argsets = [(str(config), s, args.steps, args.eval_episodes, outs[s].name)
+               for s in args.seeds]
+    for s, result in zip(args.seeds, ray_map(_sweep_task, argsets, args.ray), strict=True):
+        for name, data in result["files"].items():
+            write_atomic(outs[s].with_name(name), data)
+        update_manifest(manifest, outs[s].stem, result["entry"])
+        entries.append(result["entry"])
+    return entries
 
 
 def _config_path(args: argparse.Namespace) -> Path:
@@ -163,13 +238,29 @@ def run_train(args: argparse.Namespace) -> int:
                 cfg["run"]["algo"] == "ddpg"):
             return _error(f"{config}: [run] algo={cfg['run']['algo']}, "
                           f"env={cfg['run']['env']} is not a '{args.train_target}' config")
-        entry = train(config, seed=args.seed, steps=args.steps, out_path=args.out,
-                      resume=args.resume, progress=not args.no_progress,
-                      manifest_path=args.manifest, eval_episodes=args.eval_episodes)
-    except (ValueError, FileNotFoundError) as exc:  # TrainConfigError, CheckpointError, …
+        if getattr(args, "ray", None) is not None and args.seeds is None:
+            return _error("--ray runs a sweep: give --seeds too")
+        if getattr(args, "seeds", None) is not None:
+            if args.seed is not None:
+                return _error("--seed and --seeds: give one of them")
+            if args.ray is not None and args.resume:
+                return _error("--resume with --ray: Ray sweep runs start over; run the "
+                              "sweep without --ray to resume its checkpoints")
+            entries = _run_sweep(args, config)
+        else:
+            entries = [train(config, seed=args.seed, steps=args.steps, out_path=args.out,
+                             resume=args.resume, progress=not args.no_progress,
+                             manifest_path=args.manifest, eval_episodes=args.eval_episodes)]
+    except (ValueError, FileNotFoundError, DistributedError) as exc:  # TrainConfigError, …
         return _error(str(exc))
     except KeyboardInterrupt as exc:
         return _interrupted(exc, lstm_checkpoint)
+    for entry in entries:
+        _summary(entry)
+    return 0
+
+
+def _summary(entry: dict) -> None:
     print(f"trained {entry['file']}: {entry['learning_steps']} learning steps after "
           f"{entry['warm_start_steps']} warm-start steps, seed {entry['seed']}, "
           f"{entry['train_wall_s']:.0f} s")
@@ -179,7 +270,6 @@ def run_train(args: argparse.Namespace) -> int:
         shown = {k: res[k] for k in keys if res.get(k) is not None}
         print(f"  {scene}: " + ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
                                          for k, v in shown.items()))
-    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

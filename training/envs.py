@@ -107,12 +107,10 @@ from armreflex.sw import observation as obsmod
 from armreflex.sw.global_plan import MOVES, global_obs_dim, global_observation
 from armreflex.sw.local_obs import PREDICTORS, WEIGHT_MODES, LocalObserver, ObserverConfigError
 from armreflex.training import rewards as rw
+from armreflex.training.registration import register_envs
 
 log = logging.getLogger(__name__)
 
-LOCAL_ENV_ID = "armreflex/LocalAvoid-v0"
-GLOBAL_ENV_ID = "armreflex/GlobalPlan-v0"
-END_TO_END_ENV_ID = "armreflex/EndToEnd-v0"
 
 ALL_SCENES = ("static", "dynamic", "assembly", "warehouse", "narrow", "welding")
 WAYPOINT_MODES = ("line", "astar", "goal")
@@ -713,15 +711,4 @@ class GlobalPlanEnv(gym.Env):
         return np.kron(img, np.ones((16, 16, 1), dtype=np.uint8))
 
 
-def _register() -> None:
-    specs = {
-        LOCAL_ENV_ID: f"{__name__}:LocalAvoidEnv",
-        GLOBAL_ENV_ID: f"{__name__}:GlobalPlanEnv",
-        END_TO_END_ENV_ID: f"{__name__}:EndToEndEnv",
-    }
-    for env_id, entry in specs.items():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry)
-
-
-_register()
+register_envs()
