@@ -64,6 +64,8 @@ ABLATIONS = ("hrl", "hrl-nolstm", "hrl-fixed", "sac-only", "hrl-nointerlock", "a
 TABLES = ("static", "dynamic", "hard", "latency", "ablation", "industrial", "welding",
           "prediction", "apf", "targets")
 FLOOR = "apf"
+BACKENDLESS = ("apf", "astar-apf", "ompl")
+"""Planners without a learned actor: the accelerator backend does not apply."""
 COUNTERS = (("late_decisions", "late"), ("holds", "holds"), ("interlock_stops", "stops"),
             ("replans", "replans"))
 """Per-episode counters summed in the tables (key in the row, column label)."""
@@ -228,7 +230,7 @@ class Bench:
         hist: dict[str, list[float]] = {}
         out = {}
         for m in methods:
-            for b in backends if m not in ("astar-apf", "ompl") else ("—",):
+            for b in backends if m not in BACKENDLESS else ("—",):
                 backend = "fixed" if b == "—" else b
                 res = self.cell(m, "dynamic", backend)
                 agg = res["aggregate"]
@@ -442,6 +444,7 @@ class Bench:
 
     def write(self, wall_s: float) -> None:
         """Write bench.md and bench.json atomically."""
+        cells_s = sum(float(c.get("wall_time_s", 0.0)) for c in self.cells.values())
         head = [
             "# armreflex bench: the paper's experiments on our simulator", "",
             f"Headline cells (static, dynamic, {', '.join(HARD_SCENES)}): "
@@ -450,7 +453,9 @@ class Bench:
             "seeds for every method. Training never uses these seeds (every training "
             "episode draws its seed at or above "
             f"{_training_seed_floor()}). Dynamic PyBullet physics at 200 Hz, decisions every "
-            f"40 ms. Wall time {wall_s / 60:.1f} min.", "",
+            f"40 ms. Evaluation wall time {cells_s / 60:.1f} min over {len(self.cells)} cells "
+            f"(this run: {wall_s / 60:.1f} min; cells reused from `cells/` keep their own "
+            "time).", "",
             f"Rerun: `armreflex bench --episodes {self.episodes} --target-episodes "
             f"{self.target_episodes} --seed {self.seed} --workers {self.workers}`", "",
         ]

@@ -149,7 +149,7 @@ def test_sigint_stops_eval_and_its_workers(tmp_path, workers):
     with err_path.open("w") as err_file:
         proc = subprocess.Popen(
             [sys.executable, "-m", "armreflex.app.cli", "eval", "--planner", "astar-apf",
-             "--scene", "static", "--episodes", "40", "--workers", str(workers), "--json",
+             "--scene", "static", "--episodes", "5000", "--workers", str(workers), "--json",
              str(tmp_path / "never.json")],
             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=err_file,
         )
