@@ -86,7 +86,8 @@ def run_demo(
         result.start_pos, src, title=f"{label}: {src.name}, seed {seed} ({outcome})",
         dynamic_mask=dyn,
     )
-    gif = render_gif(out / "demo.gif", result.frames)
+    gif = render_gif(out / "demo.gif", result.frames, title=f"{label}: {src.name}, seed {seed}",
+                     times_s=result.frame_times_s)
     print(f"wrote {png} and {gif}")
     return 0
 

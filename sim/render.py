@@ -11,11 +11,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pybullet as pb
 from armreflex.common.files import write_atomic
+from armreflex.sim.world import DYNAMIC_RGBA, GOAL_RGBA, STATIC_RGBA
 
 if TYPE_CHECKING:
     from armreflex.sim.scene import Scene
@@ -62,8 +63,20 @@ def render_frame(
     return img[:, :, :3].copy()
 
 
-def render_gif(path: str | Path, frames: Sequence[np.ndarray], fps: float = 10.0) -> Path:
-    """Write frames as an animated GIF (looping).
+LEGEND = (("moving obstacle", DYNAMIC_RGBA), ("static obstacle", STATIC_RGBA),
+          ("goal", GOAL_RGBA))
+"""The GIF's legend: the world's visual colours (:mod:`armreflex.sim.world`)."""
+
+
+def render_gif(
+    path: str | Path,
+    frames: Sequence[np.ndarray],
+    fps: float = 10.0,
+    *,
+    title: str = "",
+    times_s: Sequence[float] | None = None,
+) -> Path:
+    """Write frames as an animated GIF (looping), each with a title, the time and a legend.
 
     Parameters
     ----------
@@ -73,6 +86,10 @@ def render_gif(path: str | Path, frames: Sequence[np.ndarray], fps: float = 10.0
         At least one frame, all the same size.
     fps : float
         Playback rate, frames/s.
+    title : str
+        Drawn on a banner at the top of every frame.
+    times_s : sequence of float, optional
+        Simulated time of each frame, s (drawn bottom left).
 
     Returns
     -------
@@ -85,11 +102,34 @@ def render_gif(path: str | Path, frames: Sequence[np.ndarray], fps: float = 10.0
         raise ValueError("render_gif: no frames")
     if not fps > 0:
         raise ValueError(f"render_gif: fps must be > 0, got {fps}")
-    imgs = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
+    if times_s is not None and len(times_s) != len(frames):
+        raise ValueError(f"render_gif: {len(times_s)} times for {len(frames)} frames")
+    imgs = [_annotate(Image.fromarray(np.asarray(f, dtype=np.uint8)), title,
+                      None if times_s is None else times_s[k]) for k, f in enumerate(frames)]
     return write_atomic(path, lambda tmp: imgs[0].save(
         tmp, format="GIF", save_all=True, append_images=imgs[1:],
         duration=round(1000 / fps), loop=0, optimize=False,
     ))
+
+
+def _annotate(img: Any, title: str, time_s: float | None) -> Any:
+    """Title banner, simulated time and colour legend drawn onto one frame."""
+    from PIL import ImageDraw
+
+    draw = ImageDraw.Draw(img)
+    w, h = img.size
+    if title:
+        draw.rectangle((0, 0, w, 13), fill=(255, 255, 255))
+        draw.text((3, 1), title, fill=(0, 0, 0))
+    if time_s is not None:
+        draw.text((4, h - 13), f"t = {time_s:5.2f} s", fill=(0, 0, 0))
+    y = 17
+    for label, rgba in LEGEND:
+        colour = tuple(int(255 * c) for c in rgba[:3])
+        draw.rectangle((w - 96, y, w - 88, y + 8), fill=colour, outline=(0, 0, 0))
+        draw.text((w - 84, y - 1), label, fill=(0, 0, 0))
+        y += 12
+    return img
 
 
 def _box_edges(centre: np.ndarray, half: np.ndarray, yaw: float) -> list[np.ndarray]:
@@ -106,10 +146,12 @@ def _box_edges(centre: np.ndarray, half: np.ndarray, yaw: float) -> list[np.ndar
 
 
 def _draw_scene(ax: object, scene: Scene) -> None:
+    labels = iter(["static obstacles"])  # one legend entry for all the wireframes
     for o in scene.static:
         if o.shape == "box":
             for e in _box_edges(o.position, o.half_extents_m, o.yaw_rad):
-                ax.plot(e[:, 0], e[:, 1], e[:, 2], color="0.45", lw=0.8)
+                ax.plot(e[:, 0], e[:, 1], e[:, 2], color="0.45", lw=0.8,
+                        label=next(labels, None))
         else:
             t = np.linspace(0, 2 * np.pi, 25)
             for z in (-o.height_m / 2, o.height_m / 2):
@@ -119,9 +161,11 @@ def _draw_scene(ax: object, scene: Scene) -> None:
                     np.full_like(t, o.position[2] + z),
                     color="0.45",
                     lw=0.8,
+                    label=next(labels, None),
                 )
-    for b in scene.belts:
-        ax.plot(b[:, 0], b[:, 1], b[:, 2], color="tab:brown", lw=3, alpha=0.5)
+    for i, b in enumerate(scene.belts):
+        ax.plot(b[:, 0], b[:, 1], b[:, 2], color="tab:brown", lw=3, alpha=0.5,
+                label="conveyor belts" if i == 0 else None)
 
 
 def plot_trajectory_png(
@@ -181,7 +225,9 @@ def plot_trajectory_png(
                     alpha=0.6,
                     label="moving obstacles" if k == np.flatnonzero(mask)[0] else None,
                 )
-                ax.scatter(*obs[-1, k], color="tab:red", s=25)
+                ax.scatter(*obs[-1, k], color="tab:red", s=25,
+                           label="moving obstacles at the end" if k == np.flatnonzero(mask)[0]
+                           else None)
     ax.plot(ee[:, 0], ee[:, 1], ee[:, 2], color="tab:blue", lw=1.8, label="end effector")
     s = ee[0] if start is None else np.asarray(start)
     ax.scatter(*s, color="tab:green", s=50, marker="o", label="start")

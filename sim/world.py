@@ -93,8 +93,11 @@ shoulder between base and upper arm. As in cuRobo's self-collision ignore lists,
 they are not self-collisions. (The table check still catches an upper arm driven
 into the table.) Without this list nearly every wrist motion counted as a collision."""
 _PARK = (0.0, 0.0, -20.0)  # where inactive moving obstacles wait, m
-_STATIC_RGBA = (0.55, 0.55, 0.6, 1.0)
-_DYNAMIC_RGBA = (0.9, 0.3, 0.2, 1.0)
+STATIC_RGBA = (0.55, 0.55, 0.6, 1.0)
+DYNAMIC_RGBA = (0.9, 0.3, 0.2, 1.0)
+GOAL_RGBA = (0.1, 0.8, 0.2, 1.0)
+GOAL_MARKER_RADIUS_M = 0.035  # visual only: large enough to see in a 320 x 240 frame
+"""Visual colours of the static obstacles, the moving ones and the goal marker."""
 
 
 class WorldConfigError(ValueError):
@@ -478,7 +481,7 @@ class World:
                 vis = pb.createVisualShape(
                     pb.GEOM_BOX,
                     halfExtents=o.half_extents_m.tolist(),
-                    rgbaColor=_STATIC_RGBA,
+                    rgbaColor=STATIC_RGBA,
                     physicsClientId=c,
                 )
                 radius = float(np.linalg.norm(o.half_extents_m))
@@ -490,7 +493,7 @@ class World:
                     pb.GEOM_CYLINDER,
                     radius=o.radius_m,
                     length=o.height_m,
-                    rgbaColor=_STATIC_RGBA,
+                    rgbaColor=STATIC_RGBA,
                     physicsClientId=c,
                 )
                 radius = math.hypot(o.radius_m, o.height_m / 2)
@@ -506,11 +509,11 @@ class World:
         for d in sc.dynamic:
             col = pb.createCollisionShape(pb.GEOM_SPHERE, radius=d.radius_m, physicsClientId=c)
             vis = pb.createVisualShape(
-                pb.GEOM_SPHERE, radius=d.radius_m, rgbaColor=_DYNAMIC_RGBA, physicsClientId=c
+                pb.GEOM_SPHERE, radius=d.radius_m, rgbaColor=DYNAMIC_RGBA, physicsClientId=c
             )
             self._pool.append(pb.createMultiBody(0.0, col, vis, _PARK, physicsClientId=c))
         goal_vis = pb.createVisualShape(
-            pb.GEOM_SPHERE, radius=0.02, rgbaColor=(0.1, 0.8, 0.2, 0.8), physicsClientId=c
+            pb.GEOM_SPHERE, radius=GOAL_MARKER_RADIUS_M, rgbaColor=GOAL_RGBA, physicsClientId=c
         )
         # visual-only goal marker: no collision shape, so no contacts or clearance
         self._goal_marker = pb.createMultiBody(

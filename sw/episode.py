@@ -55,6 +55,8 @@ class EpisodeResult:
         The waypoints the planner laid, if it has any.
     frames : list of ndarray
         RGB frames for a GIF (only with ``frame_every > 0``).
+    frame_times_s : list of float
+        Simulated time of each frame, s.
     stats : dict of str to int
         The planner's counters for this episode (``episode_stats``), if it has any.
     """
@@ -66,6 +68,7 @@ class EpisodeResult:
     goal_pos: np.ndarray
     waypoints: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     frames: list[np.ndarray] = field(default_factory=list)
+    frame_times_s: list[float] = field(default_factory=list)
     stats: dict[str, int] = field(default_factory=dict)
 
 
@@ -116,7 +119,7 @@ def run_episode(
     """Run one seeded episode closed loop and return its metrics and paths."""
     world.reset(scene, seed)
     planner.reset(world)
-    ee, obs, frames = [world.ee_pos.copy()], [world.obstacle_positions.copy()], []
+    ee, obs, frames, times = [world.ee_pos.copy()], [world.obstacle_positions.copy()], [], []
     while not world.done:
         t0 = time.perf_counter()
         dq = planner.act(world)
@@ -126,6 +129,7 @@ def run_episode(
         obs.append(world.obstacle_positions.copy())
         if frame_every and world.n_decisions % frame_every == 0:
             frames.append(world.render_frame())
+            times.append(float(world.time_s))
         if on_step is not None:
             on_step(world)
     return EpisodeResult(
@@ -136,5 +140,6 @@ def run_episode(
         goal_pos=world.goal_pos.copy(),
         waypoints=np.asarray(getattr(planner, "waypoints", np.zeros((0, 3)))),
         frames=frames,
+        frame_times_s=times,
         stats=dict(planner.episode_stats()) if hasattr(planner, "episode_stats") else {},
     )

@@ -46,7 +46,7 @@ def test_bad_image_is_one_line_error(tmp_path, capsys):
     assert _run(["hw", "export", str(bad), "--out", str(tmp_path / "v")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "\n" not in err
-    assert _run(["hw", "verify", "--vectors", "0", "--image", str(bad)]) == 2
+    assert _run(["hw", "verify", "--vectors", "5", "--image", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "\n" not in err and "Traceback" not in err
 

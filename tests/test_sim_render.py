@@ -1,6 +1,7 @@
 """Headless rendering writes real PNG and GIF files."""
 
 import numpy as np
+import pytest
 from armreflex.sim import render
 from armreflex.sim.world import World, WorldConfig
 from PIL import Image
@@ -35,3 +36,19 @@ def test_png_gif_and_heatmap(tmp_path):
     assert g.format == "GIF" and g.n_frames == 2
     assert not list(tmp_path.glob("**/.*"))  # no temporary files left
     w.close()
+
+
+def test_gif_frames_carry_a_title_the_time_and_a_legend(tmp_path):
+    from armreflex.sim.render import render_gif
+    from PIL import Image
+
+    frames = [np.full((120, 160, 3), 200, dtype=np.uint8) for _ in range(2)]
+    plain = render_gif(tmp_path / "plain.gif", frames)
+    marked = render_gif(tmp_path / "marked.gif", frames, title="hrl: dynamic, seed 0",
+                        times_s=[0.12, 0.24])
+    a = np.asarray(Image.open(plain).convert("RGB"))
+    b = np.asarray(Image.open(marked).convert("RGB"))
+    assert (a[:13] != b[:13]).any()  # the title banner
+    assert (a[-13:, :60] != b[-13:, :60]).any()  # the time
+    with pytest.raises(ValueError, match="2 times for 1 frames"):
+        render_gif(tmp_path / "x.gif", frames[:1], times_s=[0.0, 1.0])
