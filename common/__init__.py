@@ -1,1 +1,4 @@
-"""Helpers every layer may import: file writes and project locations (standard library only)."""
+"""Helpers every layer may import: file writes, project locations, and the Ray helper.
+
+Standard library only at import time (Ray is imported inside the calls that use it).
+"""
