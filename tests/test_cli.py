@@ -152,6 +152,9 @@ def test_sigint_stops_eval_and_its_workers(tmp_path, workers):
              "--scene", "static", "--episodes", "5000", "--workers", str(workers), "--json",
              str(tmp_path / "never.json")],
             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=err_file,
+            # a test run started in the background inherits SIGINT ignored (shell job
+            # control); the eval under test must see Ctrl-C as a user's terminal would
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
         )
     children: list[int] = []
     try:
