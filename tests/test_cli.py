@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -159,14 +160,17 @@ def test_sigint_stops_eval_and_its_workers(tmp_path, workers):
     children: list[int] = []
     try:
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:  # the bar is drawn just before the first episode
+        # wait until episodes have completed: a signal during start-up (torch's import,
+        # a pybind11 callback) would abort the interpreter instead of interrupting it
+        while time.monotonic() < deadline:
             assert proc.poll() is None, err_path.read_text()
             children = _children(proc.pid)
-            if "astar-apf@static" in err_path.read_text() and len(children) >= workers - 1:
+            if re.search(r"\b[1-9]\d*/5000\b", err_path.read_text()) and \
+                    len(children) >= workers - 1:
                 break
             time.sleep(0.1)
         assert workers == 1 or len(children) >= workers, "the worker processes never started"
-        time.sleep(1.0)  # into the episodes
+        time.sleep(0.5)  # into the next episodes
         proc.send_signal(signal.SIGINT)
         t0 = time.monotonic()
         proc.wait(timeout=30)
