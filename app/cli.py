@@ -52,6 +52,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from armreflex.app.version import __version__
+from armreflex.common.distributed import DistributedError
 
 PLANNERS = (
     "hrl", "apf", "sac-only", "ddpg", "astar-apf", "ompl", "hrl-nointerlock", "hrl-nolstm",
@@ -503,7 +504,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except (ValueError, OSError, KeyError) as exc:
+    except (ValueError, OSError, KeyError, DistributedError) as exc:
         if args.verbose:
             raise
         print(f"error: {_one_line(exc)}", file=sys.stderr)
