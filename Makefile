@@ -31,7 +31,7 @@ demo: $(STAMP)
 
 test: $(STAMP) iverilog
 	$(VENV)/bin/ruff check .
-	$(VPY) -m pytest -q -x --timeout=900
+	$(VPY) -m pytest -q -x --timeout=900 -n $${TEST_WORKERS:-2} --dist loadfile
 
 bench: $(STAMP) iverilog
 	$(VENV)/bin/armreflex bench --episodes $${EPISODES:-20} --workers $${WORKERS:-$$(nproc)}

@@ -107,7 +107,11 @@ def measure(backend: str, episodes: int, seed: int, lstm_engine: str | None = No
             setattr(tracker, meth, timed("prediction", getattr(tracker, meth)))
     ctl.observer.observe = timed("observe", ctl.observer.observe)
     ctl.watchdog.decide = timed("backend", ctl.watchdog.decide)
-    ctl._global_check = timed("global", ctl._global_check)
+    layer = getattr(ctl, "global_layer", None)  # older trees: the controller's own method
+    if layer is not None:
+        layer.check = timed("global", layer.check)
+    else:
+        ctl._global_check = timed("global", ctl._global_check)
     ctl.act = timed("act", ctl.act)
     scene = load_scene("dynamic")
     world = World(WorldConfig())
@@ -143,7 +147,8 @@ def measure(backend: str, episodes: int, seed: int, lstm_engine: str | None = No
             - per["backend"],
         })
     out["decisions"] = len(wall["act"])
-    out["global_plan_mean_ms"] = float(1e3 * np.mean(ctl.global_latency_s))
+    plans = layer.latency_s if layer is not None else ctl.global_latency_s
+    out["global_plan_mean_ms"] = float(1e3 * np.mean(plans))
     return out
 
 

@@ -1,7 +1,7 @@
 """The accelerator image: one versioned, checksummed file holding a quantised actor.
 
-File format (``format_version`` 1): an ``.npz`` archive, read with
-``allow_pickle=False``, holding
+File format (``format_version`` 1, or 2 for an actor with the residual add):
+an ``.npz`` archive, read with ``allow_pickle=False``, holding
 
 * ``header``: the UTF-8 bytes of a JSON object (``uint8`` array) with the
   scalar fields (versions, layer sizes, number formats, interlock thresholds)
@@ -9,12 +9,25 @@ File format (``format_version`` 1): an ``.npz`` archive, read with
 * ``w{l}`` (``int16``, shape ``(D_out, D_in)``) and ``b{l}`` (``int32``,
   shape ``(D_out,)``) for every layer ``l``;
 * ``lut`` (``int16``, ``2**lut_bits``): the output activation table, holding
-  the scaled action ``action_max_rad · tanh(z)`` in the action format;
+  the scaled action ``action_max_rad · g · tanh(z)`` in the action format
+  (``g`` = ``residual_gain``, 1 without the residual add);
 * ``input_scale`` and ``input_offset`` (``float64``, ``(D,)``): the observation
   scaling, ``x_int = sat16(floor(x · scale + offset + 0.5))``.
 
 ``sha256`` covers the JSON header without that key (sorted keys) and every
 array (name, dtype, shape, bytes), so any flipped byte is refused.
+
+**Residual actors** (format version 2). The header also carries
+``residual_index`` i, ``residual_gain`` g, ``residual_mul`` and
+``residual_shift``: the accelerator adds the prior step that the observation
+carries at inputs ``i .. i+D_L-1`` (``dq_hint``) to the table output before
+the clip, ``y = clip(lut[idx(z)] + round_shift(x[i+j]·mul, shift),
+±action_limit)`` (:mod:`armreflex.hw_model.mlp`). Those inputs have
+``input_offset`` 0 and one common ``input_scale``, and ``mul / 2**shift``
+converts that scale into the action format. An image without the residual add
+is written exactly as before, as version 1, with none of those keys; a
+version-2 file is refused by loaders that predate it, which would otherwise
+drop the add without a word.
 """
 
 from __future__ import annotations
@@ -40,7 +53,11 @@ from armreflex.hw_model.interlock import (  # noqa: F401 - STATUS_* re-exported 
     Status,
 )
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 1  # images without the residual add (every image before it)
+RESIDUAL_FORMAT_VERSION = 2  # images with the residual add: version-1 readers refuse them
+FORMAT_VERSIONS = (FORMAT_VERSION, RESIDUAL_FORMAT_VERSION)
+RESIDUAL_KEYS = ("residual_index", "residual_gain", "residual_mul", "residual_shift")
+RESIDUAL_SHIFT_MAX = 30
 MAX_HEADER_BYTES = 1 << 16  # the shipped headers are ~1 kB
 MAX_JSON_DEPTH = 8  # header object, its lists and the ``extra`` dict
 MAX_NUMBER_CHARS = 40  # digits of one JSON number (bounds int() and float() before use)
@@ -91,6 +108,18 @@ class AcceleratorImage:
         Action scale on "slow", Q0.15 (``32768`` = 1.0).
     description : str
         Free text (origin of the weights).
+    acc_bits : int
+        Accumulator width (40).
+    extra : dict
+        Free-form JSON metadata.
+    residual_index : int
+        Residual add: first observation input of the prior step (``dq_hint``),
+        whose ``D_L`` words are added to the action; -1 turns the add off.
+    residual_gain : float
+        ``g`` in (0, 1]: the table holds ``action_max_rad · g · tanh`` (0 when off).
+    residual_mul, residual_shift : int
+        The hint words in the action format, ``round_shift(x·mul, shift)``;
+        ``1 <= mul <= 2**shift`` and ``shift <= 30`` (both 0 when off).
     """
 
     obs_layout_version: int
@@ -111,9 +140,12 @@ class AcceleratorImage:
     slow_sq: tuple[int, int]
     slow_factor: int
     description: str = ""
-    format_version: int = FORMAT_VERSION
     acc_bits: int = fmt.ACC_BITS
     extra: dict = field(default_factory=dict)
+    residual_index: int = -1
+    residual_gain: float = 0.0
+    residual_mul: int = 0
+    residual_shift: int = 0
 
     # -- derived shapes -------------------------------------------------
     @property
@@ -135,6 +167,29 @@ class AcceleratorImage:
     def act_dim(self) -> int:
         """Output size D_L."""
         return self.layer_sizes[-1]
+
+    @property
+    def residual(self) -> bool:
+        """Whether the accelerator adds the observation's prior step to the action."""
+        return self.residual_index >= 0
+
+    @property
+    def residual_slice(self) -> slice:
+        """The observation inputs added to the action (empty without the residual add)."""
+        if not self.residual:
+            return slice(0, 0)
+        return slice(self.residual_index, self.residual_index + self.act_dim)
+
+    @property
+    def format_version(self) -> int:
+        """File format version: 2 with the residual add, else 1 (files as before it)."""
+        return RESIDUAL_FORMAT_VERSION if self.residual else FORMAT_VERSION
+
+    @property
+    def lut_amplitude_rad(self) -> float:
+        """What the table holds at ``tanh = 1``: ``action_max_rad · g`` (g = 1 without the add)."""
+        amax = float(self.action_max_rad)
+        return amax * float(self.residual_gain) if self.residual else amax
 
     @property
     def lut_bits(self) -> int:
@@ -199,7 +254,17 @@ class AcceleratorImage:
             "slow_factor": int(self.slow_factor),
             "description": str(self.description),
             "extra": self.extra,
-        }
+        } | self._residual_header()
+
+    def _residual_header(self) -> dict:
+        # absent without the add, so such an image's file (and checksum) is the one
+        # written before the residual add existed
+        if not self.residual:
+            return {}
+        return {"residual_index": int(self.residual_index),
+                "residual_gain": float(self.residual_gain),
+                "residual_mul": int(self.residual_mul),
+                "residual_shift": int(self.residual_shift)}
 
     def sha256(self) -> str:
         """SHA-256 of the payload (header without the checksum, and all arrays)."""
@@ -303,10 +368,9 @@ def load_image(path: str | os.PathLike) -> AcceleratorImage:
         raise ImageError(f"{src}: 'header' must be a 1-D uint8 array")
     header = _parse_header(blob.tobytes(), src)
     version = header.get("format_version")
-    if type(version) is not int or version != FORMAT_VERSION:
-        raise ImageError(
-            f"{src}: format_version {version!r} is not supported (need {FORMAT_VERSION})"
-        )
+    if type(version) is not int or version not in FORMAT_VERSIONS:
+        raise ImageError(f"{src}: format_version {version!r} is not supported "
+                         f"(need one of {list(FORMAT_VERSIONS)})")
     stored_sha = header.pop("sha256", None)
     if not isinstance(stored_sha, str):
         raise ImageError(f"{src}: header field 'sha256' is missing")
@@ -341,6 +405,7 @@ def load_image(path: str | os.PathLike) -> AcceleratorImage:
     expected |= {"lut", "input_scale", "input_offset"}
     if set(arrays) != expected:
         raise ImageError(f"{src}: unexpected arrays {sorted(set(arrays) - expected)}")
+    residual = _residual_fields(header, src, version)
     extra = header.get("extra", {})
     desc = header.get("description", "")
     if not isinstance(extra, dict) or not isinstance(desc, str):
@@ -366,9 +431,29 @@ def load_image(path: str | os.PathLike) -> AcceleratorImage:
         description=desc,
         acc_bits=_int(header, "acc_bits", src, 1, 64),
         extra=extra,
+        **residual,
     )
     validate(img, src)
     return img
+
+
+def _residual_fields(header: dict, src: str, version: int) -> dict:
+    """The residual fields of a header: present exactly in version-2 files."""
+    present = [k for k in RESIDUAL_KEYS if k in header]
+    if version == FORMAT_VERSION:
+        if present:
+            raise ImageError(f"{src}: header field '{present[0]}' needs format_version "
+                             f"{RESIDUAL_FORMAT_VERSION}, the file says {version}")
+        return {}
+    missing = [k for k in RESIDUAL_KEYS if k not in header]
+    if missing:
+        raise ImageError(f"{src}: format_version {version} needs header field '{missing[0]}'")
+    return {
+        "residual_index": _int(header, "residual_index", src, 0, fmt.MAX_FAN_IN),
+        "residual_gain": _float(header, "residual_gain", src),
+        "residual_mul": _int(header, "residual_mul", src, 1, fmt.INT16_MAX),
+        "residual_shift": _int(header, "residual_shift", src, 0, RESIDUAL_SHIFT_MAX),
+    }
 
 
 def _json_depth(text: str) -> int:
@@ -505,6 +590,7 @@ def validate(img: AcceleratorImage, src: str = "image") -> None:
     if not 0 <= img.slow_factor <= 1 << SLOW_FRAC:
         raise ImageError(f"{src}: slow_factor {img.slow_factor} outside [0, 32768]")
     _validate_meaning(img, src)
+    _validate_residual(img, src)
 
 
 def _validate_meaning(img: AcceleratorImage, src: str) -> None:
@@ -516,10 +602,14 @@ def _validate_meaning(img: AcceleratorImage, src: str) -> None:
     if img.action_limit != want_limit:
         raise ImageError(f"{src}: action_limit {img.action_limit} does not match action_max_rad "
                          f"{amax} at action_frac {img.action_frac} (need {want_limit})")
-    want_lut = tanh_lut(img.lut_bits, img.act_frac[-1], img.action_frac, amax)
+    if img.residual and not (isinstance(img.residual_gain, (int, float))
+                             and 0.0 < float(img.residual_gain) <= 1.0):
+        raise ImageError(f"{src}: residual_gain {img.residual_gain!r} is not in (0, 1]")
+    want_lut = tanh_lut(img.lut_bits, img.act_frac[-1], img.action_frac, img.lut_amplitude_rad)
     if not np.array_equal(np.asarray(img.lut), want_lut):
+        gain = f", residual_gain {img.residual_gain}" if img.residual else ""
         raise ImageError(f"{src}: lut is not the tanh table of act_frac[-1] = {img.act_frac[-1]}, "
-                         f"action_frac {img.action_frac}, action_max_rad {amax}")
+                         f"action_frac {img.action_frac}, action_max_rad {amax}{gain}")
     lo, hi = POS_FRAC_RANGE
     if not lo <= img.pos_frac <= hi:
         raise ImageError(f"{src}: pos_frac {img.pos_frac} is outside [{lo}, {hi}] "
@@ -530,6 +620,49 @@ def _validate_meaning(img: AcceleratorImage, src: str) -> None:
             if dist > MAX_THRESHOLD_M:
                 raise ImageError(f"{src}: {name}[{k}] = {v} is {dist:.2f} m at pos_frac "
                                  f"{img.pos_frac}, beyond {MAX_THRESHOLD_M} m")
+
+
+def _validate_residual(img: AcceleratorImage, src: str) -> None:
+    """The residual add: off entirely, or an index, a hint scaling and a mul/shift that agree."""
+    fields = {k: getattr(img, k) for k in RESIDUAL_KEYS}
+    for k in ("residual_index", "residual_mul", "residual_shift"):
+        if not isinstance(fields[k], (int, np.integer)) or isinstance(fields[k], bool):
+            raise ImageError(f"{src}: {k} {fields[k]!r} is not an integer")
+    if not img.residual:
+        if img.residual_index != -1 or img.residual_gain != 0 or img.residual_mul != 0 \
+                or img.residual_shift != 0:
+            raise ImageError(f"{src}: residual fields {fields} must be -1/0/0/0 with the add off")
+        return
+    D, A = img.obs_dim, img.act_dim
+    if img.residual_index > D - A:
+        raise ImageError(f"{src}: residual_index {img.residual_index} puts the {A} hint inputs "
+                         f"past the {D} observation inputs")
+    mul, shift = int(img.residual_mul), int(img.residual_shift)
+    if not 0 <= shift <= RESIDUAL_SHIFT_MAX:
+        raise ImageError(f"{src}: residual_shift {shift} is outside [0, {RESIDUAL_SHIFT_MAX}]")
+    if not 1 <= mul <= min(fmt.INT16_MAX, 1 << shift):
+        raise ImageError(f"{src}: residual_mul {mul} is outside [1, min(32767, 2**shift = "
+                         f"{1 << shift})] (the hint term must stay within int16)")
+    sl = img.residual_slice
+    offset = np.asarray(img.input_offset, dtype=np.float64)[sl]
+    scale = np.asarray(img.input_scale, dtype=np.float64)[sl]
+    if np.any(offset != 0.0):
+        raise ImageError(f"{src}: input_offset of the residual hint inputs "
+                         f"{sl.start}..{sl.stop - 1} is {offset.tolist()}, need 0 "
+                         "(x_int proportional to the hint)")
+    if np.any(scale != scale[0]):
+        raise ImageError(f"{src}: input_scale of the residual hint inputs differ "
+                         f"({scale.tolist()}); one residual_mul needs one scale")
+    unit = float(img.action_max_rad) * (1 << img.action_frac)  # the action format at hint 1
+    if not unit <= scale[0] <= fmt.INT16_MAX:
+        raise ImageError(f"{src}: input_scale {scale[0]} of the residual hint is outside "
+                         f"[{unit}, {fmt.INT16_MAX}] (finer than the action LSB, ±1 in int16)")
+    # one encoding per scale, as the table is one table per format: residual_factor's
+    want = residual_factor(float(img.action_max_rad), int(img.action_frac), float(scale[0]))
+    if (mul, shift) != want:
+        raise ImageError(f"{src}: residual_mul/2**residual_shift = {mul}/2**{shift} does not "
+                         f"convert input_scale {scale[0]} into the action format "
+                         f"(need {want[0]}/2**{want[1]})")
 
 
 def _check_range(a: np.ndarray, bits: int, what: str) -> None:
@@ -570,6 +703,70 @@ def tanh_lut(lut_bits: int, z_frac: int, action_frac: int, action_max_rad: float
     return vals.astype(np.int16)
 
 
+def residual_input_scale(action_max_rad: float, action_frac: int = 15) -> float:
+    """The hint inputs' ``input_scale`` that makes the hint word the action word.
+
+    With this scale (``action_max_rad · 2**action_frac``, 3276.8 for 0.1 rad in
+    Q0.15) a normalised hint ``x`` becomes ``x_int = round(x·scale)``, already
+    in the action format: ``residual_mul = 1``, ``residual_shift = 0``, and the
+    residual add needs no multiplier. ±1 (the hint's range) then spans ±3277,
+    and int16 holds ±10.
+
+    Parameters
+    ----------
+    action_max_rad : float
+        Action bound, rad (the hint's normalisation).
+    action_frac : int
+        Fraction bits of the action.
+
+    Returns
+    -------
+    float
+    """
+    return float(action_max_rad) * float(1 << action_frac)
+
+
+def residual_factor(action_max_rad: float, action_frac: int, hint_scale: float) -> tuple[int, int]:
+    """``(residual_mul, residual_shift)`` that turn hint words of ``hint_scale`` into actions.
+
+    ``mul / 2**shift ≈ action_max_rad · 2**action_frac / hint_scale`` with the
+    largest ``shift ≤ 30`` that keeps ``mul`` within int16 (relative error
+    about 2⁻¹⁵ at most), then reduced to an odd ``mul`` (or 1): a power of two
+    needs no multiplier. This is the one encoding of a scale: the loader
+    refuses any other pair.
+
+    Parameters
+    ----------
+    action_max_rad : float
+        Action bound, rad.
+    action_frac : int
+        Fraction bits of the action.
+    hint_scale : float
+        ``input_scale`` of the hint inputs (at least ``action_max_rad · 2**action_frac``).
+
+    Returns
+    -------
+    (int, int)
+
+    Raises
+    ------
+    ImageError
+        When the scale is coarser than the action LSB (the hint term would leave int16).
+    """
+    unit = residual_input_scale(action_max_rad, action_frac)
+    if not (np.isfinite(hint_scale) and unit <= hint_scale <= fmt.INT16_MAX):
+        raise ImageError(f"image_from_float: residual hint input_scale {hint_scale!r} is outside "
+                         f"[{unit}, {fmt.INT16_MAX}]")
+    ratio = unit / float(hint_scale)
+    shift = RESIDUAL_SHIFT_MAX
+    while shift > 0 and round(ratio * (1 << shift)) > fmt.INT16_MAX:
+        shift -= 1
+    mul = round(ratio * (1 << shift))
+    while mul % 2 == 0 and shift > 0:
+        mul, shift = mul // 2, shift - 1
+    return int(mul), int(shift)
+
+
 def _pick_frac(max_abs: float, bits: int, cap: int) -> int:
     """Largest fraction-bit count (≤ cap) so that ``max_abs`` fits a signed ``bits`` word."""
     hi = (1 << (bits - 1)) - 1
@@ -598,8 +795,16 @@ def image_from_float(
     calibration_x: np.ndarray | None = None,
     w_frac: list[int] | None = None,
     description: str = "",
+    residual_gain: float = 0.0,
+    residual_index: int = -1,
 ) -> AcceleratorImage:
     """Quantise a float MLP (ReLU hidden layers, ``action_max·tanh`` output) into an image.
+
+    With ``residual_index >= 0`` the actor is residual: its action is
+    ``action_max · clip(x[i:i+A] + g·tanh(z), −1, 1)`` (``sw.policy_io``'s
+    ``"residual"`` head), and the image holds the table of ``action_max · g ·
+    tanh`` and the ``residual_mul``/``residual_shift`` that put the hint
+    inputs into the action format (:func:`residual_factor`).
 
     Parameters
     ----------
@@ -636,6 +841,12 @@ def image_from_float(
         Weight fraction bits per layer; by default the largest that fits.
     description : str
         Stored in the image.
+    residual_gain : float
+        ``g`` in (0, 1] of a residual actor (ignored without ``residual_index``).
+    residual_index : int
+        First observation input of the prior step the action adds (``dq_hint``);
+        -1: not residual. Those inputs need ``input_offset`` 0 and one common
+        ``input_scale`` (:func:`residual_input_scale` avoids a multiplier).
 
     Returns
     -------
@@ -652,6 +863,9 @@ def image_from_float(
     L, D = len(Ws), Ws[0].shape[1]
     scale = np.broadcast_to(np.asarray(input_scale, dtype=np.float64), (D,)).copy()
     offset = np.broadcast_to(np.asarray(input_offset, dtype=np.float64), (D,)).copy()
+    residual = _residual_params(residual_gain, residual_index, D, Ws[-1].shape[0], scale, offset,
+                                action_max_rad, action_frac)
+    amp = action_max_rad * residual["residual_gain"] if residual else action_max_rad
     f_in = 12
     # fold the input scaling: x_eff = (x*scale + offset)/2^f_in
     w0 = Ws[0] * (float(1 << f_in) / scale)[None, :]
@@ -703,7 +917,7 @@ def image_from_float(
         biases=b_int,
         act_frac=act_frac,
         w_frac=wfracs,
-        lut=tanh_lut(lut_bits, z_frac, action_frac, action_max_rad),
+        lut=tanh_lut(lut_bits, z_frac, action_frac, amp),
         action_frac=action_frac,
         action_max_rad=float(action_max_rad),
         action_limit=round(action_max_rad * (1 << action_frac)),
@@ -716,9 +930,31 @@ def image_from_float(
         slow_sq=cfg.slow_sq(pos_frac),
         slow_factor=cfg.slow_factor_q15,
         description=description,
+        **residual,
     )
     validate(img, "image_from_float")
     return img
+
+
+def _residual_params(gain: float, index: int, obs_dim: int, act_dim: int, scale: np.ndarray,
+                     offset: np.ndarray, action_max_rad: float, action_frac: int) -> dict:
+    """The residual fields of :func:`image_from_float` (empty when not residual)."""
+    if index is None or int(index) < 0:
+        return {}
+    index = int(index)
+    if not 0 <= index <= obs_dim - act_dim:
+        raise ImageError(f"image_from_float: residual_index {index} puts the {act_dim} hint "
+                         f"inputs past the {obs_dim} observation inputs")
+    if not 0.0 < float(gain) <= 1.0:
+        raise ImageError(f"image_from_float: residual_gain {gain!r} is not in (0, 1]")
+    sl = slice(index, index + act_dim)
+    if np.any(offset[sl] != 0.0):
+        raise ImageError("image_from_float: the residual hint inputs need input_offset 0")
+    if np.any(scale[sl] != scale[index]):
+        raise ImageError("image_from_float: the residual hint inputs need one input_scale")
+    mul, shift = residual_factor(action_max_rad, action_frac, float(scale[index]))
+    return {"residual_index": index, "residual_gain": float(gain), "residual_mul": mul,
+            "residual_shift": shift}
 
 
 def random_float_actor(

@@ -1,53 +1,67 @@
 #!/usr/bin/env bash
-# Background training driver for every shipped model (CPU only).
+# Background training driver for every shipped model (CPU only), resumable.
 #
 #   nohup scripts/train_all.sh > out/train_logs/driver.out 2>&1 &
+#   kill -TERM <pid of a training>        # stops it with its checkpoint kept
 #
-# Two queues run side by side (this machine has 2 cores; each training uses
-# one torch thread), each training logging to out/train_logs/<name>.log and
-# checkpointing to models/<name>.ckpt/ (resume: rerun this script; a command
-# passes --resume when its checkpoint exists, since `train --resume` with
-# nothing to resume exits 2). The LSTM predictor (models/lstm.pt) is trained
-# by `armreflex train lstm` on its own.
+# Two queues run side by side (this machine has 2 cores), each training logging
+# to out/train_logs/<name>.log and checkpointing to models/<name>.ckpt/. Rerun
+# the script to resume: a command passes --resume when its checkpoint exists
+# (`train --resume` with nothing to resume exits 2), and a model whose
+# checkpoint has reached its budget is exported without more steps.
 #
-# Budgets are learning (RL) steps, as `--steps` counts them: every SAC/DDPG
-# run first does its 10,000 warm-start steps ([warmstart] prefill_steps),
-# then this many learning steps. They are set here so that a fair ablation
-# gets one budget: FULL_STEPS for the full SAC layer (it also keeps a copy at
-# ABL_STEPS, see local.toml's [run] milestones), ABL_STEPS for every ablation
-# and for DDPG (10k learning + 10k warm start = the shipped ablations' 20k
-# env steps). GLOBAL_STEPS is PPO's (no warm start).
+# Budgets are learning (RL) steps, as `--steps` counts them, after each SAC/DDPG
+# run's warm start ([warmstart] prefill_steps). Every local-layer model gets the
+# same budget (STEPS) and the same settings (the ablation configs are local.toml
+# plus their one change, `base = "local.toml"`): the full SAC layer and SAC-only
+# for each seed in SEEDS (seed 0 -> models/<name>.zip, the shipped one; seed K ->
+# models/seeds/<name>_seed<K>.zip), the no-LSTM and fixed-weight ablations and
+# DDPG for seed 0. The LSTM predictor (models/lstm.pt, `armreflex train lstm`)
+# and the PPO global layer (GLOBAL=1) are trained first when asked.
 set -u
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 LOGS=out/train_logs
-mkdir -p "$LOGS"
-FULL_STEPS=${FULL_STEPS:-140000}
-ABL_STEPS=${ABL_STEPS:-10000}
+mkdir -p "$LOGS" models/seeds
+STEPS=${STEPS:-400000}
+SEEDS=${SEEDS:-"0 1 2"}
+GLOBAL=${GLOBAL:-0}
 GLOBAL_STEPS=${GLOBAL_STEPS:-300000}
-FULL_CONFIG=${FULL_CONFIG:-training/configs/local.toml}
+CONFIGS=training/configs
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-run() {  # run NAME ARGS... : one training of models/NAME.zip, logged
-    local name=$1; shift
+run() {  # run OUT TARGET ARGS... : one training of OUT (.zip), logged
+    local out=$1; shift
+    local name
+    name=$(basename "$out" .zip)
     local resume=()
-    [ -f "models/$name.ckpt/model.zip" ] && resume=(--resume)
+    [ -f "${out%.zip}.ckpt/model.zip" ] && resume=(--resume)
     echo "$(date -u +%FT%TZ) start $name: armreflex train $* ${resume[*]}" >> "$LOGS/driver.log"
-    "$PY" -m armreflex.training.cli "$@" --out "models/$name.zip" "${resume[@]}" --no-progress \
+    "$PY" -m armreflex.training.cli "$@" --out "$out" "${resume[@]}" --no-progress \
         > "$LOGS/$name.log" 2>&1
     echo "$(date -u +%FT%TZ) end   $name: rc=$?" >> "$LOGS/driver.log"
 }
 
+out_for() {  # out_for NAME SEED
+    if [ "$2" = 0 ]; then echo "models/$1.zip"; else echo "models/seeds/$1_seed$2.zip"; fi
+}
+
 queue_a() {
-    run local_sac local --config "$FULL_CONFIG" --steps "$FULL_STEPS"
-    run local_sac_fixed local --variant fixed --steps "$ABL_STEPS"
+    [ "$GLOBAL" = 1 ] && run models/global_ppo.zip global --steps "$GLOBAL_STEPS"
+    for seed in $SEEDS; do
+        run "$(out_for local_sac "$seed")" local --config "$CONFIGS/local.toml" \
+            --seed "$seed" --steps "$STEPS"
+    done
+    run models/local_sac_fixed.zip local --config "$CONFIGS/local_fixed.toml" --steps "$STEPS"
 }
 
 queue_b() {
-    run global_ppo global --steps "$GLOBAL_STEPS"
-    run local_sac_nolstm local --variant nolstm --steps "$ABL_STEPS"
-    run sac_only local --variant sac_only --steps "$ABL_STEPS"
-    run ddpg ddpg --steps "$ABL_STEPS"
+    for seed in $SEEDS; do
+        run "$(out_for sac_only "$seed")" local --config "$CONFIGS/sac_only.toml" \
+            --seed "$seed" --steps "$STEPS"
+    done
+    run models/local_sac_nolstm.zip local --config "$CONFIGS/local_nolstm.toml" --steps "$STEPS"
+    run models/ddpg.zip ddpg --config "$CONFIGS/ddpg.toml" --steps "$STEPS"
 }
 
 case "${1:-all}" in

@@ -59,7 +59,7 @@ from __future__ import annotations
 import itertools
 import logging
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -333,6 +333,13 @@ class World:
         self._occ_cache: dict[tuple, OccupancyGrid] = {}
         self._scenes: dict[str, tuple[float, Scene]] = {}
         self._sensor = ObstacleSensor(self.config.sensor)
+
+    def set_sensor(self, sensor: SensorConfig) -> None:
+        """Use another obstacle sensor from the next :meth:`reset` on (training randomises it)."""
+        if not isinstance(sensor, SensorConfig):
+            raise WorldConfigError(f"World.set_sensor: expected a SensorConfig, got {sensor!r}")
+        self.config = replace(self.config, sensor=sensor)
+        self._sensor = ObstacleSensor(sensor)
 
     # --- lifecycle -------------------------------------------------------------
 

@@ -35,9 +35,8 @@ from armreflex.common.files import models_dir
 from armreflex.hw_model.image import AcceleratorImage, load_image
 from armreflex.hw_model.interlock import InterlockConfig, Status
 from armreflex.sim.task import STALL_S, ReachTask
-from armreflex.sw.astar_apf import PlanningError, plan_waypoints
 from armreflex.sw.backends import SafetyInput, Watchdog, make_backend
-from armreflex.sw.global_plan import plan_with_policy
+from armreflex.sw.global_plan import GlobalLayer
 from armreflex.sw.local_obs import LocalObserver, LocalState
 from armreflex.sw.observation import OBS_LAYOUT_VERSION
 from armreflex.sw.policy_io import MLPPolicy
@@ -45,7 +44,6 @@ from armreflex.sw.policy_io import MLPPolicy
 logger = logging.getLogger(__name__)
 
 GLOBAL_POLICY = "global_ppo.npz"
-GLOBAL_RESOLUTION_M = 0.1  # the PPO layer's training grid
 RTL_SIM_DEADLINE_S = 30.0  # watchdog deadline in wall time while the RTL is simulated
 
 
@@ -171,22 +169,16 @@ class HRLController:
         models = models_dir(models)
         self.observer = LocalObserver(spec.predictor, spec.weights, str(models / "lstm.pt"),
                                       interlock_slots=image.n_obstacles)
-        self.global_policy = MLPPolicy.load(models / GLOBAL_POLICY) if spec.hierarchical else None
-        self.global_period_s = global_period_s
-        self.replan_distance_m = replan_distance_m
+        policy = MLPPolicy.load(models / GLOBAL_POLICY) if spec.hierarchical else None
+        self.global_layer = GlobalLayer(policy, global_period_s, replan_distance_m)
         self.stall_s = stall_s
         self.task = ReachTask(stall_s=stall_s)
-        self.global_fallbacks = 0
-        self.global_plans = 0
         self.status_counts = np.zeros(3, dtype=np.int64)
         self.cycles: list[int] = []
         self.local_latency_s: list[float] = []
-        self.global_latency_s: list[float] = []
         self.last_obs = np.zeros(0, dtype=np.float32)
         self.last_state: LocalState | None = None
         self.last_safety: SafetyInput | None = None
-        self._grid_src: Any = None
-        self._next_global_s = 0.0
         self._counts_at_reset: dict[str, int] = self._counts()
 
     def _counts(self) -> dict[str, int]:
@@ -196,7 +188,7 @@ class HRLController:
             "late_decisions": s.late, "holds": s.held,
             "interlock_stops": int(self.status_counts[Status.STOP]),
             "interlock_slows": int(self.status_counts[Status.SLOW]),
-            "replans": self.global_plans, "global_fallbacks": self.global_fallbacks,
+            "replans": self.global_layer.plans, "global_fallbacks": self.global_layer.fallbacks,
             "stall_skips": self.task.stall_skips,
         }
 
@@ -225,51 +217,13 @@ class HRLController:
         ctl.name = name
         return ctl
 
-    # -- global layer ------------------------------------------------------------------
-
-    def _plan(self, world: Any, start: np.ndarray) -> None:
-        t0 = time.perf_counter()
-        goal = np.asarray(world.goal_pos, dtype=np.float64)
-        if self.global_policy is None:
-            waypoints = goal[None].copy()
-        else:
-            grid = world.static_occupancy(GLOBAL_RESOLUTION_M)
-            self._grid_src = grid
-            cells = plan_with_policy(self.global_policy, grid, start, goal)
-            reached = len(cells) > 0 and np.array_equal(grid.cell_of(cells[-1]),
-                                                        grid.cell_of(goal))
-            if not reached and not np.array_equal(grid.cell_of(start), grid.cell_of(goal)):
-                self.global_fallbacks += 1
-                try:
-                    cells = list(plan_waypoints(grid, start, goal, spacing_m=GLOBAL_RESOLUTION_M))
-                except PlanningError:
-                    cells = []
-            pts = [c for c in cells if np.linalg.norm(c - goal) > 1e-9]
-            waypoints = np.array([*pts, goal])
-        self.task.set_waypoints(waypoints, float(world.time_s))
-        self.global_plans += 1
-        self.global_latency_s.append(time.perf_counter() - t0)
-
-    def _global_check(self, world: Any) -> None:
-        if self.global_policy is None or world.time_s + 1e-9 < self._next_global_s:
-            return
-        self._next_global_s = world.time_s + self.global_period_s
-        ee = np.asarray(world.ee_pos, dtype=np.float64)
-        map_changed = world.static_occupancy(GLOBAL_RESOLUTION_M) is not self._grid_src
-        strayed = np.linalg.norm(self.task.waypoint - ee) > self.replan_distance_m
-        if map_changed or strayed:
-            logger.debug("global layer: replanning (map changed=%s, strayed=%s)",
-                         map_changed, strayed)
-            self._plan(world, ee)
-
     # -- planner interface ----------------------------------------------------------------
 
     def reset(self, world: Any) -> None:
         """Plan the episode's waypoints and clear the per-episode state."""
         self._counts_at_reset = self._counts()
         self.observer.reset()
-        self._next_global_s = self.global_period_s
-        self._plan(world, np.asarray(world.ee_pos, dtype=np.float64))
+        self.global_layer.reset(world, self.task)
 
     @property
     def waypoints(self) -> np.ndarray:
@@ -293,7 +247,7 @@ class HRLController:
 
     def act(self, world: Any) -> np.ndarray:
         """One local decision: Δq in rad (already gated by the interlock and the watchdog)."""
-        self._global_check(world)
+        self.global_layer.check(world, self.task)
         t0 = time.perf_counter()
         st = world.snapshot()
         self.task.advance(st.ee_pos, st.time_s)
@@ -320,7 +274,8 @@ class HRLController:
             f"{self.status_counts[Status.STOP] / total:.0%} stop; watchdog holds: {s.held} "
             f"(late {s.late_held} of {s.late} late decisions, errors {s.errors}, "
             f"non-finite {s.non_finite}); "
-            f"global plans: {self.global_plans}, A* fallbacks: {self.global_fallbacks}, "
+            f"global plans: {self.global_layer.plans}, "
+            f"A* fallbacks: {self.global_layer.fallbacks}, "
             f"stalled waypoints passed: {self.stall_skips}; "
             f"local decision {1e3 * np.mean(self.local_latency_s):.3f} ms mean"
             + (f"; simulated accelerator: {len(self.cycles)} decisions, "

@@ -6,7 +6,13 @@ JSON header, loaded with ``allow_pickle=False``. The host side (this module)
 runs them with torch: ReLU hidden layers, then an output head:
 
 * ``"tanh"`` — continuous actions ``scale · tanh(z)`` (SAC and DDPG actors);
-* ``"argmax"`` — a discrete action ``argmax z`` (the PPO global policy).
+* ``"argmax"`` — a discrete action ``argmax z`` (the PPO global policy);
+* ``"residual"`` — a correction of the prior step the observation carries:
+  ``scale · clip(obs[i:i+A] + g · tanh(z), −1, 1)`` with ``i`` =
+  ``residual_index`` (the start of the ``dq_hint`` field, the APF step
+  normalised by ``scale``) and ``g`` = ``residual_gain``. A zero network
+  output is exactly the prior, so a residual actor starts at the prior's
+  level (the local SAC layer and its ablations).
 
 This keeps ``armreflex demo`` and ``armreflex eval`` free of the SB3 training
 code, and it is the single definition of the float actor used by the float
@@ -26,7 +32,7 @@ import numpy as np
 from armreflex.common.files import write_atomic
 
 POLICY_FORMAT_VERSION = 1
-HEADS = ("tanh", "argmax", "linear")
+HEADS = ("tanh", "argmax", "linear", "residual")
 
 
 class PolicyFileError(ValueError):
@@ -41,10 +47,14 @@ class MLPPolicy:
     ----------
     weights, biases : list of ndarray
         Layer parameters, ``weights[l]`` shaped ``(D_out, D_in)``.
-    head : {"tanh", "argmax", "linear"}
+    head : {"tanh", "argmax", "linear", "residual"}
         Output head.
     action_scale : float
-        Multiplier of the ``tanh`` head (rad for joint steps).
+        Multiplier of the ``tanh`` and ``residual`` heads (rad for joint steps).
+    residual_gain : float
+        ``g`` of the residual head, in (0, 1] (0 for the other heads).
+    residual_index : int
+        Start of the prior step in the observation, for the residual head (-1 otherwise).
     meta : dict
         Free-form metadata (observation layout version, source model, …).
     """
@@ -54,10 +64,20 @@ class MLPPolicy:
     head: str = "tanh"
     action_scale: float = 1.0
     meta: dict[str, Any] = field(default_factory=dict)
+    residual_gain: float = 0.0
+    residual_index: int = -1
 
     def __post_init__(self) -> None:
         if self.head not in HEADS:
             raise PolicyFileError(f"policy head {self.head!r} is not one of {HEADS}")
+        if self.head == "residual":
+            if not (0.0 < float(self.residual_gain) <= 1.0):
+                raise PolicyFileError(f"residual_gain={self.residual_gain!r}: must be in (0, 1]")
+            if not (isinstance(self.residual_index, int) and 0 <= self.residual_index
+                    <= self.obs_dim - self.act_dim):
+                raise PolicyFileError(f"residual_index={self.residual_index!r}: the prior's "
+                                      f"{self.act_dim} values must lie inside the "
+                                      f"{self.obs_dim} inputs")
         self._layers: list | None = None  # torch tensors, built on first use
 
     def _torch_layers(self) -> list:
@@ -96,10 +116,13 @@ class MLPPolicy:
             return x.numpy()
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """Apply the head: scaled tanh action, argmax index, or raw output."""
+        """Apply the head: scaled tanh action, prior plus residual, argmax index, or raw output."""
         z = self.logits(obs)
         if self.head == "tanh":
             return self.action_scale * np.tanh(z.astype(np.float64))
+        if self.head == "residual":
+            return self.action_scale * residual_action(obs, np.tanh(z.astype(np.float64)),
+                                                       self.residual_gain, self.residual_index)
         if self.head == "argmax":
             return np.argmax(z, axis=-1)
         return z
@@ -115,6 +138,8 @@ class MLPPolicy:
             "n_layers": len(self.weights),
             "meta": self.meta,
         }
+        if self.head == "residual":
+            header.update(residual_gain=self.residual_gain, residual_index=self.residual_index)
         arrays = {"header": np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)}
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             arrays[f"W{i}"] = np.asarray(w, dtype=np.float32)
@@ -148,6 +173,36 @@ class MLPPolicy:
                 raise PolicyFileError(f"{path}: b{i} shape {biases[i].shape} mismatches W{i}")
             if not (np.all(np.isfinite(weights[i])) and np.all(np.isfinite(biases[i]))):
                 raise PolicyFileError(f"{path}: layer {i} holds NaN or Inf")
-        return MLPPolicy(
-            weights, biases, header["head"], float(header["action_scale"]), header.get("meta", {})
-        )
+        try:
+            return MLPPolicy(
+                weights, biases, header["head"], float(header["action_scale"]),
+                header.get("meta", {}), float(header.get("residual_gain", 0.0)),
+                int(header.get("residual_index", -1)),
+            )
+        except (TypeError, ValueError, KeyError) as exc:
+            raise PolicyFileError(f"{path}: {exc}") from None
+
+
+def residual_action(obs: np.ndarray, net: np.ndarray, gain: float, index: int) -> np.ndarray:
+    """The residual head in normalised units: ``clip(obs[i:i+A] + g · net, −1, 1)``.
+
+    Parameters
+    ----------
+    obs : ndarray (..., D)
+        Observations; ``obs[..., index:index+A]`` is the prior step, normalised.
+    net : ndarray (..., A)
+        The network's bounded output (``tanh(z)``, or the SAC action in [-1, 1]).
+    gain : float
+        Residual gain ``g``.
+    index : int
+        Start of the prior in the observation.
+
+    Returns
+    -------
+    ndarray (..., A), float64
+        The action in [-1, 1]; the caller multiplies by the action scale.
+    """
+    net = np.asarray(net, dtype=np.float64)
+    a = net.shape[-1]
+    prior = np.asarray(obs, dtype=np.float64)[..., index:index + a]
+    return np.clip(prior + gain * net, -1.0, 1.0)

@@ -55,7 +55,7 @@ def test_waypoints_end_at_the_goal_and_advance_on_eq1(models, actor, world):
     ctl.reset(world)
     np.testing.assert_array_equal(ctl.waypoints[-1], world.goal_pos)
     # the random global policy does not reach the goal: A* takes over, and says so
-    assert ctl.global_fallbacks == 1
+    assert ctl.global_layer.fallbacks == 1
     steps = np.linalg.norm(np.diff(ctl.waypoints, axis=0), axis=1)
     assert steps.max() < 0.25
     # put the end effector on the first waypoint: eq. 1 moves on to the second
@@ -72,13 +72,13 @@ def test_static_map_change_triggers_a_replan(models, actor, world, monkeypatch):
     ctl.reset(world)
     ctl.act(world)
     ctl.act(world)
-    plans = ctl.global_plans
+    plans = ctl.global_layer.plans
     original = world.static_occupancy
     monkeypatch.setattr(world, "static_occupancy",
                         lambda res, *a, **k: copy.copy(original(res, *a, **k)))
     world.step(np.zeros(6))
     ctl.act(world)
-    assert ctl.global_plans == plans + 1
+    assert ctl.global_layer.plans == plans + 1
     ctl.close()
 
 

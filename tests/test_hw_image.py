@@ -25,6 +25,29 @@ def saved(tmp_path_factory):
     return img, path, path.read_bytes()
 
 
+RESIDUAL_INDEX = 3  # hint inputs 3..8 of 12
+
+
+def residual_image(gain=0.5, hint_scale=4096.0, **kw):
+    scale = np.full(12, 2048.0)  # not the hint's: a moved residual_index is refused
+    scale[RESIDUAL_INDEX:RESIDUAL_INDEX + 6] = hint_scale
+    return random_image(12, (8, 8), seed=7, n_spheres=3, n_obstacles=2, residual_gain=gain,
+                        residual_index=RESIDUAL_INDEX, input_scale=scale, **kw)
+
+
+@pytest.fixture(scope="module")
+def saved_residual(tmp_path_factory):
+    img = residual_image()
+    path = tmp_path_factory.mktemp("img") / "residual.npz"
+    img.save(path)
+    return img, path, path.read_bytes()
+
+
+def _header(path):
+    with np.load(path, allow_pickle=False) as z:
+        return json.loads(z["header"].tobytes())
+
+
 def _assert_refused(path):
     with pytest.raises(ImageError) as exc:
         load_image(path)
@@ -41,6 +64,75 @@ def test_round_trip(saved):
     for a, b in zip(back.weights + back.biases, img.weights + img.biases, strict=True):
         np.testing.assert_array_equal(a, b)
     assert AcceleratorImage.load(path).sha256() == img.sha256()
+
+
+def test_residual_round_trip_and_version(saved, saved_residual):
+    img, path, _ = saved_residual
+    back = load_image(path)
+    assert back.sha256() == img.sha256()
+    assert back.residual and back.format_version == 2
+    assert (back.residual_index, back.residual_gain) == (RESIDUAL_INDEX, 0.5)
+    assert (back.residual_mul, back.residual_shift) == (13107, 14)  # 0.8 = 3276.8 / 4096
+    assert back.residual_slice == slice(3, 9)
+    head = _header(path)
+    assert head["format_version"] == 2
+    assert {k: head[k] for k in ("residual_index", "residual_gain", "residual_mul",
+                                 "residual_shift")} == {"residual_index": 3, "residual_gain": 0.5,
+                                                        "residual_mul": 13107,
+                                                        "residual_shift": 14}
+    # the table holds 0.1 · g · tanh
+    assert np.abs(back.lut).max() == round(0.1 * 0.5 * 2**15)
+    # an image without the add is written as before: version 1, no residual keys
+    plain = _header(saved[1])
+    assert plain["format_version"] == 1 and not any(k.startswith("residual") for k in plain)
+    assert not load_image(saved[1]).residual
+    assert load_image(saved[1]).residual_slice == slice(0, 0)
+
+
+def test_shipped_images_still_load():
+    """Images written before the residual add (models/) load unchanged, without it."""
+    from armreflex.common.files import models_dir
+
+    paths = sorted(models_dir().glob("*_image.npz"))
+    assert paths
+    for path in paths:
+        img = load_image(path)
+        if _header(path)["format_version"] == 1:
+            assert not img.residual and img.residual_index == -1, path.name
+
+
+def test_residual_factor_choices():
+    from armreflex.hw_model.image import residual_factor, residual_input_scale
+
+    assert residual_input_scale(0.1) == 3276.8
+    assert residual_factor(0.1, 15, 3276.8) == (1, 0)  # the quantiser's: no multiplier
+    assert residual_factor(0.1, 15, 6553.6) == (1, 1)
+    assert residual_factor(0.1, 15, 4096.0) == (13107, 14)
+    for scale in (3276.8, 3500.0, 4096.0, 9999.0, 32767.0):
+        mul, shift = residual_factor(0.1, 15, scale)
+        assert 1 <= mul <= min(32767, 1 << shift)
+        assert abs(mul / 2**shift - 3276.8 / scale) <= 2**-15 * 3276.8 / scale
+    for bad in (3000.0, 40000.0, float("nan")):
+        with pytest.raises(ImageError, match="input_scale"):
+            residual_factor(0.1, 15, bad)
+
+
+@pytest.mark.parametrize(("kw", "needle"), [
+    ({"residual_index": 7}, "residual_index"),  # 7 + 6 > 12
+    ({"residual_gain": 0.0}, "residual_gain"),
+    ({"residual_gain": 1.5}, "residual_gain"),
+    ({"input_offset": 1.0}, "input_offset"),
+])
+def test_image_from_float_refuses_bad_residuals(kw, needle):
+    Ws, bs = random_float_actor((12, 8, 6), seed=1)
+    args = {"residual_gain": 0.5, "residual_index": 3, **kw}
+    with pytest.raises(ImageError, match=needle):
+        image_from_float(Ws, bs, 1, n_spheres=1, n_obstacles=1, **args)
+    scale = np.full(12, 4096.0)
+    scale[4] = 8192.0
+    with pytest.raises(ImageError, match="one input_scale"):
+        image_from_float(Ws, bs, 1, scale, n_spheres=1, n_obstacles=1, residual_gain=0.5,
+                         residual_index=3)
 
 
 def test_truncated_files_refused(saved, tmp_path):
@@ -175,6 +267,60 @@ def test_images_refused_by_meaning(saved, tmp_path, name, mh, ma, needle):
         assert needle in msg, msg
 
 
+def _hint(a, value, dtype="<f8", which=slice(RESIDUAL_INDEX, RESIDUAL_INDEX + 6)):
+    def edit(arrays, key):
+        x = arrays[key].copy()
+        x[which] = value
+        arrays[key] = x.astype(dtype)
+    return edit
+
+
+RESIDUAL_EDITS = [
+    # fields out of range or inconsistent with the shapes
+    ("index_past", lambda h: h.update(residual_index=7), None, "residual_index"),
+    ("index_neg", lambda h: h.update(residual_index=-1), None, "residual_index"),
+    ("index_big", lambda h: h.update(residual_index=10 ** 6), None, "residual_index"),
+    ("shift_big", lambda h: h.update(residual_shift=31), None, "residual_shift"),
+    ("mul_zero", lambda h: h.update(residual_mul=0), None, "residual_mul"),
+    ("mul_int16", lambda h: h.update(residual_mul=40000), None, "residual_mul"),
+    ("mul_over_shift", lambda h: h.update(residual_mul=17, residual_shift=4), None,
+     "residual_mul"),
+    ("mul_float", lambda h: h.update(residual_mul=13107.0), None, "residual_mul"),
+    ("gain_zero", lambda h: h.update(residual_gain=0.0), None, "residual_gain"),
+    ("gain_big", lambda h: h.update(residual_gain=1.5), None, "residual_gain"),
+    ("gain_str", lambda h: h.update(residual_gain="0.5"), None, "residual_gain"),
+    # meaning: the conversion, the hint scaling and the table
+    ("mul_wrong", lambda h: h.update(residual_mul=13109), None, "action format"),
+    ("shift_wrong", lambda h: h.update(residual_shift=15), None, "action format"),
+    ("hint_offset", None, lambda a: _hint(a, 5.0)(a, "input_offset"), "input_offset"),
+    ("hint_scales", None, lambda a: _hint(a, 8192.0, which=slice(4, 5))(a, "input_scale"),
+     "input_scale"),
+    ("hint_coarse", None, lambda a: _hint(a, 1000.0)(a, "input_scale"), "input_scale"),
+    ("gain_lut", lambda h: h.update(residual_gain=0.25), None, "tanh table"),
+    # the version says whether the fields are there
+    ("v1_with_fields", lambda h: h.update(format_version=1), None, "format_version"),
+    ("v2_missing", lambda h: h.pop("residual_shift"), None, "residual_shift"),
+    ("v3", lambda h: h.update(format_version=3), None, "format_version"),
+]
+
+
+@pytest.mark.parametrize(("name", "mh", "ma", "needle"), RESIDUAL_EDITS,
+                         ids=[e[0] for e in RESIDUAL_EDITS])
+def test_residual_images_refused_by_meaning(saved_residual, tmp_path, name, mh, ma, needle):
+    """Edits of a residual image's fields that keep the checksum valid."""
+    p = tmp_path / f"{name}.npz"
+    _rewrite(saved_residual[1], p, mh, ma)
+    msg = _assert_refused(p)
+    assert needle in msg, msg
+
+
+def test_plain_image_refuses_residual_fields(saved, tmp_path):
+    """A version-1 file with a residual key (an old reader would drop the add): refused."""
+    p = tmp_path / "v1res.npz"
+    _rewrite(saved[1], p, lambda h: h.update(residual_index=3))
+    assert "format_version" in _assert_refused(p)
+
+
 def test_json_bombs_refused_before_parsing(saved, tmp_path):
     p = tmp_path / "deep.npz"
     _write_raw_header(saved[1], p, "[" * 20_000 + "]" * 20_000)
@@ -187,10 +333,12 @@ def test_json_bombs_refused_before_parsing(saved, tmp_path):
     assert "NaN" in _assert_refused(p)
 
 
-def test_fuzz_500_mutants_one_line_refusals(saved, tmp_path):
+@pytest.mark.parametrize("which", ["plain", "residual"])
+def test_fuzz_500_mutants_one_line_refusals(saved, saved_residual, tmp_path, which):
     """Truncations, bit flips, deleted members and meaning edits: a one-line ImageError
-    each (or, for a flip in zip metadata only, the same image); never another exception."""
-    img, path, raw = saved
+    each (or, for a flip in zip metadata only, the same image); never another exception.
+    The residual image's mutants also edit and delete its residual fields."""
+    img, path, raw = saved if which == "plain" else saved_residual
     rng = np.random.default_rng(11)
     with np.load(path, allow_pickle=False) as z:
         header = json.loads(z["header"].tobytes())
@@ -219,6 +367,10 @@ def test_fuzz_500_mutants_one_line_refusals(saved, tmp_path):
              "format_version": [True, 1.0, 0, None], "layer_sizes": [[12], [12, 8, 8, 7],
                                                                       [12, -8, 8, 6]],
              "extra": [[1] * 3, {"a": {"b": {"c": {"d": {"e": {"f": {"g": {}}}}}}}}]}
+    edits |= {"residual_index": [-1, 0, 2, 4, 7, 12, True, "3", None],
+              "residual_gain": [0.0, -0.5, 0.25, 1.0, 1.0001, 1e308, "0.5", None, [0.5]],
+              "residual_mul": [0, 1, 13106, 13108, 26214, 32767, 32768, -13107, 13107.0],
+              "residual_shift": [-1, 0, 13, 15, 30, 31, 2.5, None]}
     for key, values in edits.items():
         for v in values:
             mutants.append((f"edit-{key}-{v!r}"[:60],
@@ -245,5 +397,7 @@ def test_fuzz_500_mutants_one_line_refusals(saved, tmp_path):
             # a harmless mutant: a zip-metadata flip, or an edit with no effect on the meaning
             # (an all-zero bias, say) that the loader rightly accepts
             assert back.layer_sizes == img.layer_sizes, name
+            if name.startswith("edit-residual"):
+                raise AssertionError(f"{name}: a residual field edit was accepted")
     print(f"\n{len(mutants)} mutants: {refused} refused with one line, {same} harmless")
     assert refused >= 0.8 * len(mutants)

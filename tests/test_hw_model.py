@@ -66,3 +66,99 @@ def test_output_clip_fires_below_the_lut_maximum():
     assert np.abs(y_small).max() == small.action_limit < np.abs(y_full).max()
     np.testing.assert_array_equal(y_small, np.clip(y_full, -small.action_limit,
                                                    small.action_limit))
+
+
+# -- the residual add --------------------------------------------------------
+def _residual_image(scale=4096.0, gain=0.5, index=2, **kw):
+    kw = {"n_spheres": 1, "n_obstacles": 1, "act_dim": 3, "lut_bits": 8, **kw}
+    return random_image(8, (6,), seed=5, residual_gain=gain, residual_index=index,
+                        input_scale=scale, **kw)
+
+
+def test_residual_term_is_the_hint_in_the_action_format():
+    img = _residual_image()  # hint inputs Q3.12: 0.8 action LSB per input LSB
+    assert (img.residual_mul, img.residual_shift) == (13107, 14)
+    x = np.zeros((4, 8), dtype=np.int64)
+    x[:, 2:5] = [[4096, -4096, 0], [1, -1, 2], [32767, -32768, 5], [3, -3, 7]]
+    h = mlp.residual_term(img, x)
+    want = (x[:, 2:5] * 13107 + (1 << 13)) >> 14  # round half up
+    np.testing.assert_array_equal(h, want)
+    assert h[0].tolist() == [3277, -3277, 0]  # ±1.0 hint = ±0.1 rad (±3276.75, rounded)
+    assert h[2].tolist() == [26213, -26214, 4]  # full scale: ±0.8 rad before the clip
+    assert np.abs(h).max() <= 32768
+    # the whole action: lut[idx(z)] + h, clipped
+    layers = mlp.forward_layers(img, x)
+    y_net = img.lut.astype(np.int64)[mlp.lut_index(img, layers[-2])]
+    np.testing.assert_array_equal(layers[-1], np.clip(y_net + h, -img.action_limit,
+                                                      img.action_limit))
+    # the quantiser's hint scale: the hint word is the action word
+    exact = _residual_image(scale=np.where(np.arange(8) // 2 == 1, 3276.8, 4096.0),
+                            index=2, act_dim=2)
+    assert (exact.residual_mul, exact.residual_shift) == (1, 0)
+    np.testing.assert_array_equal(mlp.residual_term(exact, x)[:, :2], x[:, 2:4])
+
+
+def test_residual_clip_saturates_at_the_action_limit():
+    """A hint at ±1 (= ±action_limit) plus a correction that pushes the same way: the clip
+    holds the sum at ±action_limit. Against the hint, the two cancel and nothing clips."""
+    import dataclasses
+
+    img = _residual_image(gain=1.0)
+    lim = img.action_limit
+    one = 4096  # a hint of 1.0 in Q3.12
+    x = np.zeros((2, 8), dtype=np.int64)
+    x[0, 2:5], x[1, 2:5] = one, -one
+    assert mlp.residual_term(img, x).tolist() == [[lim] * 3, [-lim] * 3]  # ±0.1 rad each
+
+    def pushed(sign):
+        """The image with the output bias driving z to its end (tanh = ±1)."""
+        biases = [b.copy() for b in img.biases]
+        biases[-1][:] = sign * (1 << 30)
+        return dataclasses.replace(img, biases=biases)
+
+    for sign in (1, -1):
+        push = pushed(sign)
+        layers = mlp.forward_layers(push, x)
+        z, y = layers[-2], layers[-1]
+        assert np.all(z == (32767 if sign > 0 else -32768))  # saturated pre-activation
+        y_net = push.lut.astype(np.int64)[mlp.lut_index(push, z)]
+        assert np.all(np.abs(y_net) >= lim - 1)  # g·tanh(8)·0.1 rad
+        row_same = 0 if sign > 0 else 1  # the hint row that points the same way
+        total = y_net + mlp.residual_term(push, x)
+        assert np.all(np.abs(total[row_same]) > lim)  # the sum is past the limit ...
+        assert y[row_same].tolist() == [sign * lim] * 3  # ... and the clip holds it there
+        assert np.all(np.abs(y[1 - row_same]) <= 1)  # hint and correction cancel
+        np.testing.assert_array_equal(y, np.clip(total, -lim, lim))
+
+
+def test_residual_off_is_the_plain_actor():
+    """residual_index -1: the same arithmetic, bit for bit (residual_term is zero)."""
+    plain = random_image(8, (6,), seed=5, n_spheres=1, n_obstacles=1, act_dim=3, lut_bits=8)
+    x = np.random.default_rng(0).integers(-32768, 32768, size=(200, 8))
+    assert not plain.residual
+    np.testing.assert_array_equal(mlp.residual_term(plain, x), 0)
+    lut = plain.lut.astype(np.int64)
+    z = mlp.forward_layers(plain, x)[-2]
+    np.testing.assert_array_equal(mlp.forward_int(plain, x),
+                                  np.clip(lut[mlp.lut_index(plain, z)], -plain.action_limit,
+                                          plain.action_limit))
+
+
+def test_residual_error_against_float():
+    """Integer residual actor against the float meaning amax·clip(hint + g·tanh, ±1)."""
+    sizes = (69, 64, 64, 6)
+    Ws, bs = random_float_actor(sizes, seed=0)
+    scale = np.full(69, 4096.0)
+    scale[9:15] = 3276.8
+    img = random_image(69, (64, 64), seed=0, residual_gain=0.5, residual_index=9,
+                       input_scale=scale)
+    rng = np.random.default_rng(0)
+    x = np.clip(rng.normal(0.0, 1.0, size=(5000, 69)), -4.0, 4.0)
+    x[:, 9:15] = rng.uniform(-1.0, 1.0, size=(5000, 6))
+    x[:100, 9:15] = rng.choice([-1.0, 1.0], size=(100, 6))  # hints at the bound
+    y = mlp.dequantize_action(img, mlp.forward_int(img, mlp.quantize_input(img, x)))
+    ref = mlp.float_forward((Ws, bs), x, 0.1, residual_gain=0.5, residual_index=9)
+    err = np.abs(y - ref)
+    assert err.max() < 1e-3 and err.mean() < 2e-4
+    assert np.abs(y).max() <= img.action_limit / 2**15
+    np.testing.assert_allclose(mlp.float_forward(img, x), ref, atol=1e-3)

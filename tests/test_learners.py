@@ -167,7 +167,7 @@ def test_shipped_configs_load():
         cfg = load_config(cli.CONFIG_DIR / f"{name}.toml")
         assert cfg["run"]["algo"] in learners.ALGOS
     full = load_config(cli.CONFIG_DIR / "local.toml")
-    assert full["policy"]["pi"] == [96, 96] and full["per"]["mode"] == "reward"
+    assert full["policy"]["pi"] == [64, 64] and full["per"]["mode"] == "reward"
     assert load_config(cli.CONFIG_DIR / "global.toml")["algo"]["gae_lambda"] == 0.95
 
 

@@ -74,3 +74,65 @@ def test_calibration_and_deployment_use_one_interlock(actor):
         img = load_image(path)
         assert img.interlock == InterlockConfig().on_grid(img.pos_frac), path.name
         assert (img.stop_sq, img.slow_sq) == (calibrated.stop_sq, calibrated.slow_sq), path.name
+
+
+def _residual_actor(gain=0.5):
+    from armreflex.sw.observation import FIELDS
+
+    hint = FIELDS["dq_hint"].slice
+    w, b = random_float_actor((OBS_DIM, 64, 64, 6), seed=12)
+    return MLPPolicy(w, b, head="residual", action_scale=0.1, residual_gain=gain,
+                     residual_index=hint.start, meta={"source": "local_sac.zip"}), hint
+
+
+def test_residual_actor_quantises_within_tolerance(tmp_path):
+    """A residual actor: the image carries the add (hint index, gain, no multiplier), and the
+    fixed-point action stays within the float-vs-fixed tolerance of the float actor's
+    0.1·clip(hint + g·tanh(z), ±1), hints at ±1 included."""
+    actor, hint = _residual_actor()
+    rng = np.random.default_rng(0)
+
+    def observations(n):
+        x = np.clip(rng.normal(0, 1, (n, OBS_DIM)), -4, 4)
+        x[:, hint] = rng.uniform(-1, 1, (n, 6))
+        x[: n // 10, hint] = rng.choice([-1.0, 1.0], (n // 10, 6))  # the hint at its bound
+        return x
+
+    image = qz.quantize(actor, observations(2000), "test")
+    assert image.residual and image.format_version == 2
+    assert image.residual_index == hint.start == 9 and image.residual_gain == 0.5
+    assert (image.residual_mul, image.residual_shift) == (1, 0)  # h = the hint word
+    np.testing.assert_array_equal(image.input_offset[hint], 0.0)
+    back = load_image(image.save(tmp_path / "residual_image.npz"))
+    assert back.sha256() == image.sha256()
+    held = observations(1000)
+    err = qz.action_error(actor, back, held)
+    assert err["max_abs_rad"] < 1e-3 and err["mean_abs_rad"] < 2e-4, err
+    # a zero network gives the prior
+    fixed = hwm.dequantize_action(back, hwm.forward_int(back, hwm.quantize_input(back, held)))
+    assert np.max(np.abs(fixed)) <= back.action_limit / 2**15
+    zero = MLPPolicy([w * 0 for w in actor.weights], [b * 0 for b in actor.biases],
+                     head="residual", action_scale=0.1, residual_gain=0.5,
+                     residual_index=hint.start)
+    zimg = qz.quantize(zero, held, "zero")
+    prior = hwm.dequantize_action(zimg, hwm.forward_int(zimg, hwm.quantize_input(zimg, held)))
+    # to the hint's rounding (half an action LSB) and the table's value at z = 0, which
+    # holds 0.1·g·tanh at its bin centre, half a bin (8 z-codes at Q3.12) above 0
+    table_at_zero = 0.1 * 0.5 * np.tanh(8 / 4096)
+    np.testing.assert_allclose(prior, np.clip(0.1 * held[:, hint], -0.1, 0.1),
+                               atol=table_at_zero + 0.5 / 2**15)
+
+
+def test_residual_of_reads_either_policy_form():
+    """residual_of works on an MLPPolicy and on an object with only the attributes."""
+    actor, hint = _residual_actor(0.25)
+    assert qz.residual_of(actor) == (0.25, hint.start)
+    w, b = random_float_actor((OBS_DIM, 8, 6), seed=1)
+    assert qz.residual_of(MLPPolicy(w, b, head="tanh", action_scale=0.1)) == (0.0, -1)
+
+    class Bare:  # a policy object from before residual_gain / residual_index existed
+        head = "tanh"
+
+    assert qz.residual_of(Bare()) == (0.0, -1)
+    np.testing.assert_array_equal(qz.input_scale(actor)[hint], 3276.8)
+    np.testing.assert_array_equal(np.delete(qz.input_scale(actor), np.r_[hint]), 4096.0)

@@ -181,25 +181,30 @@ def test_resume_with_nothing_to_resume_exits_2(tmp_path, capsys) -> None:
 
 
 class _CtrlCOn(logging.Handler):
-    """Sends this process a real SIGINT when a log line contains ``marker`` (once)."""
+    """Sends this process a real signal (SIGINT: Ctrl-C) when a log line contains ``marker``."""
 
-    def __init__(self, marker: str) -> None:
+    def __init__(self, marker: str, signum: int = signal.SIGINT) -> None:
         super().__init__()
         self.marker = marker
+        self.signum = signum
 
     def emit(self, record: logging.LogRecord) -> None:
         if self.marker in record.getMessage():
             self.marker = "\0never"
-            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), self.signum)
 
 
-def _interrupted_cli(tmp_path: Path, marker: str, cfg: Path, out: Path, capsys) -> str:
-    handler = _CtrlCOn(marker)
+def _interrupted_cli(tmp_path: Path, marker: str, cfg: Path, out: Path, capsys,
+                     signum: int = signal.SIGINT) -> str:
+    handler = _CtrlCOn(marker, signum)
     logger = logging.getLogger("armreflex")
     logger.addHandler(handler)
+    # a test run started in the background ignores SIGINT (job control): restore Ctrl-C
+    saved = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         rc = cli.main(["local", "--config", str(cfg), "--out", str(out), "--no-progress"])
     finally:
+        signal.signal(signal.SIGINT, saved)
         logger.removeHandler(handler)
     err = capsys.readouterr().err
     assert rc == 130, err
@@ -222,6 +227,15 @@ def test_ctrl_c_says_whether_a_checkpoint_is_kept(tmp_path, capsys) -> None:
     assert (state["warm_start_steps"], state["learning_steps"]) == (20, 0)
     entry = learners.train(cfg, steps=10, out_path=out, resume=True, progress=False)
     assert (entry["warm_start_steps"], entry["learning_steps"]) == (20, 10)
+
+
+def test_sigterm_stops_a_background_run_with_its_checkpoint(tmp_path, capsys) -> None:
+    """``kill -TERM`` (a background run ignores SIGINT) checkpoints like Ctrl-C."""
+    out = tmp_path / "run.zip"
+    cfg = _config(tmp_path, steps=10**6, prefill=20)
+    err = _interrupted_cli(tmp_path, "to go", cfg, out, capsys, signal.SIGTERM)
+    assert "at 0 learning steps is kept; continue with --resume" in err
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is removed
 
 
 def test_a_seed_sweep_as_ray_tasks_writes_one_model_per_seed(tmp_path, capsys):
@@ -252,3 +266,63 @@ def test_ray_without_seeds_and_seed_with_seeds_are_refused(tmp_path, capsys):
     assert "--ray runs a sweep" in capsys.readouterr().err
     assert cli.main(["local", "--config", str(cfg), "--seeds", "1,2", "--seed", "1"]) == 2
     assert "--seed and --seeds" in capsys.readouterr().err
+
+
+def test_residual_run_starts_at_the_prior_validates_and_keeps_the_best(tmp_path) -> None:
+    """A residual run: the warm start zeroes the actor's output (the prior exactly), the
+    validation starts there, and keep = "best" ships the best validated policy."""
+    import torch
+    from armreflex.sw.policy_io import MLPPolicy
+
+    text = _config(tmp_path, steps=40, prefill=20).read_text()
+    text = text.replace('time_limit_s = 1.0', 'time_limit_s = 1.0\naction_mode = "residual"')
+    text = text.replace('name = "run"', 'name = "run"\nkeep = "best"')
+    text = text.replace('[eval]\nepisodes = 0',
+                        '[eval]\nepisodes = 0\nvalidate_every = 20\nvalidate_episodes = 1\n'
+                        'validate_scenes = ["static"]')
+    cfg = tmp_path / "residual.toml"
+    cfg.write_text(text)
+    out = tmp_path / "models" / "run.zip"
+    entry = learners.train(cfg, out_path=out, progress=False)
+    ckpt = out.with_name("run.ckpt")
+    rows = (ckpt / learners.VALIDATION_FILE).read_text().splitlines()
+    assert [int(r.split(",")[0]) for r in rows[1:]] == [0, 20, 40]
+    best = entry["validation"]["best"]
+    assert best["score"] == max(float(r.split(",")[4]) for r in rows[1:])
+    pol = MLPPolicy.load(out.with_suffix(".npz"))
+    assert pol.head == "residual" and pol.residual_gain == 0.5
+    state = torch.load(ckpt / learners.BEST_POLICY_FILE)
+    shipped = [torch.as_tensor(w) for w in pol.weights]
+    assert torch.equal(state["actor.mu.weight"], shipped[-1])
+    if best["learning_steps"] == 0:  # the warm-started policy won: it is the prior
+        assert not np.any(pol.weights[-1]) and not np.any(pol.biases[-1])
+
+
+def test_residual_warm_start_zeroes_the_mean_layer(tmp_path) -> None:
+    text = _config(tmp_path, prefill=20).read_text().replace(
+        'time_limit_s = 1.0', 'time_limit_s = 1.0\naction_mode = "residual"')
+    p = tmp_path / "r.toml"
+    p.write_text(text)
+    cfg = learners.load_config(p)
+    env = learners.make_vec_env(cfg, 0)
+    try:
+        model = learners.build_model(cfg, env, 0)
+        learners.warm_start(model, env, cfg, 0)
+        obs = env.reset()
+        action, _ = model.predict(obs, deterministic=True)
+        np.testing.assert_array_equal(action, np.zeros_like(action))
+        assert model.replay_buffer.pos == 10  # 20 prefill steps over 2 envs
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize(("edit", "match"), [
+    (('name = "run"', 'name = "run"\nkeep = "best"'), "keep='best' needs"),
+    (('name = "run"', 'name = "run"\nkeep = "first"'), "keep='first'"),
+    (("[eval]\nepisodes = 0", "[eval]\nepisodes = 0\nvalidate_every = -1"), "validate_every"),
+])
+def test_bad_validation_settings_are_refused(tmp_path, edit, match) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(_config(tmp_path).read_text().replace(*edit))
+    with pytest.raises(learners.TrainConfigError, match=match):
+        learners.load_config(p)

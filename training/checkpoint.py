@@ -297,7 +297,8 @@ def clear_checkpoint(ckpt_dir: str | Path) -> list[str]:
     ckpt_dir = Path(ckpt_dir)
     if not ckpt_dir.is_dir():
         return []
-    names = [MODEL_FILE, REPLAY_FILE, LEGACY_REPLAY_FILE, STATE_FILE, CURVE_FILE]
+    names = [MODEL_FILE, REPLAY_FILE, LEGACY_REPLAY_FILE, STATE_FILE, CURVE_FILE,
+             "validation.csv", "best_policy.pt"]  # the learner's validation and best policy
     removed = []
     for p in [*(ckpt_dir / n for n in names), *sorted(ckpt_dir.glob("model_*.zip"))]:
         if p.is_file():

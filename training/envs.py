@@ -102,10 +102,12 @@ import gymnasium as gym
 import numpy as np
 from armreflex.sim import kinematics as kin
 from armreflex.sim.occupancy import OccupancyGrid
+from armreflex.sim.sensor import MAX_NOISE_M, SensorConfig
 from armreflex.sim.task import ReachTask
 from armreflex.sw import observation as obsmod
-from armreflex.sw.global_plan import MOVES, global_obs_dim, global_observation
+from armreflex.sw.global_plan import MOVES, GlobalLayer, global_obs_dim, global_observation
 from armreflex.sw.local_obs import PREDICTORS, WEIGHT_MODES, LocalObserver, ObserverConfigError
+from armreflex.sw.policy_io import residual_action
 from armreflex.training import rewards as rw
 from armreflex.training.registration import register_envs
 
@@ -113,7 +115,8 @@ log = logging.getLogger(__name__)
 
 
 ALL_SCENES = ("static", "dynamic", "assembly", "warehouse", "narrow", "welding")
-WAYPOINT_MODES = ("line", "astar", "goal")
+WAYPOINT_MODES = ("line", "astar", "goal", "global")
+ACTION_MODES = ("direct", "residual")
 PREDICTION_HORIZON_S = 0.5
 
 
@@ -173,9 +176,29 @@ class LocalEnvConfig:
         in :func:`~armreflex.common.files.models_dir`.
     weights : {"fuzzy", "fixed"}
         Reward weights of eq. 2: the fuzzy controller or the fixed ablation.
-    waypoints : {"line", "astar", "goal"}
+    waypoints : {"line", "astar", "goal", "global"}
         How the waypoints are laid: straight-line subdivision, A* over the
-        static occupancy grid, or the goal only (end-to-end).
+        static occupancy grid, the goal only (end-to-end), or the deployed
+        global layer (:class:`armreflex.sw.global_plan.GlobalLayer` with the
+        shipped PPO policy, its A* fallback and its periodic replans): the
+        waypoints the HRL controller will give the local layer.
+    global_policy : str
+        The global policy for ``waypoints = "global"``; empty: ``global_ppo.npz``
+        in :func:`~armreflex.common.files.models_dir`.
+    stall_s : float
+        The task's stall advance, s (0 = off; the deployed controller uses
+        :data:`armreflex.sim.task.STALL_S`).
+    action_mode : {"direct", "residual"}
+        ``direct``: Δq = ``max_dq_rad`` · a. ``residual``: Δq = ``max_dq_rad`` ·
+        clip(hint + ``residual_gain`` · a, −1, 1), the action a correction of the
+        APF step ``dq_hint`` the observation carries
+        (:func:`armreflex.sw.policy_io.residual_action`, the exported actor's
+        ``residual`` head). a = 0 is the prior-only floor.
+    residual_gain : float
+        Bound of the residual, in the unit action box (0, 1].
+    sensor_noise_m : tuple of float
+        Range ``(lo, hi)`` of the obstacle sensor's position noise, m, drawn
+        per episode (the sensor's rate is the deployed default).
     waypoint_spacing_m : float
         Spacing of the waypoints, m (≈ the global grid resolution).
     waypoint_eps_m : float
@@ -205,6 +228,11 @@ class LocalEnvConfig:
     lstm_path: str = ""
     weights: str = "fuzzy"
     waypoints: str = "line"
+    global_policy: str = ""
+    stall_s: float = 0.0
+    action_mode: str = "direct"
+    residual_gain: float = 0.5
+    sensor_noise_m: tuple[float, ...] = (0.0, 0.0)
     waypoint_spacing_m: float = 0.1
     waypoint_eps_m: float = 0.05
     goal_tol_m: float = 0.02
@@ -228,13 +256,24 @@ class LocalEnvConfig:
             raise EnvConfigError(
                 f"env.waypoints={self.waypoints!r}: expected one of {WAYPOINT_MODES}"
             )
+        if self.action_mode not in ACTION_MODES:
+            raise EnvConfigError(
+                f"env.action_mode={self.action_mode!r}: expected one of {ACTION_MODES}"
+            )
+        if not (isinstance(self.residual_gain, int | float) and 0 < self.residual_gain <= 1):
+            raise EnvConfigError(f"env.residual_gain={self.residual_gain!r}: must be in (0, 1]")
+        noise = self.sensor_noise_m
+        if not (len(noise) == 2 and all(isinstance(v, int | float) for v in noise)
+                and 0 <= noise[0] <= noise[1] <= MAX_NOISE_M):
+            raise EnvConfigError(f"env.sensor_noise_m={list(noise)!r}: need [lo, hi] with "
+                                 f"0 <= lo <= hi <= {MAX_NOISE_M}")
         for name in ("waypoint_spacing_m", "waypoint_eps_m", "goal_tol_m", "max_dq_rad",
                      "reward_scale"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise EnvConfigError(f"env.{name}={value!r}: must be a finite number > 0")
         for name in ("time_limit_s", "collision_penalty", "reach_bonus", "progress_gain",
-                     "repel_cap"):
+                     "repel_cap", "stall_s"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise EnvConfigError(f"env.{name}={value!r}: must be a finite number >= 0")
@@ -252,6 +291,7 @@ class LocalEnvConfig:
         """Plain-dict form (for the manifest)."""
         d = asdict(self)
         d["scenes"] = list(self.scenes)
+        d["sensor_noise_m"] = list(self.sensor_noise_m)
         return d
 
 
@@ -308,7 +348,10 @@ class LocalAvoidEnv(gym.Env):
                                            config.lstm_path or None, config.max_dq_rad)
         except ObserverConfigError as exc:
             raise EnvConfigError(f"env.{exc}") from None
-        self.task = ReachTask(eps_m=config.waypoint_eps_m, goal_tolerance_m=config.goal_tol_m)
+        self.task = ReachTask(eps_m=config.waypoint_eps_m, goal_tolerance_m=config.goal_tol_m,
+                              stall_s=config.stall_s or None)
+        self._global = self._global_layer() if config.waypoints == "global" else None
+        self._obs = np.zeros(obsmod.OBS_DIM, dtype=np.float32)
         self._scene = ""
         self._steps = 0
         self._occ_cache: dict[tuple[str, float], Any] = {}
@@ -319,6 +362,16 @@ class LocalAvoidEnv(gym.Env):
         if self.config.time_limit_s > 0:
             return float(self.config.time_limit_s)
         return float(getattr(self.world, "time_limit_s", 20.0))
+
+    def _global_layer(self) -> GlobalLayer:
+        from armreflex.common.files import models_dir
+        from armreflex.sw.policy_io import MLPPolicy, PolicyFileError
+
+        path = self.config.global_policy or str(models_dir() / "global_ppo.npz")
+        try:
+            return GlobalLayer(MLPPolicy.load(path))
+        except PolicyFileError as exc:
+            raise EnvConfigError(f"env.global_policy: {exc}") from None
 
     def _lay_waypoints(self, start: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
         spacing = self.config.waypoint_spacing_m
@@ -360,12 +413,18 @@ class LocalAvoidEnv(gym.Env):
         ep_seed = options.get("episode_seed")
         if ep_seed is None:
             ep_seed = int(self.np_random.integers(TRAIN_SEED_BASE, 2**31 - 1))
+        lo, hi = self.config.sensor_noise_m
+        if hi > 0 and hasattr(self.world, "set_sensor"):
+            self.world.set_sensor(SensorConfig(noise_m=float(self.np_random.uniform(lo, hi))))
         self.world.reset(scene, seed=int(ep_seed))
         self._scene = scene
         self._steps = 0
         ee = np.asarray(self.world.ee_pos, dtype=np.float64)
         goal = np.asarray(self.world.goal_pos, dtype=np.float64)
-        self.task.set_waypoints(self._lay_waypoints(ee, goal), float(self.world.time_s))
+        if self._global is not None:
+            self._global.reset(self.world, self.task)
+        else:
+            self.task.set_waypoints(self._lay_waypoints(ee, goal), float(self.world.time_s))
         self.task.advance(ee, float(self.world.time_s))
         self._observer.reset()
         obs, self._state = self._observe()
@@ -377,6 +436,7 @@ class LocalAvoidEnv(gym.Env):
 
     def _observe(self) -> tuple[np.ndarray, dict[str, Any]]:
         obs, st, _ = self._observer.observe(self.world, self.task.waypoint)
+        self._obs = obs
         state = {"ee": st.ee, "d_min": st.d_min, "dist": st.dist, "dyn": st.dyn,
                  "weights": st.weights, "dist_goal": st.dist_goal}
         return obs, state
@@ -402,15 +462,25 @@ class LocalAvoidEnv(gym.Env):
         info["repel_bounded"] = float(repel)
         return float(reward), info
 
+    def unit_action(self, action: np.ndarray) -> np.ndarray:
+        """The applied step in the unit box for a policy action (see ``action_mode``)."""
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(6), -1.0, 1.0)
+        if self.config.action_mode == "residual":
+            return residual_action(self._obs, a, self.config.residual_gain,
+                                   obsmod.FIELDS["dq_hint"].slice.start)
+        return a
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Apply Δq = ``max_dq_rad`` · clip(action, −1, 1) for one decision."""
+        """Apply Δq = ``max_dq_rad`` · :meth:`unit_action` for one decision."""
         a = np.asarray(action, dtype=np.float64).reshape(6)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"LocalAvoidEnv.step: action must be finite, got {a.tolist()}")
-        dq = np.clip(a, -1.0, 1.0) * self.config.max_dq_rad
+        dq = self.unit_action(a) * self.config.max_dq_rad
         phi_before = self._potential(self._state["ee"])
         self.world.step(dq)
         self._steps += 1
+        if self._global is not None and self._global.check(self.world, self.task):
+            phi_before = self._potential(self._state["ee"])  # shaping within the new plan
         ee = np.asarray(self.world.ee_pos, dtype=np.float64)
         passed = self.task.advance(ee, float(self.world.time_s))
         collided = bool(self.world.in_collision())

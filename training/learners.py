@@ -15,7 +15,14 @@ Every hyperparameter lives in the config (``training/configs/*.toml``)::
     [per]     SAC only: enabled, mode ("reward" | "td"), alpha, beta_start,
               reward_eps, importance_weights (armreflex.training.per)
     [noise]   DDPG only: sigma of the Gaussian action noise (unit action box)
-    [eval]    episodes (per scene), seed, scenes, time_limit_s
+    [eval]    episodes (per scene), seed, scenes, time_limit_s; validate_every
+              (learning steps, 0 = off), validate_episodes (per scene),
+              validate_scenes: a validation of the deterministic policy on
+              seeds from ``seed`` on, at the start (the warm-started policy:
+              for a residual policy, the prior's level) and every
+              ``validate_every`` steps, written to ``validation.csv``; with
+              ``[run] keep = "best"`` the shipped policy is the best one
+              (validation success minus collision rate), not the last
     [warmstart]  SAC/DDPG on the local envs only: prefill_steps, noise_sigma,
               bc_steps, bc_lr, bc_batch, init_std, critic_steps (see :func:`warm_start`)
 
@@ -43,6 +50,7 @@ seeded episodes and recorded in ``models/manifest.json``
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
@@ -72,7 +80,10 @@ ENV_KINDS = ("local", "end_to_end", "global")
 _RUN_KEYS = {
     "algo", "env", "total_steps", "seed", "n_envs", "checkpoint_every", "checkpoint_every_s",
     "torch_threads", "log_every", "save_replay_buffer", "name", "vec_env", "milestones", "note",
+    "keep",
 }
+VALIDATION_FILE = "validation.csv"
+BEST_POLICY_FILE = "best_policy.pt"
 _SECTIONS = {"run", "env", "algo", "policy", "per", "noise", "eval", "warmstart"}
 
 
@@ -106,8 +117,39 @@ class TrainingInterrupted(KeyboardInterrupt):
 # ---------------------------------------------------------------------------
 
 
+def _read_toml(p: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
+    """A config file with its ``base`` (another config, relative to it) merged underneath."""
+    try:
+        with p.open("rb") as fh:
+            raw = tomllib.load(fh)
+    except FileNotFoundError:
+        where = f" (base of {chain[-1]})" if chain else ""
+        raise TrainConfigError(f"{p}: no such config file{where}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise TrainConfigError(f"{p}: invalid TOML: {exc}") from None
+    base = raw.pop("base", None)
+    if base is None:
+        return raw
+    if not isinstance(base, str):
+        raise TrainConfigError(f"{p}: base={base!r}: must be a path (relative to {p.parent})")
+    bpath = (p.parent / base).resolve()
+    if bpath in (*chain, p.resolve()):
+        raise TrainConfigError(f"{p}: base={base!r}: configs include each other")
+    merged = _read_toml(bpath, (*chain, p.resolve()))
+    for section, table in raw.items():
+        if isinstance(table, dict) and isinstance(merged.get(section), dict):
+            merged[section] = {**merged[section], **table}
+        else:
+            merged[section] = table
+    return merged
+
+
 def load_config(path: str | Path) -> dict[str, Any]:
     """Read and check a training config.
+
+    A config may name another as ``base = "local.toml"`` (top level, relative
+    to the file): its tables are read first and this file's keys override
+    them, key by key (the ablations are ``local.toml`` plus their one change).
 
     Parameters
     ----------
@@ -126,13 +168,7 @@ def load_config(path: str | Path) -> dict[str, Any]:
         Missing file, TOML syntax error, unknown section or key, bad value.
     """
     p = Path(path)
-    try:
-        with p.open("rb") as fh:
-            raw = tomllib.load(fh)
-    except FileNotFoundError:
-        raise TrainConfigError(f"{p}: no such config file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise TrainConfigError(f"{p}: invalid TOML: {exc}") from None
+    raw = _read_toml(p, ())
     unknown = sorted(set(raw) - _SECTIONS)
     if unknown:
         raise TrainConfigError(f"{p}: unknown section(s) {unknown}; known: {sorted(_SECTIONS)}")
@@ -162,6 +198,18 @@ def load_config(path: str | Path) -> dict[str, Any]:
             isinstance(m, int) and not isinstance(m, bool) and m >= 1 for m in milestones):
         raise TrainConfigError(f"{p}: [run] milestones={milestones!r}: must be a list of "
                                "integers >= 1 (learning steps)")
+    run.setdefault("keep", "last")
+    if run["keep"] not in ("last", "best"):
+        raise TrainConfigError(f"{p}: [run] keep={run['keep']!r}: 'last' or 'best' (the "
+                               "policy of the best validation, see [eval] validate_every)")
+    ev = cfg["eval"]
+    for key in ("validate_every", "validate_episodes"):
+        value = ev.setdefault(key, 0)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise TrainConfigError(f"{p}: [eval] {key}={value!r}: must be an integer >= 0")
+    if run["keep"] == "best" and not (ev["validate_every"] and ev["validate_episodes"]):
+        raise TrainConfigError(f"{p}: [run] keep='best' needs [eval] validate_every and "
+                               "validate_episodes > 0")
     run.setdefault("save_replay_buffer", True)
     run.setdefault("name", p.stem)
     run.setdefault("vec_env", "dummy")
@@ -313,6 +361,8 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str
             self.last_log = 0
             self.curve = ckpt_dir / CURVE_FILE
             self.milestones = sorted(int(m) for m in run["milestones"])
+            self.validate_every = int(cfg["eval"].get("validate_every", 0))
+            self.last_val = 0
 
         def learning_steps(self) -> int:
             """Env steps since the warm start (what ``--steps`` counts)."""
@@ -328,6 +378,9 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str
             if not self.curve.exists():
                 write_atomic(self.curve, "steps,wall_s,episodes,success_rate,collision_rate,"
                                          "mean_return,learning_steps\n")
+            self.last_val = self.learning_steps()
+            if self.validate_every and not (ckpt_dir / VALIDATION_FILE).exists():
+                self.validate()
 
         def wall(self) -> float:
             """Training wall time over all sessions, warm start included (s)."""
@@ -350,6 +403,9 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str
             for m in self.milestones:
                 if learned >= m and not (ckpt_dir / f"model_{m}.zip").exists():
                     write_atomic(ckpt_dir / f"model_{m}.zip", self.model.save)
+            if self.validate_every and learned // self.validate_every > \
+                    self.last_val // self.validate_every:
+                self.validate()
             every, every_s = run["checkpoint_every"], float(run["checkpoint_every_s"])
             if (learned // every > self.last_ckpt // every
                     or (every_s > 0 and time.monotonic() - self.last_ckpt_t >= every_s)):
@@ -373,6 +429,27 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str
             log.info("%s: %d learning steps (+%d warm start), success %.2f, collision %.2f, "
                      "return %.2f", run["name"], self.learning_steps(), warm, sr, cr, ret)
 
+        def validate(self) -> None:
+            """Validation episodes of the deterministic policy; keep the best policy."""
+            import torch
+
+            self.last_val = learned = self.learning_steps()
+            row = validate_policy(self.model, cfg)
+            path = ckpt_dir / VALIDATION_FILE
+            old = path.read_text() if path.exists() else \
+                "learning_steps,wall_s,success_rate,collision_rate,score\n"
+            write_atomic(path, old + f"{learned},{self.wall():.1f},{row['success_rate']:.4f},"
+                         f"{row['collision_rate']:.4f},{row['score']:.4f}\n")
+            best = state.get("best")
+            if best is None or row["score"] > best["score"]:
+                state["best"] = {"learning_steps": learned, **row}
+                write_atomic(ckpt_dir / BEST_POLICY_FILE,
+                             lambda tmp: torch.save(self.model.policy.state_dict(), tmp))
+            log.info("%s: validation at %d learning steps: success %.3f, collision %.3f "
+                     "(best %.3f at %d)", run["name"], learned, row["success_rate"],
+                     row["collision_rate"], state["best"]["score"],
+                     state["best"]["learning_steps"])
+
         def checkpoint(self) -> None:
             """Write model, replay buffer and state to the checkpoint folder."""
             self.last_ckpt, self.last_ckpt_t = self.learning_steps(), time.monotonic()
@@ -392,6 +469,17 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str
 # ---------------------------------------------------------------------------
 # evaluation
 # ---------------------------------------------------------------------------
+
+
+def validate_policy(model: Any, cfg: dict[str, Any]) -> dict[str, float]:
+    """Success and collision rate over the ``[eval]`` validation episodes, and their score."""
+    ev = cfg["eval"]
+    vcfg = {**cfg, "eval": {**ev, "scenes": list(ev.get("validate_scenes", ev.get(
+        "scenes", cfg["env"].get("scenes", ["static"]))))}}
+    res = evaluate_local(model, vcfg, int(ev["validate_episodes"]), int(ev.get("seed", 100000)))
+    sr = float(np.mean([r["success_rate"] for r in res.values()]))
+    cr = float(np.mean([r["collision_rate"] for r in res.values()]))
+    return {"success_rate": sr, "collision_rate": cr, "score": sr - cr}
 
 
 def evaluate_local(model: Any, cfg: dict[str, Any], episodes: int, seed: int) -> dict[str, Any]:
@@ -517,8 +605,29 @@ def hint_slice() -> slice:
     return FIELDS["dq_hint"].slice
 
 
-def _hint_actions(obs: np.ndarray) -> np.ndarray:
-    return np.asarray(obs, dtype=np.float64)[:, hint_slice()]
+def residual_gain(cfg: dict[str, Any]) -> float | None:
+    """The residual gain of a local-layer config with ``action_mode = "residual"``, else None."""
+    if cfg["run"]["env"] == "global" or cfg["env"].get("action_mode", "direct") != "residual":
+        return None
+    return float(cfg["env"].get("residual_gain", 0.5))
+
+
+def _prior_actions(obs: np.ndarray, residual: bool) -> np.ndarray:
+    """The prior's action in the policy's action space: the hint, or 0 for a residual policy."""
+    obs = np.asarray(obs, dtype=np.float64)
+    if residual:
+        return np.zeros((obs.shape[0], 6))
+    return obs[:, hint_slice()]
+
+
+def _zero_output_layer(model: Any, algo: str) -> None:
+    """Zero the actor's mean-output layer: a residual policy then *is* the prior."""
+    import torch as th
+
+    layer = model.actor.mu if algo == "sac" else _linear_layers(model.actor.mu)[-1]
+    with th.no_grad():
+        layer.weight.zero_()
+        layer.bias.zero_()
 
 
 def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int,
@@ -545,6 +654,11 @@ def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int,
     policy is free to ignore the hint at any time; it is a starting point,
     not an action prior.
 
+    With ``action_mode = "residual"`` the prior's action is 0 (the env adds
+    the hint): the prefill explores around 0, the clone fits the log-std,
+    and the mean-output layer is zeroed afterwards, so the deterministic
+    policy the learning starts from is exactly the prior-only floor.
+
     Parameters
     ----------
     model : SAC or DDPG
@@ -567,6 +681,7 @@ def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int,
     n_steps = int(ws.get("prefill_steps", 0))
     if n_steps <= 0:
         return {}
+    residual = residual_gain(cfg) is not None
     sigma = float(ws.get("noise_sigma", 0.3))
     rng = np.random.default_rng(seed + 7919)
     obs = env.reset()
@@ -580,7 +695,8 @@ def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int,
         bar = tqdm(total=n_steps, unit="step", desc=f"{cfg['run']['name']} warm start",
                    dynamic_ncols=True)
     while done_steps < n_steps:
-        act = np.clip(_hint_actions(obs) + rng.normal(0.0, sigma, (env.num_envs, 6)), -1, 1)
+        act = np.clip(_prior_actions(obs, residual) + rng.normal(0.0, sigma, (env.num_envs, 6)),
+                      -1, 1)
         act = act.astype(np.float32)
         new_obs, rew, dones, infos = env.step(act)
         next_obs = new_obs.copy()
@@ -602,7 +718,7 @@ def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int,
     n = buffer.buffer_size if buffer.full else buffer.pos
     all_obs = th.as_tensor(buffer.observations[:n].reshape(-1, buffer.obs_shape[0]),
                            dtype=th.float32)
-    target = th.as_tensor(np.clip(_hint_actions(all_obs.numpy()), -0.98, 0.98),
+    target = th.as_tensor(np.clip(_prior_actions(all_obs.numpy(), residual), -0.98, 0.98),
                           dtype=th.float32)
     actor = model.actor
     opt = th.optim.Adam(actor.parameters(), lr=float(ws.get("bc_lr", 1e-3)))
@@ -622,6 +738,8 @@ def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int,
         loss.backward()
         opt.step()
         bc_loss = float(loss.detach())
+    if residual:
+        _zero_output_layer(model, cfg["run"]["algo"])
     if hasattr(model, "actor_target"):
         model.actor_target.load_state_dict(actor.state_dict())
 
@@ -645,11 +763,21 @@ def warm_start(model: Any, env: Any, cfg: dict[str, Any], seed: int,
 
 
 class HintPolicy:
-    """The obstacle-blind reference controller: the observation's ``dq_hint`` as the action."""
+    """The obstacle-blind reference controller: the observation's ``dq_hint`` as the action.
+
+    Parameters
+    ----------
+    residual : bool
+        For an env with ``action_mode = "residual"``: the action 0 (the env adds the hint).
+    """
+
+    def __init__(self, residual: bool = False) -> None:
+        self.residual = residual
 
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, None]:
-        """SB3-style ``predict``: the hint (already in the unit action box)."""
-        return np.asarray(obs, dtype=np.float32)[..., hint_slice()], None
+        """SB3-style ``predict``: the hint (already in the unit action box), or 0."""
+        hint = np.asarray(obs, dtype=np.float32)[..., hint_slice()]
+        return (np.zeros_like(hint) if self.residual else hint), None
 
 
 def evaluate_reference(config_path: str | Path, manifest_path: str | Path,
@@ -669,7 +797,8 @@ def evaluate_reference(config_path: str | Path, manifest_path: str | Path,
              "config_file": cfg["path"], "env": cfg["run"]["env"],
              "waypoints": cfg["env"].get("waypoints", "line"),
              "eval_episodes_per_scene": n, "eval_seed": seed,
-             "evaluation": evaluate_local(HintPolicy(), cfg, n, seed),
+             "evaluation": evaluate_local(HintPolicy(residual_gain(cfg) is not None), cfg, n,
+                                           seed),
              "eval_wall_s": round(time.monotonic() - t0, 1)}
     update_manifest(manifest_path, name, entry, section="references")
     return entry
@@ -679,6 +808,8 @@ def _prior_kwargs(cfg: dict[str, Any], cls: type) -> dict[str, Any]:
     from armreflex.training.per import PERSAC
 
     if issubclass(cls, PERSAC) and cfg["run"]["env"] != "global":
+        if residual_gain(cfg) is not None:
+            return {"prior_zero": True}
         return {"prior_slice": hint_slice()}
     return {}
 
@@ -786,6 +917,41 @@ def train(
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(run["torch_threads"])
 
+    with _sigterm_as_interrupt():
+        return _train(cfg, seed, target, out, ckpt_dir, resume, progress, manifest_path,
+                      eval_episodes)
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Any:
+    """SIGTERM (``kill``, a batch scheduler's stop) stops a run like Ctrl-C: checkpointed.
+
+    A run started in the background by a non-interactive shell ignores SIGINT, so
+    ``kill -TERM`` is the way to stop it with its checkpoint kept.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Path,
+           resume: bool, progress: bool, manifest_path: str | Path | None,
+           eval_episodes: int | None) -> dict[str, Any]:
+    import torch
+
+    run = cfg["run"]
     env = make_vec_env(cfg, seed)
     phase = "learning" if resume else "warm start"
     try:
@@ -834,13 +1000,17 @@ def train(
         raise _interrupted(ckpt_dir, phase) from None
     finally:
         env.close()
+    if run["keep"] == "best" and (ckpt_dir / BEST_POLICY_FILE).is_file():
+        model.policy.load_state_dict(torch.load(ckpt_dir / BEST_POLICY_FILE))
+        log.info("%s: shipping the best validated policy (%s)", run["name"], state.get("best"))
     write_atomic(out, model.save)
     policy_file = out.with_suffix(".npz")
     action_scale = 1.0 if run["env"] == "global" else float(cfg["env"].get("max_dq_rad", 0.1))
     export_policy(model, run["algo"], policy_file, action_scale,
                   {"source": out.name, "algo": run["algo"], "env": run["env"],
                    "obs_layout_version": _obs_layout_version(run["env"]),
-                   "crop": cfg["env"].get("crop", 5) if run["env"] == "global" else None})
+                   "crop": cfg["env"].get("crop", 5) if run["env"] == "global" else None},
+                  residual=residual_gain(cfg))
     train_wall = time.monotonic() - t0
 
     ev = dict(cfg["eval"])
@@ -870,6 +1040,8 @@ def train(
         "eval_seed": eval_seed,
         "evaluation": evaluation,
         "warm_start": state.get("warm_start", {}),
+        "validation": {"file": str(ckpt_dir / VALIDATION_FILE), "best": state.get("best"),
+                       "kept": run["keep"]} if cfg["eval"].get("validate_every") else None,
         "note": run.get("note", ""),
         "sessions": state.get("sessions", []),
         "learning_curve": str(ckpt_dir / CURVE_FILE),
@@ -890,14 +1062,16 @@ def _linear_layers(module: Any) -> list[Any]:
 
 
 def export_policy(model: Any, algo: str, path: str | Path, action_scale: float = 1.0,
-                  meta: dict[str, Any] | None = None) -> Path:
+                  meta: dict[str, Any] | None = None, residual: float | None = None) -> Path:
     """Export the deterministic policy network to ``armreflex.sw.policy_io``'s ``.npz``.
 
     SAC: ``latent_pi`` + ``mu`` with a tanh head (the mean action; SB3's
     deterministic SAC action is ``tanh(mu)``); DDPG: the actor's ``mu`` with
     its tanh; PPO: ``mlp_extractor.policy_net`` + ``action_net`` with an
     argmax head. ``action_scale`` turns the unit action into rad (the env's
-    ``max_dq_rad``). Hidden layers must be ReLU (what policy_io runs).
+    ``max_dq_rad``). Hidden layers must be ReLU (what policy_io runs). With
+    ``residual`` (the env's ``residual_gain``) the head is ``"residual"``: the
+    action corrects the observation's ``dq_hint``, as the env applied it.
     """
     from armreflex.sw.policy_io import MLPPolicy
 
@@ -917,8 +1091,12 @@ def export_policy(model: Any, algo: str, path: str | Path, action_scale: float =
         raise TrainConfigError(f"export: hidden activation {act.__name__} is not ReLU")
     weights = [m.weight.detach().cpu().numpy().astype(np.float32) for m in layers]
     biases = [m.bias.detach().cpu().numpy().astype(np.float32) for m in layers]
-    policy = MLPPolicy(weights, biases, head=head, action_scale=float(action_scale),
-                       meta=dict(meta or {}))
+    extra: dict[str, Any] = {}
+    if residual is not None and head == "tanh":
+        extra = {"head": "residual", "residual_gain": float(residual),
+                 "residual_index": int(hint_slice().start)}
+    policy = MLPPolicy(weights, biases, **{"head": head, **extra},
+                       action_scale=float(action_scale), meta=dict(meta or {}))
     return policy.save(path)
 
 

@@ -454,20 +454,25 @@ class PERSAC(SAC):
     prior_slice : slice, optional
         Where the prior action sits in the observation, already in the unit
         action box (the learner passes the observation layout's ``dq_hint``
-        slice, the APF step). Required when ``prior_alpha > 0``; its width
-        must be the action dimension.
+        slice, the APF step). Required when ``prior_alpha > 0`` unless
+        ``prior_zero``; its width must be the action dimension.
+    prior_zero : bool
+        The prior action is 0: a residual policy, whose env adds the prior
+        step itself (``action_mode = "residual"``); the regulariser then
+        pulls the residual toward none.
     """
 
     def __init__(self, *args: Any, prior_alpha: float = 0.0, prior_slice: slice | None = None,
-                 **kwargs: Any) -> None:
+                 prior_zero: bool = False, **kwargs: Any) -> None:
         if not (isinstance(prior_alpha, int | float) and prior_alpha >= 0):
             raise PERConfigError(f"PERSAC: prior_alpha={prior_alpha!r} must be a number >= 0")
         if prior_slice is not None and not isinstance(prior_slice, slice):
             raise PERConfigError(f"PERSAC: prior_slice={prior_slice!r} must be a slice")
-        if prior_alpha > 0 and prior_slice is None:
+        if prior_alpha > 0 and prior_slice is None and not prior_zero:
             raise PERConfigError(f"PERSAC: prior_alpha={prior_alpha} needs a prior_slice")
         self.prior_alpha = float(prior_alpha)
         self.prior_slice = prior_slice
+        self.prior_zero = bool(prior_zero)
         if kwargs.get("replay_buffer_class") is None:
             kwargs["replay_buffer_class"] = PrioritizedReplayBuffer
         if not issubclass(kwargs["replay_buffer_class"], PrioritizedReplayBuffer):
@@ -477,7 +482,7 @@ class PERSAC(SAC):
             self._check_prior_slice()
 
     def _check_prior_slice(self) -> None:
-        if self.prior_alpha <= 0:
+        if self.prior_alpha <= 0 or self.prior_zero:
             return
         if self.prior_slice is None:
             raise PERConfigError(f"PERSAC: prior_alpha={self.prior_alpha} needs a prior_slice")
@@ -568,7 +573,10 @@ class PERSAC(SAC):
             actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
             # PRIOR: SAC+BC regulariser toward the prior action in the observation.
             if self.prior_alpha > 0:
-                prior = replay_data.observations[:, self.prior_slice].clamp(-1.0, 1.0)
+                if self.prior_zero:
+                    prior = th.zeros_like(actions_pi)
+                else:
+                    prior = replay_data.observations[:, self.prior_slice].clamp(-1.0, 1.0)
                 lam = self.prior_alpha / min_qf_pi.abs().mean().detach().clamp_min(1e-6)
                 actor_loss = lam * actor_loss + fn.mse_loss(actions_pi, prior)
             actor_losses.append(actor_loss.item())

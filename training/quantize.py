@@ -7,6 +7,11 @@
    hidden-layer formats are chosen on the inputs the actor really sees.
 3. :func:`armreflex.hw_model.image.image_from_float` quantises it, with the
    shipped :class:`~armreflex.hw_model.interlock.InterlockConfig` (``INTERLOCK``).
+   A residual actor (head ``"residual"``: the action adds the observation's
+   ``dq_hint``) keeps its gain and hint index in the image, and its hint
+   inputs get ``input_offset`` 0 and the scale that makes a hint word an
+   action word (:func:`~armreflex.hw_model.image.residual_input_scale`), so the
+   accelerator's residual add needs no multiplier.
 4. Two measurements on the same seeds: the action error between float and
    fixed point over the calibration and held-out observations, and the
    closed-loop success of the float and the fixed backend (dynamic physics).
@@ -23,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 from armreflex.hw_model import mlp as hwm
-from armreflex.hw_model.image import AcceleratorImage, image_from_float
+from armreflex.hw_model.image import AcceleratorImage, image_from_float, residual_input_scale
 from armreflex.hw_model.interlock import InterlockConfig
 from armreflex.sim import kinematics as kin
 from armreflex.sw.observation import OBS_LAYOUT_VERSION
@@ -44,6 +49,9 @@ logger = logging.getLogger(__name__)
 # kept for near contact only; "slow" halves every joint step near an obstacle.
 INTERLOCK = InterlockConfig(n_spheres=kin.N_SPHERES)
 CALIBRATION_SCENES = ("static", "dynamic", "assembly", "warehouse", "narrow", "welding")
+INPUT_SCALE = float(1 << 12)  # Q3.12 observation words (the image's input format)
+ACTION_FRAC = 15  # Q0.15 rad actions
+QUANTISABLE_HEADS = ("tanh", "residual")
 
 
 class QuantizeError(ValueError):
@@ -59,9 +67,54 @@ def load_float_actor(model: str | Path) -> MLPPolicy:
     if not npz.is_file():
         raise QuantizeError(f"{path}: no exported actor {npz.name} beside it (retrain or export)")
     actor = MLPPolicy.load(npz)
-    if actor.head != "tanh":
-        raise QuantizeError(f"{npz}: head {actor.head!r} is not a continuous tanh actor")
+    if actor.head not in QUANTISABLE_HEADS:
+        raise QuantizeError(f"{npz}: head {actor.head!r} is not a continuous tanh actor "
+                            "(nor a residual one)")
     return actor
+
+
+def residual_of(actor: MLPPolicy) -> tuple[float, int]:
+    """``(residual_gain, residual_index)`` of a residual actor, ``(0.0, -1)`` otherwise.
+
+    Parameters
+    ----------
+    actor : MLPPolicy
+        The float actor.
+
+    Returns
+    -------
+    (float, int)
+    """
+    if getattr(actor, "head", "tanh") != "residual":
+        return 0.0, -1
+    gain = float(getattr(actor, "residual_gain", 0.0))
+    index = int(getattr(actor, "residual_index", -1))
+    if not 0.0 < gain <= 1.0 or index < 0:
+        raise QuantizeError(f"residual actor with residual_gain {gain!r} and residual_index "
+                            f"{index!r}: need a gain in (0, 1] and an index >= 0")
+    return gain, index
+
+
+def input_scale(actor: MLPPolicy) -> np.ndarray:
+    """Per-input ``input_scale``: Q3.12, and the action format at a residual actor's hint.
+
+    Parameters
+    ----------
+    actor : MLPPolicy
+        The float actor.
+
+    Returns
+    -------
+    ndarray (D,)
+        ``2**12`` everywhere except a residual actor's hint inputs, which get
+        ``action_scale · 2**15`` (:func:`~armreflex.hw_model.image.residual_input_scale`).
+    """
+    scale = np.full(actor.obs_dim, INPUT_SCALE)
+    _, index = residual_of(actor)
+    if index >= 0:
+        scale[index:index + actor.act_dim] = residual_input_scale(actor.action_scale,
+                                                                   ACTION_FRAC)
+    return scale
 
 
 def calibration_observations(actor: MLPPolicy, episodes: int, seed: int) -> np.ndarray:
@@ -93,7 +146,8 @@ def quantize(actor: MLPPolicy, calibration_x: np.ndarray, description: str,
     Parameters
     ----------
     actor : MLPPolicy
-        The float actor (tanh head).
+        The float actor (tanh or residual head; a residual actor's hint inputs
+        get the scale of :func:`input_scale` and ``input_offset`` 0).
     calibration_x : ndarray (B, D)
         Observations for the hidden-layer formats.
     description : str
@@ -105,9 +159,12 @@ def quantize(actor: MLPPolicy, calibration_x: np.ndarray, description: str,
     -------
     AcceleratorImage
     """
+    gain, index = residual_of(actor)
     return image_from_float(
-        actor.weights, actor.biases, OBS_LAYOUT_VERSION, interlock=interlock,
-        action_max_rad=actor.action_scale, calibration_x=calibration_x, description=description,
+        actor.weights, actor.biases, OBS_LAYOUT_VERSION, input_scale(actor), 0.0,
+        interlock=interlock, action_max_rad=actor.action_scale, action_frac=ACTION_FRAC,
+        calibration_x=calibration_x, description=description, residual_gain=gain,
+        residual_index=index,
     )
 
 

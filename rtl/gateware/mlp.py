@@ -22,6 +22,11 @@ After the last pass of a layer the engine waits ``5 + G`` cycles (the sum of
 those latencies) for the write-back, then starts the next layer. After the
 last layer the output stage (:class:`~.mlp_stages.OutputStage`) sends the
 ``D_L`` words through the LUT and the clip out of the ``act`` stream.
+
+For a residual image (``image.residual``) a :class:`~.mlp_stages.ResidualHint`
+taps the observation stream beside the issue stage, and the output stage adds
+its hint terms to the table output before the clip (one cycle more); an image
+without the residual add elaborates exactly the engine it had before.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from armreflex.rtl.gateware.mlp_stages import (
     MacArray,
     OperandStage,
     OutputStage,
+    ResidualHint,
     WriteBack,
 )
 
@@ -146,6 +152,14 @@ class MlpEngine(wiring.Component):
             self.decisions.eq(seq.decisions),
         ]
         connect(m, out.act, flipped(self.act))
+        if self.image.residual:
+            # the hint terms are ready ResidualHint.latency cycles after their word, and the
+            # output phase starts at least one drain (>= 6 cycles) after the last word
+            assert ResidualHint.latency <= min(lp.drain for lp in plans)
+            m.submodules.residual = rh = ResidualHint(self.image)
+            m.d.comb += [rh.take.eq(seq.token.valid & seq.load), rh.first.eq(seq.token.first),
+                         rh.word.eq(self.obs.payload),
+                         *(out.h[o].eq(rh.h[o]) for o in range(self.image.act_dim))]
 
         # lane weight and bias memories, loaded through cfg while idle
         cm = self.cmap

@@ -9,7 +9,11 @@
 4. :class:`WriteBack`: the snapshot of the accumulators, requantisation
    (saturate, ReLU) and the writes into the next layer's activation bank or
    the output pre-activations ``z``;
-5. :class:`OutputStage`: ``z`` → LUT → clip → the ``act`` stream.
+5. :class:`OutputStage`: ``z`` → LUT → (+ the residual hint) → clip → the
+   ``act`` stream;
+6. :class:`ResidualHint` (residual images only): captures the prior-step
+   words of the observation as they stream in and puts them into the action
+   format, ``h_j = round_shift(x[i+j]·mul, shift)``, for the output stage.
 
 Every stage advances every cycle; only the issue stage stalls. A pipeline
 token (``valid``, ``first``, ``last``, ``lyr``, ``ps``) travels with the data.
@@ -23,7 +27,7 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 from armreflex.hw_model import formats as fmt
 from armreflex.hw_model.image import AcceleratorImage
-from armreflex.rtl.gateware.schedule import LayerPlan
+from armreflex.rtl.gateware.schedule import LayerPlan, output_cycles
 
 ACT = signed(fmt.ACT_BITS)
 ACC = signed(fmt.ACC_BITS)
@@ -418,13 +422,89 @@ class WriteBack(wiring.Component):
         return m
 
 
-class OutputStage(wiring.Component):
-    """``z`` → LUT → clip → ``act``, one word per cycle, while ``en`` is high.
+class ResidualHint(wiring.Component):
+    """The residual add's hint terms, captured from the observation stream.
+
+    The observation words ``i .. i+D_L-1`` (``i`` = ``residual_index``) are
+    registered as they are accepted, multiplied by the constant
+    ``residual_mul`` (one multiplier, shared by the ``D_L`` words, which arrive
+    one per cycle; none when ``residual_mul`` is a power of two, the
+    quantiser's choice being 1) and rounded, ``(x·mul + 2^(s-1)) >> s``. The
+    result fits int16 (``mul <= 2**s``, checked by the image). The terms are
+    written :attr:`latency` cycles after their word, long before the output
+    phase reads them (a layer's drain alone is longer), and stay until the
+    next decision's words overwrite them.
 
     Parameters
     ----------
     image : AcceleratorImage
-        The LUT (an EBR, initialised here) and ``action_limit``.
+        A residual image: ``residual_index``, ``residual_mul``, ``residual_shift``.
+
+    Members
+    -------
+    take : In(1)
+        An observation word is accepted this cycle.
+    first : In(1)
+        It is the decision's first word.
+    word : In(signed(16))
+        Its value.
+    h : Out(signed(16)).array(D_L)
+        The hint terms ``h_j`` in the action format.
+    """
+
+    latency = 3  # word register, product register, h register
+
+    def __init__(self, image: AcceleratorImage) -> None:
+        if not image.residual:
+            raise ValueError("ResidualHint needs an image with the residual add")
+        self.image = image
+        super().__init__({"take": In(1), "first": In(1), "word": In(ACT),
+                          "h": Out(ACT).array(image.act_dim)})
+
+    def elaborate(self, platform):
+        m = Module()
+        img = self.image
+        i0, A, D = img.residual_index, img.act_dim, img.obs_dim
+        mul, shift = int(img.residual_mul), int(img.residual_shift)
+        cnt = Signal(range(D + 1))
+        widx = Signal(range(D + 1))
+        m.d.comb += widx.eq(Mux(self.first, 0, cnt))
+        with m.If(self.take):
+            m.d.sync += cnt.eq(widx + 1)
+        # stage 1: the word and which hint term it is
+        v1, x1, s1 = Signal(), Signal(ACT), Signal(_r(A))
+        m.d.sync += [v1.eq(self.take & (widx >= i0) & (widx < i0 + A)), x1.eq(self.word),
+                     s1.eq(widx - i0)]
+        # stage 2: the product (a power of two is a wire shift, no multiplier)
+        if mul & (mul - 1) == 0:
+            product = x1 << (mul.bit_length() - 1)
+        else:
+            product = x1 * mul
+        prod = Signal(signed(fmt.ACT_BITS + mul.bit_length() + 1))
+        v2, s2 = Signal(), Signal.like(s1)
+        m.d.sync += [prod.eq(product), v2.eq(v1), s2.eq(s1)]
+        # stage 3: round half up and keep the term (it fits int16, so no saturation)
+        rounded = (prod + fmt.rounding_constant(shift)) >> shift if shift else prod
+        with m.If(v2):
+            for j in range(A):
+                with m.If(s2 == j):
+                    m.d.sync += self.h[j].eq(rounded)
+        return m
+
+
+class OutputStage(wiring.Component):
+    """``z`` → LUT → clip → ``act``, one word per cycle, while ``en`` is high.
+
+    With the residual add (a residual image) the table output and the hint
+    term ``h_j`` are added into a 17-bit register before the clip: one cycle
+    more (:data:`~armreflex.rtl.gateware.schedule.RESIDUAL_ADD_CYCLES`), and the
+    clip path stays a register, a comparator and a multiplexer.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        The LUT (an EBR, initialised here), ``action_limit`` and whether the
+        residual add is built.
 
     Members
     -------
@@ -432,6 +512,8 @@ class OutputStage(wiring.Component):
         The output phase.
     z : In(signed(16)).array(D_L)
         The output pre-activations.
+    h : In(signed(16)).array(D_L)
+        The residual hint terms (residual images only; :class:`ResidualHint`).
     act : Out(stream.Signature(signed(16)))
         Clipped action words.
     finish : Out(1)
@@ -440,13 +522,16 @@ class OutputStage(wiring.Component):
 
     def __init__(self, image: AcceleratorImage) -> None:
         self.image = image
-        super().__init__({"en": In(1), "z": In(ACT).array(image.act_dim),
-                          "act": Out(stream.Signature(ACT)), "finish": Out(1)})
+        members = {"en": In(1), "z": In(ACT).array(image.act_dim),
+                   "act": Out(stream.Signature(ACT)), "finish": Out(1)}
+        if image.residual:
+            members["h"] = In(ACT).array(image.act_dim)
+        super().__init__(members)
 
     @property
     def latency(self) -> int:
         """Cycles from entering the output phase to the last word (always-ready sink)."""
-        return 3 + self.image.act_dim
+        return output_cycles(self.image)
 
     def elaborate(self, platform):
         m = Module()
@@ -479,16 +564,25 @@ class OutputStage(wiring.Component):
                 m.d.sync += rd.eq(rd + 1)
             # the EBR output is registered before the clip (its clock-to-out is ~5.6 ns)
             m.d.sync += [lut_q.eq(lut_rd.data), rd_v2.eq(rd_v), rd_i2.eq(rd_i)]
-            with m.If(lut_q > lim):
+            pre, pre_v, pre_i = lut_q, rd_v2, rd_i2
+            if img.residual:
+                # the residual add: its own register, so the clip path is as without it
+                h_q = Signal(ACT)
+                total = Signal(signed(fmt.ACT_BITS + 1))
+                rd_v3, rd_i3 = Signal(), Signal.like(rd_i)
+                m.d.sync += [h_q.eq(Array(self.h)[rd_i]),
+                             total.eq(lut_q + h_q), rd_v3.eq(rd_v2), rd_i3.eq(rd_i2)]
+                pre, pre_v, pre_i = total, rd_v3, rd_i3
+            with m.If(pre > lim):
                 m.d.comb += clipped.eq(lim)
-            with m.Elif(lut_q < -lim):
+            with m.Elif(pre < -lim):
                 m.d.comb += clipped.eq(-lim)
             with m.Else():
-                m.d.comb += clipped.eq(lut_q)
-            with m.If(rd_v2):
-                m.d.sync += filled.eq(rd_i2 + 1)
+                m.d.comb += clipped.eq(pre)
+            with m.If(pre_v):
+                m.d.sync += filled.eq(pre_i + 1)
                 for o in range(d_out):
-                    with m.If(rd_i2 == o):
+                    with m.If(pre_i == o):
                         m.d.sync += outreg[o].eq(clipped)
             m.d.comb += [
                 self.act.valid.eq(sent < filled),
@@ -499,4 +593,6 @@ class OutputStage(wiring.Component):
                 with m.If(sent == d_out - 1):
                     m.d.comb += self.finish.eq(1)
                     m.d.sync += [rd.eq(0), rd_v.eq(0), rd_v2.eq(0), filled.eq(0), sent.eq(0)]
+                    if img.residual:
+                        m.d.sync += rd_v3.eq(0)
         return m

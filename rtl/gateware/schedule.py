@@ -25,6 +25,7 @@ from armreflex.hw_model import formats as fmt
 from armreflex.hw_model.image import AcceleratorImage
 
 DEFAULT_LANES = 24  # MAC lanes of the shipped build: the one default (export, cosim, rtl backend)
+RESIDUAL_ADD_CYCLES = 1  # the output stage's register between the residual add and the clip
 
 
 @dataclass(frozen=True)
@@ -136,6 +137,12 @@ def bias_words(image: AcceleratorImage, lanes: int) -> np.ndarray:
     return mem
 
 
+def output_cycles(image: AcceleratorImage) -> int:
+    """Cycles of the output phase with an always-ready sink: ``3 + D_L``, one more with
+    the residual add (:data:`RESIDUAL_ADD_CYCLES`)."""
+    return 3 + image.act_dim + (RESIDUAL_ADD_CYCLES if image.residual else 0)
+
+
 def latency_cycles(image: AcceleratorImage, lanes: int) -> int:
     """Cycles per decision without stalls, first observation word to last action word.
 
@@ -144,9 +151,8 @@ def latency_cycles(image: AcceleratorImage, lanes: int) -> int:
     """
     plans = plan(image, lanes)
     issue = sum(lp.passes * lp.issues for lp in plans)
-    drains = sum(lp.drain for lp in plans[:-1])
-    last = plans[-1]
-    return issue + drains + last.drain + 3 + last.d_out
+    drains = sum(lp.drain for lp in plans)
+    return issue + drains + output_cycles(image)
 
 
 def ideal_cycles(image: AcceleratorImage, lanes: int) -> float:
@@ -197,14 +203,17 @@ def config_writes(image: AcceleratorImage, lanes: int) -> list[tuple[int, int]]:
 def reload_compatible(a: AcceleratorImage, b: AcceleratorImage) -> bool:
     """Whether ``b`` can be loaded through the write port into hardware built for ``a``.
 
-    Shapes, number formats, the LUT and the interlock parameters are
-    elaboration-time constants; only weights and biases are run-time data.
+    Shapes, number formats, the LUT, the residual add and the interlock
+    parameters are elaboration-time constants; only weights and biases are
+    run-time data.
     """
     same = (
         a.layer_sizes == b.layer_sizes
         and a.shifts == b.shifts
         and np.array_equal(a.lut, b.lut)
         and a.action_limit == b.action_limit
+        and (a.residual_index, a.residual_mul, a.residual_shift)
+        == (b.residual_index, b.residual_mul, b.residual_shift)
         and (a.n_spheres, a.n_obstacles, a.stop_sq, a.slow_sq, a.slow_factor)
         == (b.n_spheres, b.n_obstacles, b.stop_sq, b.slow_sq, b.slow_factor)
     )

@@ -15,7 +15,6 @@ Two halves:
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import re
@@ -24,7 +23,6 @@ from pathlib import Path
 
 import cocotb
 import numpy as np
-from armreflex.common.files import write_atomic
 from armreflex.hw_model import codec
 from armreflex.hw_model.image import AcceleratorImage
 from armreflex.rtl.gateware.host_link import (
@@ -40,7 +38,7 @@ from armreflex.rtl.harness.runner import (
     TIMESCALE,
     CosimError,
     CosimResult,
-    default_build_root,
+    build_verilog,
     failure_reason,
 )
 from cocotb.clock import Clock
@@ -102,22 +100,8 @@ def build_link(image: AcceleratorImage, lanes: int, build_root: Path | None = No
     Path
         The build directory.
     """
-    import shutil
-
-    from cocotb_tools.runner import get_runner
-
-    if shutil.which("iverilog") is None:
-        raise CosimError("Icarus Verilog (iverilog) is not installed: apt-get install iverilog")
-    text = link_verilog_text(image, lanes)
-    key = hashlib.sha256(text.encode()).hexdigest()[:16]
-    root = default_build_root() if build_root is None else Path(build_root)
-    bdir = root.resolve() / f"{LINK_TOP}_{lanes}_{key}"
-    if not (bdir / "sim.vvp").exists():
-        vfile = write_atomic(bdir / f"{LINK_TOP}.v", text)
-        get_runner("icarus").build(sources=[vfile], hdl_toplevel=LINK_TOP, build_dir=bdir,
-                                   timescale=TIMESCALE, always=True,
-                                   log_file=bdir / "build.log")
-    return bdir
+    return build_verilog(link_verilog_text(image, lanes), LINK_TOP, f"{LINK_TOP}_{lanes}",
+                         build_root)
 
 
 def run_link(image: AcceleratorImage, lanes: int, vec: dict[str, np.ndarray],

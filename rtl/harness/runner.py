@@ -10,6 +10,7 @@ a run feeds a whole vector set through one simulation. The testbench is
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import logging
@@ -104,20 +105,60 @@ def build(image: AcceleratorImage, lanes: int, build_root: Path | None = None) -
     Path
         The build directory.
     """
+    return build_verilog(verilog_text(image, lanes, for_icarus=True), TOP_NAME,
+                         f"{TOP_NAME}_{lanes}", build_root)
+
+
+def build_verilog(text: str, top: str, prefix: str, build_root: Path | None = None) -> Path:
+    """Compile a Verilog text with Icarus once per distinct text (the cosim builds' one cache).
+
+    The build folder is ``<root>/<prefix>_<sha256 of the text>``; a lock file
+    beside it makes parallel workers that need the same build wait for one
+    compile.
+
+    Parameters
+    ----------
+    text : str
+        The whole Verilog source.
+    top : str
+        Its top-level module.
+    prefix : str
+        Start of the folder name (the top and the lane count).
+    build_root : Path, optional
+        Cache folder (default :func:`default_build_root`).
+
+    Returns
+    -------
+    Path
+        The build directory, holding ``sim.vvp``.
+    """
     from cocotb_tools.runner import get_runner
 
     if shutil.which("iverilog") is None:
         raise CosimError("Icarus Verilog (iverilog) is not installed: apt-get install iverilog")
-    text = verilog_text(image, lanes, for_icarus=True)
     key = hashlib.sha256(text.encode()).hexdigest()[:16]
-    root = default_build_root() if build_root is None else Path(build_root)
-    bdir = root.resolve() / f"{TOP_NAME}_{lanes}_{key}"
-    vfile = bdir / f"{TOP_NAME}.v"
-    if not (bdir / "sim.vvp").exists():
-        write_atomic(vfile, text)
-        runner = get_runner("icarus")
-        runner.build(sources=[vfile], hdl_toplevel=TOP_NAME, build_dir=bdir,
-                     timescale=TIMESCALE, always=True, log_file=bdir / "build.log")
+    root = (default_build_root() if build_root is None else Path(build_root)).resolve()
+    bdir = root / f"{prefix}_{key}"
+    if (bdir / "sim.vvp").exists():
+        return bdir
+    bdir.mkdir(parents=True, exist_ok=True)
+    with open(root / f"{bdir.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (bdir / "sim.vvp").exists():
+            vfile = write_atomic(bdir / f"{top}.v", text)
+            get_runner("icarus").build(sources=[vfile], hdl_toplevel=top, build_dir=bdir,
+                                       timescale=TIMESCALE, always=True,
+                                       log_file=bdir / "build.log")
+    return bdir
+    bdir.mkdir(parents=True, exist_ok=True)
+    # one build per folder: parallel test workers or runs that need the same build wait here
+    with open(root.resolve() / f"{bdir.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (bdir / "sim.vvp").exists():
+            write_atomic(vfile, text)
+            runner = get_runner("icarus")
+            runner.build(sources=[vfile], hdl_toplevel=TOP_NAME, build_dir=bdir,
+                         timescale=TIMESCALE, always=True, log_file=bdir / "build.log")
     return bdir
 
 

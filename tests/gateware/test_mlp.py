@@ -107,3 +107,68 @@ def test_engine_at_the_accumulator_extremes():
     got, cycles, dut = run_engine(img, 4, x)
     np.testing.assert_array_equal(got, mlp.forward_int(img, x))
     assert cycles == [dut.latency] * len(x)
+
+
+def _residual(obs, hidden, act, hint_scale, seed=3, gain=0.6, index=1, **kw):
+    scale = np.full(obs, 4096.0)
+    scale[index:index + act] = hint_scale
+    kw = {"n_spheres": 1, "n_obstacles": 1, "lut_bits": 8, **kw}
+    return random_image(obs, hidden, seed=seed, act_dim=act, residual_gain=gain,
+                        residual_index=index, input_scale=scale, **kw)
+
+
+def _hint_vectors(img, n, seed):
+    """Full-range words, hints at ±1 and at the int16 ends (the sum clips both ways)."""
+    rng = np.random.default_rng(seed)
+    x = rng.integers(-32768, 32768, size=(n, img.obs_dim))
+    sl = img.residual_slice
+    one = round(img.input_scale[sl.start])
+    rows = [np.full(img.obs_dim, 32767), np.full(img.obs_dim, -32768)]
+    for hint in (one, -one, rng.choice([-one, one], size=sl.stop - sl.start)):
+        rows.append(x[0].copy())
+        rows[-1][sl] = hint
+    x[:min(n, 5)] = rows[:n]
+    return x
+
+
+@pytest.mark.parametrize(("hint_scale", "mul_shift"), [
+    (4096.0, (13107, 14)),  # Q3.12 hints: the shared multiplier
+    (3276.8, (1, 0)),  # the quantiser's: the hint word is the action word
+    (6553.6, (1, 1)),  # a power of two: a shift
+    (32767.0, (26215, 18)),
+])
+@pytest.mark.parametrize(("sizes", "lanes"), [((7, (9, 5), 2), 4), ((6, (8,), 3), 2)])
+def test_residual_engine_matches_model(hint_scale, mul_shift, sizes, lanes):
+    obs, hidden, act = sizes
+    img = _residual(obs, hidden, act, hint_scale)
+    assert (img.residual_mul, img.residual_shift) == mul_shift
+    x = _hint_vectors(img, 10, seed=1)
+    got, cycles, dut = run_engine(img, lanes, x)
+    want = mlp.forward_int(img, x)
+    np.testing.assert_array_equal(got, want)
+    assert np.any(np.abs(want) == img.action_limit)  # the clip of the sum fires
+    plain = random_image(obs, hidden, seed=3, n_spheres=1, n_obstacles=1, act_dim=act,
+                         lut_bits=8)
+    assert dut.latency == sch.latency_cycles(img, lanes) == sch.latency_cycles(plain, lanes) + 1
+    assert cycles == [dut.latency] * len(x)
+
+
+def test_residual_engine_backpressure_and_reload():
+    img = _residual(7, (9, 5), 2, 4096.0, seed=4)
+    img2 = _residual(7, (9, 5), 2, 4096.0, seed=5)
+    assert sch.reload_compatible(img, img2)
+    x = _hint_vectors(img, 10, seed=2)
+    got, cycles, dut = run_engine(img, 4, x, seed=9)
+    np.testing.assert_array_equal(got, mlp.forward_int(img, x))
+    assert min(cycles) >= dut.latency
+    got2, _, _ = run_engine(img, 4, x, cfg_writes=sch.config_writes(img2, 4), init=False)
+    np.testing.assert_array_equal(got2, mlp.forward_int(img2, x))
+
+
+def test_residual_engine_new_shipped_shape():
+    """69-64-64-6 with the hint at the observation's dq_hint (inputs 9..14), 24 lanes."""
+    img = _residual(69, (64, 64), 6, 3276.8, seed=0, index=9, lut_bits=12)
+    x = _hint_vectors(img, 5, seed=8)[[0, 4]]  # saturating words; ±1 hints
+    got, cycles, dut = run_engine(img, sch.DEFAULT_LANES, x)
+    np.testing.assert_array_equal(got, mlp.forward_int(img, x))
+    assert cycles == [dut.latency] * 2 == [446] * 2  # 445 without the add

@@ -6,12 +6,19 @@ import dataclasses
 
 import numpy as np
 import pytest
+from amaranth.hdl import Fragment
 from amaranth.sim import Simulator
 from armreflex.hw_model import mlp
 from armreflex.hw_model.image import random_image
 from armreflex.rtl.gateware import schedule as sch
 from armreflex.rtl.gateware.mlp import drain_cycles
-from armreflex.rtl.gateware.mlp_stages import MacArray, OperandStage, OutputStage, WriteBack
+from armreflex.rtl.gateware.mlp_stages import (
+    MacArray,
+    OperandStage,
+    OutputStage,
+    ResidualHint,
+    WriteBack,
+)
 from armreflex.rtl.harness.streams import StreamDriver, amaranth_decision
 
 
@@ -88,3 +95,77 @@ def test_output_stage_clip_fires():
     sim.run()
     assert res["got"] == want.tolist()
     assert res["cycles"] == dut.latency
+
+
+def _residual_image(hint_scale=4096.0, gain=1.0):
+    scale = np.full(5, 4096.0)
+    scale[1:4] = hint_scale
+    return random_image(5, (4,), seed=1, act_dim=3, lut_bits=6, n_spheres=1, n_obstacles=1,
+                        residual_gain=gain, residual_index=1, input_scale=scale)
+
+
+def test_output_stage_residual_add_and_clip():
+    """The hint terms join the table output before the clip, one cycle more: ±1 hints with
+    the table at its ends clip both ways, and a hint against the table cancels."""
+    img = _residual_image()
+    lim = img.action_limit
+    z = [32767, -32768, 32767]
+    h = [lim, -lim, -lim]  # hints at +1, -1, -1 (the action format)
+    y_net = img.lut[mlp.lut_index(img, np.array(z))].astype(np.int64)
+    want = np.clip(y_net + np.array(h), -lim, lim)
+    assert want[0] == lim and want[1] == -lim and abs(want[2]) < 10
+    dut = OutputStage(img)
+    res = {}
+
+    async def tb(ctx):
+        for o in range(3):
+            ctx.set(dut.z[o], z[o])
+            ctx.set(dut.h[o], h[o])
+        ctx.set(dut.en, 1)
+        driver = StreamDriver({}, 3, timeout_cycles=100)
+        res["cycles"] = await amaranth_decision(ctx, driver, {}, dut.act)
+        res["got"] = driver.got
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(tb)
+    sim.run()
+    assert res["got"] == want.tolist()
+    assert res["cycles"] == dut.latency == 3 + 3 + sch.RESIDUAL_ADD_CYCLES
+    plain = random_image(4, (4,), seed=1, act_dim=3, lut_bits=6, n_spheres=1, n_obstacles=1)
+    stage = OutputStage(plain)
+    assert stage.latency == 3 + 3 and "h" not in stage.signature.members
+    Fragment.get(stage, None)  # elaborates without the add
+
+
+@pytest.mark.parametrize("hint_scale", [4096.0, 3276.8, 6553.6])
+def test_residual_hint_captures_the_hint_words(hint_scale):
+    """Words 1..3 of a 5-word stream, with gaps, become h = round_shift(x·mul, shift),
+    ResidualHint.latency cycles after the last of them; the next decision overwrites them."""
+    img = _residual_image(hint_scale)
+    dut = ResidualHint(img)
+    decisions = [[7, 32767, -32768, 4097, 5], [-1, -3, 3, 1, 0]]
+    res = []
+
+    async def tb(ctx):
+        for words in decisions:
+            for k, w in enumerate(words):
+                ctx.set(dut.take, 0)
+                await ctx.tick()  # a gap before every word
+                ctx.set(dut.take, 1)
+                ctx.set(dut.first, int(k == 0))
+                ctx.set(dut.word, w)
+                await ctx.tick()
+                if k == 3:
+                    ctx.set(dut.take, 0)
+                    for _ in range(ResidualHint.latency - 1):
+                        await ctx.tick()
+                    res.append([ctx.get(dut.h[j]) for j in range(3)])
+            ctx.set(dut.take, 0)
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(tb)
+    sim.run()
+    want = mlp.residual_term(img, np.array(decisions))
+    assert res == want.tolist()

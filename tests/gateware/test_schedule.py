@@ -58,3 +58,29 @@ def test_lanes_must_be_positive():
     with pytest.raises(ValueError, match="lanes"):
         sch.plan(img, 0)
     assert np.isclose(sch.ideal_cycles(img, 2), img.total_macs / 2)
+
+
+def _residual(seed, hint_scale=4096.0, index=9, gain=0.5):
+    scale = np.full(69, 4096.0)
+    scale[index:index + 6] = hint_scale
+    return random_image(69, (64, 64), seed=seed, residual_gain=gain, residual_index=index,
+                        input_scale=scale)
+
+
+def test_residual_add_costs_one_output_cycle():
+    """69-64-64-6 (the residual actor's size) at 24 lanes: 445 cycles, 446 with the add."""
+    plain = random_image(69, (64, 64), seed=0)
+    res = _residual(0)
+    assert sch.latency_cycles(plain, 24) == 445
+    assert sch.latency_cycles(res, 24) == 445 + sch.RESIDUAL_ADD_CYCLES == 446
+    assert sch.output_cycles(res) == sch.output_cycles(plain) + 1 == 3 + 6 + 1
+    np.testing.assert_array_equal(sch.weight_words(res, 24), sch.weight_words(plain, 24))
+
+
+def test_reload_compatibility_covers_the_residual_add():
+    a = _residual(1)
+    assert sch.reload_compatible(a, _residual(2))
+    assert not sch.reload_compatible(a, random_image(69, (64, 64), seed=2))  # no add
+    assert not sch.reload_compatible(a, _residual(2, hint_scale=3276.8))  # other mul, shift
+    assert not sch.reload_compatible(a, _residual(2, index=10))
+    assert not sch.reload_compatible(a, _residual(2, gain=0.25))  # other table

@@ -75,3 +75,23 @@ def test_interlock_bound_top_matches_model():
     _check(img, vec, replies)
     assert latency == accelerator_latency(img, 2) == il_bound
     assert {r.cycles for r in replies} == {latency}
+
+
+@pytest.mark.parametrize("seed", [None, 5], ids=["no-stall", "backpressure"])
+def test_residual_top_gates_the_sum(seed):
+    """The interlock gate scales or zeroes prior + correction (the add is before the gate)."""
+    scale = np.full(12, 4096.0)
+    scale[4:7] = 4096.0 * 1.25  # Q3.12 hints need the multiplier; 1.25× does too
+    img = random_image(12, (16, 8), seed=2, act_dim=3, lut_bits=8, interlock=CFG,
+                       residual_gain=0.5, residual_index=4, input_scale=scale)
+    assert img.residual_mul > 1
+    vec = vectors.random_vectors(img, 16, seed=3)
+    replies, latency = run_top(img, 4, vec, seed)
+    _check(img, vec, replies)
+    geo = codec.encode_geometry(img, vec["spheres"], vec["obstacles"], vec["valid"])
+    want = codec.evaluate(img, vec["obs"], geo)
+    assert set(want["status"].tolist()) == {0, 1, 2}
+    assert np.any(np.abs(want["actor"]) == img.action_limit)  # the sum's clip fired
+    assert latency == accelerator_latency(img, 4) == sch.latency_cycles(img, 4)
+    if seed is None:
+        assert {r.cycles for r in replies} == {latency}

@@ -1,0 +1,57 @@
+"""Plot residual runs' validation curves against the prior's level (their first row).
+
+Each ``validation.csv`` (written by the learner every ``[eval] validate_every``
+learning steps) starts with the warm-started policy, which for a residual run
+*is* the prior-only floor: the dashed line. Run::
+
+    .venv/bin/python scripts/plot_learning_curve.py models/local_sac.ckpt/validation.csv \\
+        models/sac_only.ckpt/validation.csv --out reports/learning_curve.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+
+def main() -> int:
+    """Read the curves, draw success and collisions per run, write the PNG atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from armreflex.common.files import write_atomic
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("curves", nargs="+", type=Path, help="validation.csv files")
+    ap.add_argument("--out", type=Path, default=Path("reports/learning_curve.png"))
+    args = ap.parse_args()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for path in args.curves:
+        if not path.is_file():
+            raise SystemExit(f"error: {path}: no such validation file")
+        with path.open() as fh:
+            rows = list(csv.DictReader(fh))
+        if not rows:
+            raise SystemExit(f"error: {path}: no validation rows")
+        steps = [int(r["learning_steps"]) / 1000 for r in rows]
+        name = path.parent.name.removesuffix(".ckpt")
+        for ax, key in zip(axes, ("success_rate", "collision_rate"), strict=True):
+            values = [100 * float(r[key]) for r in rows]
+            line, = ax.plot(steps, values, marker="o", label=name)
+            ax.axhline(values[0], color=line.get_color(), linestyle="--", linewidth=0.8)
+    for ax, title in zip(axes, ("validation success %", "validation collisions %"),
+                         strict=True):
+        ax.set_title(title + " (dashed: the prior, step 0)")
+        ax.set_xlabel("learning steps (thousands)")
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    write_atomic(args.out, lambda tmp: fig.savefig(tmp, dpi=110))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
