@@ -1,11 +1,13 @@
 """The HRL controller: the PPO global layer lays waypoints, the SAC local layer steers the joints.
 
-Per episode the global layer rolls its policy out on the static occupancy
-grid (:func:`armreflex.sw.global_plan.plan_with_policy`) and lays the
-waypoints ``p_1 … p_n``; the exact goal is the last one. When the roll-out
-does not reach the goal cell, the controller falls back to A* on the same
-grid and counts it (``global_fallbacks``), so a weak global policy shows in
-the numbers instead of failing silently.
+Per episode the global layer (:class:`armreflex.sw.global_plan.GlobalLayer`)
+rolls its policy out on the static occupancy grid, shortens the roll-out on
+a finer grid that keeps clear of the obstacles (the policy chooses the
+route, the shortening straightens it), and lays the waypoints
+``p_1 … p_n``; the exact goal is the last one. When the roll-out does not
+reach the goal cell, it falls back to A* on the same grid and counts it
+(``global_fallbacks``), so a weak global policy shows in the numbers instead
+of failing silently.
 
 Every decision (``decision_period_s``) the local layer
 

@@ -25,11 +25,11 @@ What is learned and what is not
   obstacles, where the wrist and forearm ride above the flange), keeping a
   corner only where a segment with that clearance cannot skip it, and
   :func:`armreflex.sw.astar_apf.resample` lays the waypoints at most 0.1 m
-  apart. An APF
-  tracker that follows the raw staircase is led into pockets (up under an
-  overhanging board, into a corner of a partition) where attraction and
-  repulsion balance: on the cluttered scene 7 of 10 floor episodes
-  oscillated ~0.55 m short of the goal for the whole 20 s.
+  apart. An APF tracker that follows the raw staircase is led into pockets
+  (up under an overhanging board, round a detour loop beside a partition)
+  where attraction and repulsion balance: on the cluttered scene 7 of 10
+  floor episodes (seeds 1000–1009) oscillated ~0.55 m short of the goal for
+  the whole 20 s.
 """
 
 from __future__ import annotations
@@ -163,12 +163,12 @@ def segments_free(free: np.ndarray, grid: OccupancyGrid, a: np.ndarray, ends: np
                   occupied: np.ndarray | None = None) -> np.ndarray:
     """Which straight segments ``a``→``ends[k]`` (m) run through free cells only.
 
-    Each segment is sampled every quarter cell from ``a``, and at its end. Samples within
-    ``near_a_m`` of ``a`` (``near_ends_m[k]`` of ``ends[k]``) are tested
-    against ``occupied`` (the uninflated grid) instead of ``free``: an end
-    point that lies in the inflation margin itself (a start or goal sampled
-    near an obstacle) may still be left or approached, just not through an
-    obstacle.
+    Each segment is sampled every quarter cell from ``a``, and at its end.
+    Samples within ``near_a_m`` of ``a`` (``near_ends_m[k]`` of ``ends[k]``)
+    are tested against ``occupied`` (the uninflated grid) instead of
+    ``free``: an end point that lies in the inflation margin itself (a start
+    or goal sampled near an obstacle) may still be left or approached, just
+    not through an obstacle.
 
     Parameters
     ----------
@@ -285,10 +285,11 @@ class GlobalLayer:
        staircase drives the arm into pockets, e.g. up under an overhanging
        board, where attraction and repulsion balance and the arm oscillates
        short of the goal. Shortening keeps only the corners that a segment
-       with ``inflate_m`` of clearance cannot skip, so the route stays the
-       policy's while the waypoints become a taut, clear path.
+       with ``inflate_m`` of clearance (``inflate_m + arm_drop_m`` below
+       obstacles) cannot skip, so the route stays the policy's while the
+       waypoints become a taut, clear path.
 
-    The PPO layer is what decides the route: string-pulling a straight line
+    The PPO layer is what decides the route: a straight start–goal line
     instead (no global layer) leaves the floor at 0/10 on cluttered (tuning
     seeds 100000–100009), the raw roll-out at 4/10, the shortened roll-out at
     10/10. :attr:`fallbacks` counts the plans where A* stood in for it.
