@@ -4,7 +4,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
-.PHONY: all install demo test lint bench bench-kinematic bench-decision hw-report board clean iverilog
+.PHONY: all install demo test formal lint bench bench-kinematic bench-decision hw-report board clean iverilog
 
 all: test
 
@@ -31,7 +31,10 @@ demo: $(STAMP)
 
 test: $(STAMP) iverilog
 	$(VENV)/bin/ruff check .
-	$(VPY) -m pytest -q -x --timeout=900 -n $${TEST_WORKERS:-2} --dist loadfile
+	$(VPY) -m pytest -q -x --timeout=900 -n $${TEST_WORKERS:-2} --dist loadfile -m "not formal"
+
+formal: $(STAMP)
+	$(VPY) -m pytest -q --timeout=1200 -m formal tests/formal
 
 bench: $(STAMP) iverilog
 	$(VENV)/bin/armreflex bench --episodes $${EPISODES:-20} --workers $${WORKERS:-$$(nproc)}

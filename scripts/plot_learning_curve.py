@@ -4,8 +4,8 @@ Each ``validation.csv`` (written by the learner every ``[eval] validate_every``
 learning steps) starts with the warm-started policy, which for a residual run
 *is* the prior-only floor: the dashed line. Run::
 
-    .venv/bin/python scripts/plot_learning_curve.py models/local_sac.ckpt/validation.csv \\
-        models/sac_only.ckpt/validation.csv --out reports/learning_curve.png
+    .venv/bin/python scripts/plot_learning_curve.py reports/learning/local_sac_validation.csv \\
+        reports/learning/sac_only_validation.csv --out reports/learning/learning_curve.png
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ def main() -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("curves", nargs="+", type=Path, help="validation.csv files")
-    ap.add_argument("--out", type=Path, default=Path("reports/learning_curve.png"))
+    ap.add_argument("--out", type=Path, default=Path("reports/learning/learning_curve.png"))
     args = ap.parse_args()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for path in args.curves:
@@ -36,7 +36,8 @@ def main() -> int:
         if not rows:
             raise SystemExit(f"error: {path}: no validation rows")
         steps = [int(r["learning_steps"]) / 1000 for r in rows]
-        name = path.parent.name.removesuffix(".ckpt")
+        name = (path.parent.name.removesuffix(".ckpt") if path.parent.suffix == ".ckpt"
+                else path.stem.removesuffix("_validation"))
         for ax, key in zip(axes, ("success_rate", "collision_rate"), strict=True):
             values = [100 * float(r[key]) for r in rows]
             line, = ax.plot(steps, values, marker="o", label=name)

@@ -72,8 +72,8 @@ def _rows(summary: dict) -> list[dict]:
 def test_cluster_rows_match_the_local_run(cluster, tmp_path):
     address, env = cluster
     nodes = _run(env, sys.executable, "-c",
-                 "import ray; ray.init(address=%r, log_to_driver=False); "
-                 "print(sum(n['Alive'] for n in ray.nodes()))" % address)
+                 f"import ray; ray.init(address={address!r}, log_to_driver=False); "
+                 "print(sum(n['Alive'] for n in ray.nodes()))")
     assert nodes.strip().splitlines()[-1] == "2"
 
     out = tmp_path / "remote.json"

@@ -47,7 +47,7 @@ def verdicts(tmp_path_factory) -> dict[str, Future]:
 
 
 @needs_tools
-@pytest.mark.slow
+@pytest.mark.formal
 @pytest.mark.parametrize("name", PASSING)
 def test_property_holds(verdicts, name):
     res = verdicts[name].result()
@@ -57,7 +57,7 @@ def test_property_holds(verdicts, name):
 
 
 @needs_tools
-@pytest.mark.slow
+@pytest.mark.formal
 @pytest.mark.parametrize("name", BROKEN)
 def test_broken_variant_is_caught(verdicts, name):
     res = verdicts[name].result()
