@@ -205,7 +205,24 @@ def _interlock_contract(m: Module, armed, geo, result, n_geo: int, kind: str = "
     return pending, pos, geo_beat, res_beat
 
 
-class EngineStreamSpec(Elaboratable):
+class _Wrapper(Elaboratable):
+    """A property wrapper: the DUT in a ``sync`` domain whose clock and reset are its ports."""
+
+    def __init__(self) -> None:
+        self.domain = ClockDomain("sync")
+
+    @property
+    def ports(self) -> list:
+        """Top-level ports: the clock and the synchronous reset (free unless assumed)."""
+        return [self.domain.clk, self.domain.rst]
+
+    def _module(self) -> Module:
+        m = Module()
+        m.domains.sync = self.domain
+        return m
+
+
+class EngineStreamSpec(_Wrapper):
     """The MLP engine's streams (:class:`~armreflex.rtl.gateware.mlp.MlpEngine`).
 
     Properties (any input sequence, resets included):
@@ -234,18 +251,13 @@ class EngineStreamSpec(Elaboratable):
     def __init__(self, image: AcceleratorImage, lanes: int, response_bound: int | None = None):
         self.image = image
         self.dut = MlpEngine(image, lanes)
-        self.domain = ClockDomain("sync")
+        super().__init__()
         self.response_bound = (engine_response_bound(image, lanes) if response_bound is None
                                else int(response_bound))
 
-    @property
-    def ports(self) -> list:
-        """Top-level ports: the clock and the (free) synchronous reset."""
-        return [self.domain.clk, self.domain.rst]
 
     def elaborate(self, platform):
-        m = Module()
-        m.domains.sync = self.domain
+        m = self._module()
         m.submodules.dut = eng = self.dut
         m.d.comb += [eng.obs.valid.eq(AnySeq(1)), eng.obs.payload.eq(AnySeq(signed(16))),
                      eng.act.ready.eq(AnySeq(1)),
@@ -262,7 +274,7 @@ class EngineStreamSpec(Elaboratable):
         return m
 
 
-class InterlockSpec(Elaboratable):
+class InterlockSpec(_Wrapper):
     """The interlock (:class:`~armreflex.rtl.gateware.interlock.Interlock`).
 
     ``checks="stream"`` (any input sequence, resets included):
@@ -308,14 +320,10 @@ class InterlockSpec(Elaboratable):
         self.image = image
         self.checks = checks
         self.dut = Interlock(image if dut_image is None else dut_image)
-        self.domain = ClockDomain("sync")
+        super().__init__()
         self.response_bound = (interlock_response_bound(image.n_spheres, image.n_obstacles)
                                if response_bound is None else int(response_bound))
 
-    @property
-    def ports(self) -> list:
-        """Top-level ports: the clock and the synchronous reset."""
-        return [self.domain.clk, self.domain.rst]
 
     def expected(self, m: Module, words: list) -> tuple:
         """hw_model's ``(stop, slow, min_d2)`` of one decision's geometry words, combinationally."""
@@ -341,8 +349,7 @@ class InterlockSpec(Elaboratable):
         return reduce(lambda a, b: a | b, stop), reduce(lambda a, b: a | b, slow), min_d2
 
     def elaborate(self, platform):
-        m = Module()
-        m.domains.sync = self.domain
+        m = self._module()
         m.submodules.dut = il = self.dut
         S, M = self.image.n_spheres, self.image.n_obstacles
         n_geo = geometry_length(S, M)
@@ -416,7 +423,7 @@ class _InterlockStub(wiring.Component):
         return m
 
 
-class GateSpec(Elaboratable):
+class GateSpec(_Wrapper):
     """The ``Accelerator`` top: its gate, its ``act`` stream and its status registers.
 
     The top's ``engine`` and ``interlock`` are replaced by stubs that may do
@@ -453,17 +460,12 @@ class GateSpec(Elaboratable):
             replaced._MustUse__silence = True  # no "created but never used" warning
         self.dut.engine = _EngineStub(self.dut.engine)
         self.dut.interlock = _InterlockStub(self.dut.interlock)
-        self.domain = ClockDomain("sync")
+        super().__init__()
         self.slow_factor = int(image.slow_factor if slow_factor is None else slow_factor)
 
-    @property
-    def ports(self) -> list:
-        """Top-level ports: the clock and the (free) synchronous reset."""
-        return [self.domain.clk, self.domain.rst]
 
     def elaborate(self, platform):
-        m = Module()
-        m.domains.sync = self.domain
+        m = self._module()
         m.submodules.dut = acc = self.dut
         eng, il = acc.engine, acc.interlock
         img = self.image
