@@ -238,6 +238,18 @@ def test_sigterm_stops_a_background_run_with_its_checkpoint(tmp_path, capsys) ->
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is removed
 
 
+def test_an_interrupt_between_intervals_checkpoints_the_steps_learned_so_far(tmp_path,
+                                                                             capsys) -> None:
+    """A stop between checkpoint intervals loses nothing: it writes one at the current step."""
+    out = tmp_path / "run.zip"
+    cfg = _config(tmp_path, steps=10**6, prefill=20)  # checkpoint_every: never
+    cfg.write_text(cfg.read_text().replace("log_every = 1000", "log_every = 8"))
+    err = _interrupted_cli(tmp_path, "learning steps (+", cfg, out, capsys, signal.SIGTERM)
+    state = json.loads((out.with_name("run.ckpt") / "state.json").read_text())
+    assert state["learning_steps"] >= 8, state
+    assert f"at {state['learning_steps']} learning steps is kept" in err
+
+
 def test_a_seed_sweep_as_ray_tasks_writes_one_model_per_seed(tmp_path, capsys):
     pytest.importorskip("ray")
     from armreflex.common.distributed import shutdown

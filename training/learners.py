@@ -363,12 +363,14 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str
             self.milestones = sorted(int(m) for m in run["milestones"])
             self.validate_every = int(cfg["eval"].get("validate_every", 0))
             self.last_val = 0
+            self.started = False  # set once model.learn has bound the model
 
         def learning_steps(self) -> int:
             """Env steps since the warm start (what ``--steps`` counts)."""
             return int(self.num_timesteps) - warm
 
         def _on_training_start(self) -> None:
+            self.started = True
             self.last_ckpt = self.last_log = self.learning_steps()
             if progress:
                 from tqdm import tqdm
@@ -946,6 +948,14 @@ def _sigterm_as_interrupt() -> Any:
         signal.signal(signal.SIGTERM, previous)
 
 
+def _checkpoint_on_interrupt(callback: Any) -> None:
+    """Checkpoint the steps learned since the last interval; a second signal keeps the last."""
+    try:
+        callback.checkpoint()
+    except KeyboardInterrupt:
+        log.warning("interrupted again while checkpointing: kept the previous checkpoint")
+
+
 def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Path,
            resume: bool, progress: bool, manifest_path: str | Path | None,
            eval_episodes: int | None) -> dict[str, Any]:
@@ -954,6 +964,7 @@ def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Pat
     run = cfg["run"]
     env = make_vec_env(cfg, seed)
     phase = "learning" if resume else "warm start"
+    callback = None
     try:
         state: dict[str, Any] = {"steps": 0, "learning_steps": 0, "warm_start_steps": 0,
                                  "wall_s": 0.0, "episodes": 0, "seed": seed}
@@ -997,6 +1008,9 @@ def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Pat
                 callback.checkpoint()
         wall_s = callback.wall() if remaining > 0 else float(state["wall_s"])
     except KeyboardInterrupt:
+        if callback is not None and callback.started \
+                and callback.last_ckpt != callback.learning_steps():
+            _checkpoint_on_interrupt(callback)
         raise _interrupted(ckpt_dir, phase) from None
     finally:
         env.close()
