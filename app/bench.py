@@ -15,9 +15,12 @@ table carries:
 * 95 % Wilson intervals on every rate, and collisions split into *arm moving*
   (the planner's fault, the headline safety figure) and *arm stopped, struck*.
 
-The headline scenes (static, dynamic and the three hard ones) run
-``--target-episodes`` episodes per cell (at least ``--episodes``); the rest run
-``--episodes``. Results go under ``--out`` (default ``reports/``) as
+The headline cells (the floor and the full HRL on static, dynamic, the three
+hard scenes and warehouse) run ``--target-episodes`` episodes (at least
+``--episodes``); every other cell runs ``--episodes``. Cells are evaluated and
+cached in blocks of :data:`BLOCK` consecutive seeds (``<out>/cells/``), keyed by
+the code and models involved, so a longer run reuses a shorter one's episodes and
+an interrupted bench resumes at its last block. Results go under ``--out`` (default ``reports/``) as
 ``bench.md``, ``bench.json`` and PNG plots, embedded in the Markdown. Each
 table prints the paper's figure beside ours where the paper has one; where
 the learned layers lose, the report says so.
@@ -57,7 +60,13 @@ logger = logging.getLogger(__name__)
 
 METHODS = ("apf", "astar-apf", "ompl", "ddpg", "sac-only", "hrl")
 """Rows of every scene table: the floor, the baselines, then the learned planners."""
-HEADLINE_SCENES = ("static", "dynamic", "dynamic-fast", "goal-blocked", "cluttered")
+HEADLINE_SCENES = ("static", "dynamic", "dynamic-fast", "goal-blocked", "cluttered",
+                   "warehouse")
+HEADLINE_METHODS = ("apf", "hrl")
+"""The rows of the headline cells: the prior-only floor and the full HRL."""
+BLOCK = 20
+"""Consecutive seeds per cached block of a cell."""
+LEARNED = ("sac-only", "hrl")
 HARD_SCENES = ("dynamic-fast", "goal-blocked", "cluttered")
 INDUSTRIAL_SCENES = ("assembly", "warehouse", "narrow")
 ABLATIONS = ("hrl", "hrl-nolstm", "hrl-fixed", "sac-only", "hrl-nointerlock", "apf")
@@ -97,8 +106,8 @@ class Bench:
     out : Path
         Output folder.
     target_episodes : int
-        Episodes of every headline cell (static, dynamic, the hard scenes);
-        at least ``episodes``.
+        Episodes of every headline cell (:data:`HEADLINE_METHODS` on
+        :data:`HEADLINE_SCENES`); at least ``episodes``.
     fresh : bool
         Ignore the cell cache.
     ray : str, optional
@@ -117,31 +126,50 @@ class Bench:
         self.data: dict[str, Any] = {"episodes": episodes, "seed": seed,
                                      "target_episodes": self.target_episodes}
 
-    def episodes_for(self, scene: str) -> int:
-        """Episodes of a cell in ``scene``: the headline count for headline scenes."""
-        return self.target_episodes if scene in HEADLINE_SCENES else self.episodes
+    def episodes_for(self, planner: str, scene: str) -> int:
+        """Episodes of the cell ``planner`` × ``scene``: the headline count for headline cells."""
+        headline = planner in HEADLINE_METHODS and scene in HEADLINE_SCENES
+        return self.target_episodes if headline else self.episodes
 
     def cell(self, planner: str, scene: str, backend: str = "fixed",
              episodes: int | None = None) -> dict[str, Any]:
         """Evaluate one cell, or reuse it from this run or the cell cache.
 
-        The cache (``<out>/cells/``) is keyed by planner, scene, backend,
-        episodes, seed and the SHA-256 of the code and model files involved,
-        so an interrupted bench resumes and a retrained model is re-measured.
+        The cell's seeds are evaluated in blocks of :data:`BLOCK`; each block is
+        cached (``<out>/cells/``) under a key of planner, scene, backend, its
+        seeds and the SHA-256 of the code and model files involved, so a longer
+        run reuses a shorter one's episodes, an interrupted bench resumes, and a
+        retrained model is re-measured.
         """
-        n = episodes or self.episodes_for(scene)
-        key = f"{planner}@{scene}/{backend}/{n}/{self.seed}/{_fingerprint(planner)}"
+        n = episodes or self.episodes_for(planner, scene)
+        key = f"{planner}@{scene}/{backend}/{n}/{self.seed}"
         if key in self.cells:
             return self.cells[key]
+        fp = _fingerprint(planner)
+        blocks = [self._block(planner, scene, backend, start,
+                              min(BLOCK, self.seed + n - start), fp)
+                  for start in range(self.seed, self.seed + n, BLOCK)]
+        rows = [e for b in blocks for e in b["per_episode"]]
+        res = {**{k: blocks[0][k] for k in ("planner", "scene", "backend", "realtime",
+                                            "sensor")},
+               "episodes": n, "seed": self.seed,
+               "wall_time_s": round(sum(float(b["wall_time_s"]) for b in blocks), 2),
+               "aggregate": aggregate([episode_metrics(e) for e in rows]),
+               "blocks": [b["cell_key"] for b in blocks], "per_episode": rows}
+        self.cells[key] = res
+        return res
+
+    def _block(self, planner: str, scene: str, backend: str, start: int, n: int,
+               fp: str) -> dict[str, Any]:
+        """Seeds ``start … start+n−1`` of a cell, from the cache or evaluated and cached."""
+        key = f"{planner}@{scene}/{backend}/{start}+{n}/{fp}"
         path = self.out / "cells" / (hashlib.sha256(key.encode()).hexdigest()[:20] + ".json")
         if path.is_file() and not self.fresh:
-            res = json.loads(path.read_text())
-        else:
-            res = evaluate(planner, scene, episodes=n, seed=self.seed, backend=backend,
-                           workers=self.workers, progress=True, ray_address=self.ray)
-            res["cell_key"] = key
-            write_json(path, res)
-        self.cells[key] = res
+            return json.loads(path.read_text())
+        res = evaluate(planner, scene, episodes=n, seed=start, backend=backend,
+                       workers=self.workers, progress=True, ray_address=self.ray)
+        res["cell_key"] = key
+        write_json(path, res)
         return res
 
     def agg(self, planner: str, scene: str, backend: str = "fixed") -> dict[str, Any]:
@@ -158,14 +186,12 @@ class Bench:
     def table_scene(self, scene: str, methods: tuple[str, ...] = METHODS,
                     title: str = "") -> dict[str, Any]:
         """One scene: every method's success, collision classes, path, energy and counters."""
-        n = self.episodes_for(scene)
         rows = [
-            f"### {title or scene} ({n} episodes per method, seeds {self.seed}–"
-            f"{self.seed + n - 1})", "",
-            "| method | success [95 % CI] | collisions, arm moving [95 % CI] | struck while "
+            f"### {title or scene} (seeds from {self.seed}; n episodes per row)", "",
+            "| method | n | success [95 % CI] | collisions, arm moving [95 % CI] | struck while "
             "stopped | path (m) | energy (J) | min clearance (m) | "
             + " | ".join(label for _, label in COUNTERS) + " |",
-            "|---|---|---|---|---|---|---|" + "---|" * len(COUNTERS),
+            "|---|---|---|---|---|---|---|---|" + "---|" * len(COUNTERS),
         ]
         out: dict[str, Any] = {}
         for m in methods:
@@ -173,7 +199,7 @@ class Bench:
             counters = " | ".join("—" if a[f"{k}_total"] is None else str(a[f"{k}_total"])
                                   for k, _ in COUNTERS)
             rows.append(
-                f"| {LABELS[m]} | {_rate_ci(a, 'success_rate')} | "
+                f"| {LABELS[m]} | {a['n_episodes']} | {_rate_ci(a, 'success_rate')} | "
                 f"{_rate_ci(a, 'collision_moving_rate')} | "
                 f"{_pct(a.get('collision_stopped_rate'))} | "
                 f"{_num(a['path_length_m_mean_success'])} | "
@@ -218,14 +244,13 @@ class Bench:
     def table_latency(self, methods: tuple[str, ...], backends: tuple[str, ...]) -> None:
         """Table 2: decision latency per method and per backend, plus the histogram."""
         rows = [
-            f"### Table 2 — decision latency, dynamic scene "
-            f"({self.episodes_for('dynamic')} episodes per row)", "",
+            "### Table 2 — decision latency, dynamic scene (n episodes per row)", "",
             "Host time of one full decision (prediction, encoding, actor, interlock; the "
             "global layer's replans included), measured with `time.perf_counter` around the "
             "planner call on this machine; the only columns of the bench that depend on "
             "the machine's load.", "",
-            "| method | backend | mean (ms) | p99 (ms) | peak (ms) | paper mean / peak (ms) |",
-            "|---|---|---|---|---|---|",
+            "| method | backend | n | mean (ms) | p99 (ms) | peak (ms) | paper mean / peak (ms) |",
+            "|---|---|---|---|---|---|---|",
         ]
         hist: dict[str, list[float]] = {}
         out = {}
@@ -237,7 +262,8 @@ class Bench:
                 paper = PAPER_TABLE2.get(m)
                 ptxt = f"{paper[0]} / {paper[1]:.0f}" if paper and b in ("—", "fixed") else "—"
                 rows.append(
-                    f"| {LABELS[m]} | {b} | {_num(agg['latency_mean_ms_mean'], '{:.3f}')} | "
+                    f"| {LABELS[m]} | {b} | {res['episodes']} | "
+                    f"{_num(agg['latency_mean_ms_mean'], '{:.3f}')} | "
                     f"{_num(agg['latency_p99_ms_all'], '{:.3f}')} | "
                     f"{_num(agg['latency_max_ms_all'], '{:.3f}')} | {ptxt} |"
                 )
@@ -258,16 +284,15 @@ class Bench:
         out: dict[str, Any] = {}
         for scene in scenes:
             rows = [
-                f"### Table 3 — ablation, {scene} scene ({self.episodes_for(scene)} episodes "
-                "per row)", "",
-                "| variant | success [95 % CI] | path (m) | collisions, arm moving [95 % CI] "
-                "| paper: success / path / collision |", "|---|---|---|---|---|",
+                f"### Table 3 — ablation, {scene} scene (n episodes per row)", "",
+                "| variant | n | success [95 % CI] | path (m) | collisions, arm moving [95 % CI] "
+                "| paper: success / path / collision |", "|---|---|---|---|---|---|",
             ]
             for m in ABLATIONS:
                 a = self.agg(m, scene)
                 p = PAPER_TABLE3.get(m) if scene == "dynamic" else None
                 rows.append(
-                    f"| {LABELS[m]} | {_rate_ci(a, 'success_rate')} | "
+                    f"| {LABELS[m]} | {a['n_episodes']} | {_rate_ci(a, 'success_rate')} | "
                     f"{_num(a['path_length_m_mean_success'])} | "
                     f"{_rate_ci(a, 'collision_moving_rate')} | "
                     + (f"{_pct(p[0])} / {p[1]:.2f} m / {_pct(p[2])} |" if p else "— |")
@@ -284,7 +309,7 @@ class Bench:
         gain = with_rep["min_clearance_m_mean"] / without["min_clearance_m_mean"] - 1.0
         rows = [
             f"### Safe distance from the APF term (dynamic scene, "
-            f"{self.episodes_for('dynamic')} episodes)", "",
+            f"{self.episodes_for('astar-apf', 'dynamic')} episodes)", "",
             "| tracker | success | collisions, arm moving | mean min clearance (m) "
             "| mean clearance (m) |", "|---|---|---|---|---|",
         ]
@@ -302,39 +327,71 @@ class Bench:
                             "min_clearance_gain": gain}
 
     def targets(self) -> None:
-        """The learning issue's targets on the headline scenes, fixed vs float."""
+        """The learning issue's targets: the learned rows against the floor, fixed vs float."""
         rows = [
-            f"### Targets ({self.target_episodes} episodes per row, fixed backend unless "
-            "stated)", "",
-            "| scene | HRL success | HRL collisions, arm moving | prior-only success | "
-            "prior-only collisions, arm moving | target | met |", "|---|---|---|---|---|---|---|",
+            "### Does the learning win? Targets on the headline scenes (fixed backend)", "",
+            "Success [95 % CI] / collisions with the arm moving; path (m) and energy (J) over "
+            "successful episodes; Δ = success minus the prior-only floor's, in points.", "",
+            "| scene | prior only (floor) | SAC only | HRL-SAC-PPO | HRL target | met |",
+            "|---|---|---|---|---|---|",
         ]
-        goals = {"static": (0.995, 0.0), "dynamic": (0.99, 0.005)}
+        goals = {"static": (0.995, 0.0), "dynamic": (0.99, 0.005), "warehouse": (0.95, None)}
         out: dict[str, Any] = {}
+        checks: list[tuple[str, bool]] = []
         for scene in HEADLINE_SCENES:
-            h, f = self.agg("hrl", scene), self.agg(FLOOR, scene)
+            cells = {m: self.agg(m, scene) for m in (FLOOR, *LEARNED)}
+            h, f = cells["hrl"], cells[FLOOR]
             if scene in goals:
                 s_goal, c_goal = goals[scene]
-                text = f"≥ {_pct(s_goal)} success, ≤ {_pct(c_goal)} moving-arm collisions"
+                text = f"≥ {_pct(s_goal)}" + ("" if c_goal is None else
+                                              f", ≤ {_pct(c_goal)} collisions")
             else:
                 s_goal = f["success_rate"] + 0.15
                 c_goal = f["collision_moving_rate"]
-                text = "≥ prior-only + 15 points, ≤ prior-only's collisions"
-            met = h["success_rate"] >= s_goal and h["collision_moving_rate"] <= c_goal
-            rows.append(f"| {scene} | {_rate_ci(h, 'success_rate')} | "
-                        f"{_rate_ci(h, 'collision_moving_rate')} | "
-                        f"{_pct(f['success_rate'])} | {_pct(f['collision_moving_rate'])} | "
-                        f"{text} | {'met' if met else '**missed**'} |")
-            out[scene] = {"hrl": h, "floor": f, "met": met}
+                text = "≥ floor + 15 points, ≤ floor's collisions"
+            met = h["success_rate"] >= s_goal and (
+                c_goal is None or h["collision_moving_rate"] <= c_goal)
+            rows.append(f"| {scene} | " + " | ".join(
+                self._learning_cell(cells[m], None if m == FLOOR else f)
+                for m in (FLOOR, *LEARNED)) + f" | {text} | {'met' if met else '**missed**'} |")
+            checks += [
+                (f"{scene}: HRL success ≥ the floor's and moving-arm collisions ≤ its",
+                 h["success_rate"] >= f["success_rate"]
+                 and h["collision_moving_rate"] <= f["collision_moving_rate"]),
+                (f"{scene}: HRL mean path and energy over successes ≤ the floor's",
+                 _le(h["path_length_m_mean_success"], f["path_length_m_mean_success"])
+                 and _le(h["energy_j_mean_success"], f["energy_j_mean_success"])),
+            ]
+            out[scene] = {**cells, "met": met}
+        checks.append(("cluttered: HRL success > SAC only's",
+                       out["cluttered"]["hrl"]["success_rate"]
+                       > out["cluttered"]["sac-only"]["success_rate"]))
+        nolstm = self.agg("hrl-nolstm", "dynamic-fast")
+        checks.append(("dynamic-fast: HRL success > no-LSTM's "
+                       f"({_pct(nolstm['success_rate'])}, n = {nolstm['n_episodes']})",
+                       out["dynamic-fast"]["hrl"]["success_rate"] > nolstm["success_rate"]))
         for scene in ("static", "dynamic"):
-            fl = self.cell("hrl", scene, "float")["aggregate"]
-            out[f"{scene}/fixed_minus_float_pp"] = 100 * (
-                out[scene]["hrl"]["success_rate"] - fl["success_rate"])
-        rows += ["", "Fixed point vs float (target: within 1 percentage point): "
-                 + ", ".join(f"{s} {out[f'{s}/fixed_minus_float_pp']:+.1f} pp"
-                             for s in ("static", "dynamic")), ""]
+            fl = self.agg("hrl", scene, "float")
+            pp = 100 * (out[scene]["hrl"]["success_rate"] - fl["success_rate"])
+            out[f"{scene}/fixed_minus_float_pp"] = pp
+            checks.append((f"{scene}: fixed point within 1 point of float ({pp:+.1f} points, "
+                           f"n = {fl['n_episodes']})", abs(pp) <= 1.0))
+        rows += ["", "| check | met |", "|---|---|"]
+        rows += [f"| {text} | {'met' if ok else '**missed**'} |" for text, ok in checks]
+        rows.append("")
         self.sections.append("\n".join(rows))
+        out["checks"] = [{"check": text, "met": ok} for text, ok in checks]
         self.data["targets"] = out
+
+    @staticmethod
+    def _learning_cell(a: dict[str, Any], floor: dict[str, Any] | None) -> str:
+        """``93.5 % [89.2, 96.2] / 1.0 %; 1.42 m, 96 J; Δ +2.5`` (n when not the headline)."""
+        text = (f"{_rate_ci(a, 'success_rate')} / {_pct(a['collision_moving_rate'])}; "
+                f"{_num(a['path_length_m_mean_success'])} m, "
+                f"{_num(a['energy_j_mean_success'], '{:.0f}')} J")
+        if floor is not None:
+            text += f"; Δ {100 * (a['success_rate'] - floor['success_rate']):+.1f}"
+        return text + f" (n {a['n_episodes']})"
 
     def table_industrial(self, methods: tuple[str, ...] = METHODS) -> None:
         """Table 4: the three industrial scenes, with the paper's marks beside ours."""
@@ -447,9 +504,10 @@ class Bench:
         cells_s = sum(float(c.get("wall_time_s", 0.0)) for c in self.cells.values())
         head = [
             "# armreflex bench: the paper's experiments on our simulator", "",
-            f"Headline cells (static, dynamic, {', '.join(HARD_SCENES)}): "
-            f"{self.target_episodes} seeded episodes, seeds {self.seed}–"
-            f"{self.seed + self.target_episodes - 1}; other cells {self.episodes}. The same "
+            f"Headline cells ({', '.join(LABELS[m] for m in HEADLINE_METHODS)} on "
+            f"{', '.join(HEADLINE_SCENES)}): {self.target_episodes} seeded episodes, seeds "
+            f"{self.seed}–{self.seed + self.target_episodes - 1}; other cells "
+            f"{self.episodes} (seeds from {self.seed}); each row gives its n. The same "
             "seeds for every method. Training never uses these seeds (every training "
             "episode draws its seed at or above "
             f"{_training_seed_floor()}). Dynamic PyBullet physics at 200 Hz, decisions every "
@@ -464,6 +522,11 @@ class Bench:
         write_atomic(self.out / "bench.md", md)
         self.data["wall_time_s"] = round(wall_s, 1)
         write_json(self.out / "bench.json", self.data)
+
+
+def _le(a: float, b: float) -> bool:
+    """``a <= b`` where both are measured (NaN, no successful episode, is never ≤)."""
+    return math.isfinite(a) and math.isfinite(b) and a <= b
 
 
 def _training_seed_floor() -> str:

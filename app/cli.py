@@ -439,7 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", default=None,
                    help="comma-separated table names to run (default: all)")
     p.add_argument("--target-episodes", type=_non_negative_int, default=0,
-                   help="episodes of the HRL static/dynamic cells behind the targets "
+                   help="episodes of the headline cells (the floor and HRL on the headline scenes) "
                    "(default: 0, meaning --episodes)")
     p.add_argument("--fresh", action="store_true", help="ignore cached cells under OUT/cells")
     _add_models_option(p)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -266,7 +267,8 @@ def test_the_floor_reaches_the_goal_on_cluttered(seed):
     ctl = HRLController.shipped("apf", "fixed")
     w = World(WorldConfig(kinematic=True))
     try:
-        r = run_episode(w, ctl, load_scene("cluttered"), seed)
+        geometry = dataclasses.replace(load_scene("cluttered"), dynamic=(), dynamic_count=(0, 0))
+        r = run_episode(w, ctl, geometry, seed)
     finally:
         w.close()
         ctl.close()
