@@ -283,7 +283,7 @@ def _activation(name: str) -> Any:
 
 
 def _algo_class(algo: str, per_enabled: bool) -> type:
-    from stable_baselines3 import DDPG, PPO, SAC
+    from stable_baselines3 import PPO, SAC
 
     if algo == "sac":
         if per_enabled:
@@ -291,7 +291,11 @@ def _algo_class(algo: str, per_enabled: bool) -> type:
 
             return PERSAC
         return SAC
-    return {"ddpg": DDPG, "ppo": PPO}[algo]
+    if algo == "ddpg":
+        from armreflex.training.ddpg_bc import BCDDPG
+
+        return BCDDPG
+    return PPO
 
 
 def build_model(cfg: dict[str, Any], env: Any, seed: int) -> Any:
@@ -807,9 +811,10 @@ def evaluate_reference(config_path: str | Path, manifest_path: str | Path,
 
 
 def _prior_kwargs(cfg: dict[str, Any], cls: type) -> dict[str, Any]:
+    from armreflex.training.ddpg_bc import BCDDPG
     from armreflex.training.per import PERSAC
 
-    if issubclass(cls, PERSAC) and cfg["run"]["env"] != "global":
+    if issubclass(cls, PERSAC | BCDDPG) and cfg["run"]["env"] != "global":
         if residual_gain(cfg) is not None:
             return {"prior_zero": True}
         return {"prior_slice": hint_slice()}
