@@ -172,9 +172,10 @@ class Bench:
         write_json(path, res)
         return res
 
-    def agg(self, planner: str, scene: str, backend: str = "fixed") -> dict[str, Any]:
+    def agg(self, planner: str, scene: str, backend: str = "fixed",
+            episodes: int | None = None) -> dict[str, Any]:
         """A cell's aggregate, plus the per-episode counters summed over its episodes."""
-        res = self.cell(planner, scene, backend)
+        res = self.cell(planner, scene, backend, episodes)
         out = dict(aggregate([episode_metrics(e) for e in res["per_episode"]]))
         for key, _ in COUNTERS:
             vals = [e[key] for e in res["per_episode"] if key in e]
@@ -257,7 +258,9 @@ class Bench:
         for m in methods:
             for b in backends if m not in BACKENDLESS else ("—",):
                 backend = "fixed" if b == "—" else b
-                res = self.cell(m, "dynamic", backend)
+                # a float row is a timing: --episodes of it, not the headline count
+                res = self.cell(m, "dynamic", backend,
+                                None if backend == "fixed" else self.episodes)
                 agg = res["aggregate"]
                 paper = PAPER_TABLE2.get(m)
                 ptxt = f"{paper[0]} / {paper[1]:.0f}" if paper and b in ("—", "fixed") else "—"
@@ -371,8 +374,10 @@ class Bench:
                        f"({_pct(nolstm['success_rate'])}, n = {nolstm['n_episodes']})",
                        out["dynamic-fast"]["hrl"]["success_rate"] > nolstm["success_rate"]))
         for scene in ("static", "dynamic"):
-            fl = self.agg("hrl", scene, "float")
-            pp = 100 * (out[scene]["hrl"]["success_rate"] - fl["success_rate"])
+            # the float run is the check's cost: --episodes of it, against the same seeds fixed
+            fl = self.agg("hrl", scene, "float", self.episodes)
+            fx = self.agg("hrl", scene, "fixed", self.episodes)
+            pp = 100 * (fx["success_rate"] - fl["success_rate"])
             out[f"{scene}/fixed_minus_float_pp"] = pp
             checks.append((f"{scene}: fixed point within 1 point of float ({pp:+.1f} points, "
                            f"n = {fl['n_episodes']})", abs(pp) <= 1.0))

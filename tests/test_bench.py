@@ -1,0 +1,47 @@
+"""The bench's cell cache: blocks of seeds, reused across cell sizes, keyed by code and models."""
+
+from __future__ import annotations
+
+import pytest
+from armreflex.app import bench as bench_mod
+
+
+@pytest.fixture()
+def counted(monkeypatch):
+    """Counts the episodes the bench actually evaluates (blocks of 2 seeds)."""
+    monkeypatch.setattr(bench_mod, "BLOCK", 2)
+    calls: list[tuple[int, int]] = []
+    real = bench_mod.evaluate
+
+    def evaluate(planner, scene, *, episodes, seed, **kw):
+        calls.append((seed, episodes))
+        return real(planner, scene, episodes=episodes, seed=seed, **kw)
+
+    monkeypatch.setattr(bench_mod, "evaluate", evaluate)
+    return calls
+
+
+def test_a_longer_cell_reuses_a_shorter_ones_blocks(tmp_path, counted) -> None:
+    short = bench_mod.Bench(2, 1000, 1, tmp_path).cell("apf", "static")
+    assert counted == [(1000, 2)]
+    long = bench_mod.Bench(3, 1000, 1, tmp_path).cell("apf", "static")
+    assert counted == [(1000, 2), (1002, 1)]  # only the new seed ran
+    assert [e["seed"] for e in long["per_episode"]] == [1000, 1001, 1002]
+    assert long["per_episode"][:2] == short["per_episode"]
+    assert long["aggregate"]["n_episodes"] == 3 and len(long["blocks"]) == 2
+    # --fresh ignores the cache
+    bench_mod.Bench(2, 1000, 1, tmp_path, fresh=True).cell("apf", "static")
+    assert counted[-1] == (1000, 2)
+
+
+def test_a_changed_model_file_is_measured_again(tmp_path, counted, monkeypatch) -> None:
+    bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", "static")
+    monkeypatch.setattr(bench_mod, "_fingerprint", lambda planner: "another model")
+    bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", "static")
+    assert counted == [(1000, 1), (1000, 1)]
+
+
+def test_headline_cells_are_the_floor_and_hrl_on_the_headline_scenes(tmp_path) -> None:
+    b = bench_mod.Bench(20, 1000, 1, tmp_path, target_episodes=200)
+    assert b.episodes_for("hrl", "warehouse") == b.episodes_for("apf", "cluttered") == 200
+    assert b.episodes_for("ompl", "static") == b.episodes_for("hrl", "assembly") == 20
