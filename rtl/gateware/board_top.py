@@ -22,7 +22,9 @@ from armreflex.rtl.gateware.spi import SpiSlave
 from armreflex.rtl.gateware.top import Accelerator, accelerator_latency
 
 BOARD_CLK_HZ = 25e6
-DEFAULT_SYS_CLK_HZ = 75e6
+#: 25 MHz · 7 / 2: the lowest exact PLL clock at which the shipped 69-64-64-6 actor's 437
+#: cycles take ≤ 5 µs (4.994 µs); docs/board.md gives the seed spread it is timed at
+DEFAULT_SYS_CLK_HZ = 87.5e6
 #: SPI signal → ULX3S GPIO connector pin (amaranth-boards ``gpio`` 0; silkscreen GP0…GP3).
 HOST_SPI_PINS = {"cs_n": "0+", "clk": "1+", "copi": "2+", "cipo": "3+"}
 #: LED index → what it shows.

@@ -18,10 +18,14 @@ memories and wires the stages to them:
 4. write-back (:class:`~.mlp_stages.WriteBack`, 1 cycle): snapshot,
    requantisation, write into the next layer's bank.
 
-After the last pass of a layer the engine waits ``5 + G`` cycles (the sum of
-those latencies) for the write-back, then starts the next layer. After the
-last layer the output stage (:class:`~.mlp_stages.OutputStage`) sends the
-``D_L`` words through the LUT and the clip out of the ``act`` stream.
+A write-back lands ``5 + G`` cycles (the sum of those latencies, the drain)
+after a pass's last issue. After the last pass of a layer the engine waits
+the layer's gap (:attr:`~.schedule.LayerPlan.wait`): the whole drain before
+the output phase and after a split-mode layer, less or nothing after a
+row-mode hidden layer whose next layer reads the last pass's neurons late
+enough (:func:`~.schedule.overlap_gap`). After the last layer the output
+stage (:class:`~.mlp_stages.OutputStage`) sends the ``D_L`` words through the
+LUT and the clip out of the ``act`` stream.
 
 For a residual image (``image.residual``) a :class:`~.mlp_stages.ResidualHint`
 taps the observation stream beside the issue stage, and the output stage adds

@@ -61,7 +61,7 @@ def saturate(m: Module, value, bits: int = fmt.ACT_BITS) -> Signal:
 
 
 class IssueSequencer(wiring.Component):
-    """Issue counters and addresses: one MAC issue per cycle, then drain, then output.
+    """Issue counters and addresses: one MAC issue per cycle, the layer gaps, then output.
 
     Parameters
     ----------
@@ -110,7 +110,7 @@ class IssueSequencer(wiring.Component):
         m = Module()
         plans, N, L = self.plans, self.lanes, len(self.plans)
         k = Signal(range(max(max(lp.issues for lp in plans), 2) + 1))
-        dcnt = Signal(range(max(lp.drain for lp in plans) + 1))
+        dcnt = Signal(range(max(lp.wait for lp in plans) + 1))
         running = Signal()
         count = Signal(32)
         sb, sr = self.sb, self.sr
@@ -136,8 +136,12 @@ class IssueSequencer(wiring.Component):
                         with m.If(issue & last):
                             m.d.sync += [k.eq(0), sb.eq(0), sr.eq(0)]
                             with m.If(ps == lp.passes - 1):
-                                m.d.sync += [ps.eq(0), dcnt.eq(lp.drain - 1)]
-                                m.next = "DRAIN"
+                                m.d.sync += ps.eq(0)
+                                if lp.wait == 0:  # the next layer's reads come late enough
+                                    m.d.sync += lyr.eq(lyr + 1)
+                                else:
+                                    m.d.sync += dcnt.eq(lp.wait - 1)
+                                    m.next = "DRAIN"
                             with m.Else():
                                 m.d.sync += ps.eq(ps + 1)
                         with m.Elif(issue):

@@ -14,11 +14,18 @@ per cycle:
 
 Each lane's weight memory holds its words in issue order, so its read address
 is one counter that steps with every issue. Padding words are 0.
+
+Between a layer's last issue and the next layer's first one the issue stage
+waits :attr:`LayerPlan.gap` cycles. The full drain (``5 + G``) is only needed
+before the output phase and after a split-mode layer; after a row-mode hidden
+layer the next layer may start at once when its first read of a neuron of the
+last pass comes after that pass's write-back (:func:`overlap_gap`): for the
+shipped 69-64-64-6 actor at 24 lanes both hidden-layer drains vanish.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from armreflex.hw_model import formats as fmt
@@ -48,6 +55,9 @@ class LayerPlan:
         First bias word of this layer.
     shift : int
         Requantisation shift.
+    gap : int
+        Idle issue cycles after the layer's last issue (set by :func:`plan`;
+        -1: the full drain).
     """
 
     d_in: int
@@ -58,11 +68,51 @@ class LayerPlan:
     weight_base: int
     pass_base: int
     shift: int
+    gap: int = -1
 
     @property
     def drain(self) -> int:
         """Cycles from the last issue to the first cycle after write-back (5 + G)."""
         return 5 + self.groups
+
+    @property
+    def wait(self) -> int:
+        """Idle issue cycles after this layer's last issue (:attr:`gap`, else the drain)."""
+        return self.drain if self.gap < 0 else self.gap
+
+
+def overlap_gap(cur: LayerPlan, nxt: LayerPlan, lanes: int) -> int:
+    """Idle cycles needed between row-mode layer ``cur``'s last issue and ``nxt``'s first.
+
+    The last issue of pass ``p`` is at cycle ``-(P-1-p)·I`` (``I`` issues per
+    pass, the layer's last issue at 0), and its neurons ``p·N …`` are written
+    at the end of cycle ``drain - (P-1-p)·I``; a bank read issued in cycle
+    ``c`` sees a write of the end of cycle ``c - 1`` or earlier. ``nxt`` issue
+    ``k`` (at cycle ``gap + 1 + k``) first reads neuron ``p·N`` at
+    ``k = p·N`` in row mode and ``k = p·N // G`` in split mode. The
+    accumulators need no wait in row mode: the next token's first product
+    lands one cycle after the snapshot, as between the passes of a layer.
+
+    Parameters
+    ----------
+    cur, nxt : LayerPlan
+        A row-mode layer (``cur.groups == 1``) and the layer after it.
+    lanes : int
+        N.
+
+    Returns
+    -------
+    int
+        The gap, ``0 .. cur.drain``.
+    """
+    if cur.groups != 1:
+        raise ValueError("overlap_gap: only a row-mode layer can overlap the next one")
+    need = 0
+    for p in range(cur.passes):
+        behind = (cur.passes - 1 - p) * cur.issues
+        k0 = (p * lanes) // nxt.groups
+        need = max(need, cur.drain - behind - k0)
+    return need
 
 
 def plan(image: AcceleratorImage, lanes: int) -> list[LayerPlan]:
@@ -93,6 +143,12 @@ def plan(image: AcceleratorImage, lanes: int) -> list[LayerPlan]:
         out.append(LayerPlan(d_in, d_out, g, p, c, wbase, pbase, shifts[i]))
         wbase += p * c
         pbase += p
+    # the last layer drains fully before the output phase, and so does a split-mode layer
+    # (its reduction uses the accumulators); a row-mode layer may overlap the next one
+    for i in range(len(out) - 1):
+        gap = overlap_gap(out[i], out[i + 1], lanes) if out[i].groups == 1 else out[i].drain
+        out[i] = replace(out[i], gap=gap)
+    out[-1] = replace(out[-1], gap=out[-1].drain)
     return out
 
 
@@ -151,8 +207,8 @@ def latency_cycles(image: AcceleratorImage, lanes: int) -> int:
     """
     plans = plan(image, lanes)
     issue = sum(lp.passes * lp.issues for lp in plans)
-    drains = sum(lp.drain for lp in plans)
-    return issue + drains + output_cycles(image)
+    waits = sum(lp.wait for lp in plans)
+    return issue + waits + output_cycles(image)
 
 
 def ideal_cycles(image: AcceleratorImage, lanes: int) -> float:

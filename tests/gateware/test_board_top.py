@@ -10,6 +10,7 @@ from amaranth.sim import Simulator
 from armreflex.hw_model import codec
 from armreflex.rtl.flow.synth import DRIFT_LANES, drift_image
 from armreflex.rtl.gateware.board_top import (
+    DEFAULT_SYS_CLK_HZ,
     HOST_SPI_PINS,
     BoardTop,
     SpiAccelerator,
@@ -79,6 +80,9 @@ def test_decisions_over_spi_match_model():
 def test_pll_params():
     assert pll_params(25e6, 75e6) == {"CLKI_DIV": 1, "CLKFB_DIV": 3, "CLKOP_DIV": 8,
                                       "CLKOP_CPHASE": 4}  # yowasp-ecppll -i 25 -o 75
+    # the default clock: 25 MHz / 2 · 7 = 87.5 MHz, VCO 612.5 MHz
+    assert pll_params(25e6, DEFAULT_SYS_CLK_HZ) == {"CLKI_DIV": 2, "CLKFB_DIV": 7,
+                                                    "CLKOP_DIV": 7, "CLKOP_CPHASE": 3}
     p = pll_params(25e6, 50e6)
     assert 25e6 / p["CLKI_DIV"] * p["CLKFB_DIV"] == 50e6
     assert 400e6 <= 50e6 * p["CLKOP_DIV"] <= 800e6
@@ -98,7 +102,7 @@ def test_board_plan_has_pins_and_clock():
     for sig, site in sites.items():
         port = "cs" if sig == "cs_n" else sig
         assert f'LOCATE COMP "host_spi_0__{port}__io" SITE "{site}"' in lpf, sig
-    assert 'FREQUENCY NET "pll_clk" 75000000.0 HZ' in lpf
+    assert f'FREQUENCY NET "pll_clk" {DEFAULT_SYS_CLK_HZ} HZ' in lpf
     assert 'SITE "G2"' in lpf  # the 25 MHz oscillator
     assert "EHXPLLL" in plan.files["t.il"]
     with pytest.raises(ValueError, match="--board"):

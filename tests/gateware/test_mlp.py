@@ -171,4 +171,4 @@ def test_residual_engine_new_shipped_shape():
     x = _hint_vectors(img, 5, seed=8)[[0, 4]]  # saturating words; ±1 hints
     got, cycles, dut = run_engine(img, sch.DEFAULT_LANES, x)
     np.testing.assert_array_equal(got, mlp.forward_int(img, x))
-    assert cycles == [dut.latency] * 2 == [446] * 2  # 445 without the add
+    assert cycles == [dut.latency] * 2 == [434] * 2  # 433 without the add

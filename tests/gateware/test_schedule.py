@@ -14,7 +14,7 @@ from armreflex.rtl.gateware import schedule as sch
 def test_shipped_shape_latency_at_default_lanes():
     img = random_image(69, (96, 96), seed=0)
     assert sch.DEFAULT_LANES == 24
-    assert sch.latency_cycles(img, sch.DEFAULT_LANES) == 714
+    assert sch.latency_cycles(img, sch.DEFAULT_LANES) == 702  # 714 with full hidden drains
     assert sch.latency_cycles(img, sch.DEFAULT_LANES) <= 1.10 * sch.ideal_cycles(img, 24)
 
 
@@ -68,11 +68,11 @@ def _residual(seed, hint_scale=4096.0, index=9, gain=0.5):
 
 
 def test_residual_add_costs_one_output_cycle():
-    """69-64-64-6 (the residual actor's size) at 24 lanes: 445 cycles, 446 with the add."""
+    """69-64-64-6 (the residual actor's size) at 24 lanes: 433 cycles, 434 with the add."""
     plain = random_image(69, (64, 64), seed=0)
     res = _residual(0)
-    assert sch.latency_cycles(plain, 24) == 445
-    assert sch.latency_cycles(res, 24) == 445 + sch.RESIDUAL_ADD_CYCLES == 446
+    assert sch.latency_cycles(plain, 24) == 433
+    assert sch.latency_cycles(res, 24) == 433 + sch.RESIDUAL_ADD_CYCLES == 434
     assert sch.output_cycles(res) == sch.output_cycles(plain) + 1 == 3 + 6 + 1
     np.testing.assert_array_equal(sch.weight_words(res, 24), sch.weight_words(plain, 24))
 
@@ -84,3 +84,23 @@ def test_reload_compatibility_covers_the_residual_add():
     assert not sch.reload_compatible(a, _residual(2, hint_scale=3276.8))  # other mul, shift
     assert not sch.reload_compatible(a, _residual(2, index=10))
     assert not sch.reload_compatible(a, _residual(2, gain=0.25))  # other table
+
+
+@pytest.mark.parametrize(("sizes", "lanes", "gaps"), [
+    ((69, (64, 64), 6), 24, (0, 0, 9)),   # the shipped shape: both hidden drains vanish
+    ((69, (96, 96), 6), 24, (0, 0, 9)),
+    ((7, (9, 5), 2), 4, (0, 4, 7)),       # pass 1 of layer 1 is read at k = 4 // 2
+    ((13, (11,), 1), 5, (4, 10)),         # pass 2 read at k = 10 // 5 = 2: 6 - 2
+    ((6, (8, 4), 3), 8, (6, 7, 7)),       # one pass, read at k = 0: the full drain
+])
+def test_layer_gaps(sizes, lanes, gaps):
+    """A row-mode hidden layer waits only until its last pass's neurons are written."""
+    obs, hidden, act = sizes
+    img = random_image(obs, hidden, seed=0, act_dim=act, n_spheres=1, n_obstacles=1)
+    plans = sch.plan(img, lanes)
+    assert tuple(lp.wait for lp in plans) == gaps
+    assert plans[-1].wait == plans[-1].drain
+    issue = sum(lp.passes * lp.issues for lp in plans)
+    assert sch.latency_cycles(img, lanes) == issue + sum(gaps) + sch.output_cycles(img)
+    with pytest.raises(ValueError, match="row-mode"):
+        sch.overlap_gap(dataclasses.replace(plans[0], groups=2), plans[-1], lanes)

@@ -1,6 +1,6 @@
 """Whole decisions through the SPI host link on Icarus, bit exact against hw_model.
 
-The shipped 69-96-96-6 image on 24 lanes, SCLK at the documented maximum
+The shipped image (69-64-64-6, residual) on 24 lanes, SCLK at the documented maximum
 (f_sys / 8) and asynchronous to the system clock.
 """
 
