@@ -67,6 +67,8 @@ HEADLINE_METHODS = ("apf", "hrl")
 BLOCK = 20
 """Consecutive seeds per cached block of a cell."""
 LEARNED = ("sac-only", "hrl")
+LEARNED_BASELINES = ("ddpg",)
+"""Baselines that learn (end to end): not hand-made."""
 HARD_SCENES = ("dynamic-fast", "goal-blocked", "cluttered")
 INDUSTRIAL_SCENES = ("assembly", "warehouse", "narrow")
 ABLATIONS = ("hrl", "hrl-nolstm", "hrl-fixed", "sac-only", "hrl-nointerlock", "apf")
@@ -122,6 +124,7 @@ class Bench:
         self.target_episodes = max(target_episodes, episodes)
         self.fresh = fresh
         self.cells: dict[str, dict[str, Any]] = {}
+        self.used: set[Path] = set()  # block files read or written by this run
         self.sections: list[str] = []
         self.data: dict[str, Any] = {"episodes": episodes, "seed": seed,
                                      "target_episodes": self.target_episodes}
@@ -164,6 +167,7 @@ class Bench:
         """Seeds ``start … start+n−1`` of a cell, from the cache or evaluated and cached."""
         key = f"{planner}@{scene}/{backend}/{start}+{n}/{fp}"
         path = self.out / "cells" / (hashlib.sha256(key.encode()).hexdigest()[:20] + ".json")
+        self.used.add(path)
         if path.is_file() and not self.fresh:
             return json.loads(path.read_text())
         res = evaluate(planner, scene, episodes=n, seed=start, backend=backend,
@@ -229,7 +233,8 @@ class Bench:
         best = max((m for m in out if m not in ("hrl", "sac-only")),
                    key=lambda m: out[m]["success_rate"])
         if "hrl" in out and out[best]["success_rate"] > out["hrl"]["success_rate"]:
-            lines.append(f"The best hand-made planner here is {LABELS[best]} "
+            kind = "baseline" if best in LEARNED_BASELINES else "hand-made planner"
+            lines.append(f"The best {kind} here is {LABELS[best]} "
                          f"({_pct(out[best]['success_rate'])}); the learned hierarchy "
                          "**loses** to it on this scene.")
         paper = PAPER_TABLE1 if scene == "static" else {}
@@ -401,7 +406,9 @@ class Bench:
     def table_industrial(self, methods: tuple[str, ...] = METHODS) -> None:
         """Table 4: the three industrial scenes, with the paper's marks beside ours."""
         rows = [
-            f"### Table 4 — industrial scenes ({self.episodes} episodes per cell)", "",
+            f"### Table 4 — industrial scenes ({self.episodes} episodes per cell; "
+            f"{self.target_episodes} for the headline cells, the floor and HRL on "
+            f"{', '.join(s for s in INDUSTRIAL_SCENES if s in HEADLINE_SCENES)})", "",
             "Each cell: success / moving-arm collision rate, then our mark ("
             + " ".join(rating.__doc__.split("\n\n")[1].split()) + ") and the paper's.", "",
             "| scene | " + " | ".join(LABELS[m] for m in methods) + " |",
@@ -503,6 +510,13 @@ class Bench:
         self.sections.append(
             f"### 3-D trajectories (dynamic scene, seed {seed})\n\n"
             + " ".join(f"![{LABELS[m]}](trajectory_{m}.png)" for m in methods) + "\n")
+
+    def prune(self) -> int:
+        """Delete the cached blocks this run did not use (old code or models); their count."""
+        stale = [p for p in (self.out / "cells").glob("*.json") if p not in self.used]
+        for p in stale:
+            p.unlink()
+        return len(stale)
 
     def write(self, wall_s: float) -> None:
         """Write bench.md and bench.json atomically."""
@@ -656,5 +670,7 @@ def main(args: argparse.Namespace) -> int:
     if "targets" in only:
         bench.targets()
     bench.write(time.perf_counter() - t0)
+    if not args.only:  # every table ran: a block no table used belongs to old code or models
+        logger.info("removed %d stale cached blocks", bench.prune())
     print(f"wrote {bench.out / 'bench.md'} and {bench.out / 'bench.json'}")
     return 0

@@ -45,3 +45,11 @@ def test_headline_cells_are_the_floor_and_hrl_on_the_headline_scenes(tmp_path) -
     b = bench_mod.Bench(20, 1000, 1, tmp_path, target_episodes=200)
     assert b.episodes_for("hrl", "warehouse") == b.episodes_for("apf", "cluttered") == 200
     assert b.episodes_for("ompl", "static") == b.episodes_for("hrl", "assembly") == 20
+
+
+def test_prune_keeps_only_the_blocks_a_run_used(tmp_path, counted) -> None:
+    bench_mod.Bench(2, 1000, 1, tmp_path).cell("apf", "static")  # blocks 1000+2
+    b = bench_mod.Bench(1, 1000, 1, tmp_path)
+    b.cell("apf", "static", episodes=1)  # a new block 1000+1
+    assert b.prune() == 1
+    assert len(list((tmp_path / "cells").glob("*.json"))) == 1
