@@ -643,6 +643,10 @@ def main(args: argparse.Namespace) -> int:
     unknown = only - set(TABLES)
     if unknown:
         raise ValueError(f"--only: unknown table(s) {sorted(unknown)}; choose from {TABLES}")
+    prune = bool(getattr(args, "prune", False))
+    if prune and args.only:
+        raise ValueError("--prune: needs every table (no --only), since it deletes the cached "
+                         "blocks this run did not use")
     bench = Bench(args.episodes, args.seed, args.workers, Path(args.out),
                   target_episodes=args.target_episodes, fresh=args.fresh,
                   ray=getattr(args, "ray", None))
@@ -670,7 +674,7 @@ def main(args: argparse.Namespace) -> int:
     if "targets" in only:
         bench.targets()
     bench.write(time.perf_counter() - t0)
-    if not args.only:  # every table ran: a block no table used belongs to old code or models
-        logger.info("removed %d stale cached blocks", bench.prune())
+    if prune:
+        print(f"removed {bench.prune()} cached blocks this run did not use")
     print(f"wrote {bench.out / 'bench.md'} and {bench.out / 'bench.json'}")
     return 0

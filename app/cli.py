@@ -442,6 +442,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="episodes of the headline cells (the floor and HRL on the headline scenes) "
                    "(default: 0, meaning --episodes)")
     p.add_argument("--fresh", action="store_true", help="ignore cached cells under OUT/cells")
+    p.add_argument("--prune", action="store_true",
+                   help="after a full run, delete the cached blocks under OUT/cells it did not "
+                   "use (old code or models, other episode counts)")
     _add_models_option(p)
     _add_ray_option(p)
     p.set_defaults(func=_cmd_bench)

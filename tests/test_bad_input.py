@@ -188,6 +188,7 @@ OPTION_CASES: dict[str, tuple[list[str], list[str]]] = {
     "bench out is a file": (["bench", "--out", BLOCKER], ["--out", BLOCKER]),
     "bench workers 1000": (["bench", "--workers", "1000"], ["--workers", "1000"]),
     "bench episodes 1e9": (["bench", "--episodes", "1000000000"], ["--episodes", "1000000000"]),
+    "bench prune with only": (["bench", "--only", "static", "--prune"], ["--prune", "--only"]),
     "quantize out is a folder": (
         ["quantize", BLOCKER, "--out", "{tmp}"], ["--out", "{tmp}", "is a folder"]
     ),
