@@ -20,7 +20,8 @@ hard scenes and warehouse) run ``--target-episodes`` episodes (at least
 ``--episodes``); every other cell runs ``--episodes``. Cells are evaluated and
 cached in blocks of :data:`BLOCK` consecutive seeds (``<out>/cells/``), keyed by
 the code and models involved, so a longer run reuses a shorter one's episodes and
-an interrupted bench resumes at its last block. Results go under ``--out`` (default ``reports/``) as
+an interrupted bench resumes at its last block (``--prune`` deletes the blocks a
+full run did not use). Results go under ``--out`` (default ``reports/``) as
 ``bench.md``, ``bench.json`` and PNG plots, embedded in the Markdown. Each
 table prints the paper's figure beside ours where the paper has one; where
 the learned layers lose, the report says so.
@@ -224,13 +225,13 @@ class Bench:
         floor = out[FLOOR]
         lines = [f"Prior-only floor: {_pct(floor['success_rate'])} success, "
                  f"{_pct(floor.get('collision_moving_rate'))} moving-arm collisions."]
-        for m in ("hrl", "sac-only"):
+        for m in LEARNED:
             if m not in out:
                 continue
             d = 100 * (out[m]["success_rate"] - floor["success_rate"])
             word = "above" if d > 0 else ("level with" if d == 0 else "**below**")
             lines.append(f"{LABELS[m]} is {word} the floor ({d:+.1f} points).")
-        best = max((m for m in out if m not in ("hrl", "sac-only")),
+        best = max((m for m in out if m not in LEARNED),
                    key=lambda m: out[m]["success_rate"])
         if "hrl" in out and out[best]["success_rate"] > out["hrl"]["success_rate"]:
             kind = "baseline" if best in LEARNED_BASELINES else "hand-made planner"
