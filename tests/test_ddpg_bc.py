@@ -5,9 +5,20 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+import stable_baselines3
 import torch as th
-from armreflex.training.ddpg_bc import BCDDPG
-from stable_baselines3 import DDPG
+from armreflex.training.ddpg_bc import BCDDPG, SB3_TD3_TRAIN_FINGERPRINT
+from armreflex.training.per import SB3_FOLLOWED_VERSION, source_fingerprint
+from stable_baselines3 import DDPG, TD3
+
+
+def test_installed_td3_train_is_the_one_bcddpg_follows() -> None:
+    installed = source_fingerprint(TD3.train)
+    assert installed == SB3_TD3_TRAIN_FINGERPRINT, (
+        f"stable-baselines3 {stable_baselines3.__version__}: TD3.train changed (fingerprint "
+        f"{installed}). Re-read armreflex.training.ddpg_bc.BCDDPG.train against it, port the "
+        "change, then set SB3_TD3_TRAIN_FINGERPRINT in training/ddpg_bc.py")
+    assert ".".join(stable_baselines3.__version__.split(".")[:2]) == SB3_FOLLOWED_VERSION
 
 
 def _learn(cls: type, **kwargs) -> DDPG:

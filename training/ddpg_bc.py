@@ -16,9 +16,15 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from armreflex.training.per import bc_regularised
 from stable_baselines3 import DDPG
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as fn
+
+#: The fingerprint (:func:`armreflex.training.per.source_fingerprint`) of the
+#: ``TD3.train`` of SB3 2.9 that :meth:`BCDDPG.train` follows; a test fails when
+#: the installed loop differs: port the change, then record the new fingerprint.
+SB3_TD3_TRAIN_FINGERPRINT = "660106c000279f6ed0240cd2b690333281c8ee73abc95d68ca89f9e3767e123d"
 
 
 class BCDDPG(DDPG):
@@ -85,12 +91,9 @@ class BCDDPG(DDPG):
                 actor_loss = -q_pi.mean()
                 # PRIOR: TD3+BC regulariser toward the prior action.
                 if self.prior_alpha > 0:
-                    if self.prior_zero:
-                        prior = th.zeros_like(actions_pi)
-                    else:
-                        prior = replay_data.observations[:, self.prior_slice].clamp(-1.0, 1.0)
-                    lam = self.prior_alpha / q_pi.abs().mean().detach().clamp_min(1e-6)
-                    actor_loss = lam * actor_loss + fn.mse_loss(actions_pi, prior)
+                    actor_loss = bc_regularised(actor_loss, q_pi, actions_pi,
+                                                replay_data.observations, self.prior_alpha,
+                                                self.prior_slice, self.prior_zero)
                 actor_losses.append(actor_loss.item())
                 self.actor.optimizer.zero_grad()
                 actor_loss.backward()

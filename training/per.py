@@ -431,6 +431,43 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         )
 
 
+def bc_regularised(actor_loss: th.Tensor, q_pi: th.Tensor, actions_pi: th.Tensor,
+                   observations: th.Tensor, prior_alpha: float, prior_slice: slice | None,
+                   prior_zero: bool) -> th.Tensor:
+    """The TD3+BC actor loss ``λ·actor_loss + ‖a_π − a_prior‖²``, ``λ = α / mean|Q|``.
+
+    The behaviour-cloning regulariser of Fujimoto & Gu (2021), shared by
+    :class:`PERSAC` and :class:`armreflex.training.ddpg_bc.BCDDPG`.
+
+    Parameters
+    ----------
+    actor_loss : Tensor
+        The learner's own actor loss.
+    q_pi : Tensor
+        Q of the policy's actions (its mean magnitude sets λ).
+    actions_pi : Tensor
+        The policy's actions, in the unit action box.
+    observations : Tensor
+        The batch's observations (the prior action sits at ``prior_slice``).
+    prior_alpha : float
+        α (> 0).
+    prior_slice : slice or None
+        Where the prior action sits in the observation.
+    prior_zero : bool
+        The prior action is 0 (a residual policy).
+
+    Returns
+    -------
+    Tensor
+    """
+    if prior_zero:
+        prior = th.zeros_like(actions_pi)
+    else:
+        prior = observations[:, prior_slice].clamp(-1.0, 1.0)
+    lam = prior_alpha / q_pi.abs().mean().detach().clamp_min(1e-6)
+    return lam * actor_loss + fn.mse_loss(actions_pi, prior)
+
+
 class PERSAC(SAC):
     """SAC with prioritised replay (SB3 has none).
 
@@ -573,12 +610,9 @@ class PERSAC(SAC):
             actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
             # PRIOR: SAC+BC regulariser toward the prior action in the observation.
             if self.prior_alpha > 0:
-                if self.prior_zero:
-                    prior = th.zeros_like(actions_pi)
-                else:
-                    prior = replay_data.observations[:, self.prior_slice].clamp(-1.0, 1.0)
-                lam = self.prior_alpha / min_qf_pi.abs().mean().detach().clamp_min(1e-6)
-                actor_loss = lam * actor_loss + fn.mse_loss(actions_pi, prior)
+                actor_loss = bc_regularised(actor_loss, min_qf_pi, actions_pi,
+                                            replay_data.observations, self.prior_alpha,
+                                            self.prior_slice, self.prior_zero)
             actor_losses.append(actor_loss.item())
 
             self.actor.optimizer.zero_grad()
