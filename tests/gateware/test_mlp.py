@@ -65,9 +65,13 @@ def test_engine_matches_model(sizes, lanes):
 def test_engine_backpressure_and_reload():
     img = random_image(7, (9, 5), seed=4, n_spheres=1, n_obstacles=1, act_dim=2, lut_bits=8)
     img2 = random_image(7, (9, 5), seed=5, n_spheres=1, n_obstacles=1, act_dim=2, lut_bits=8)
+    x = np.random.default_rng(2).integers(-20000, 20000, size=(10, 7))
+    _assert_backpressure_and_reload(img, img2, x)
+
+
+def _assert_backpressure_and_reload(img, img2, x) -> None:
+    """Bit-exact under random backpressure, then again after reloading ``img2`` at run time."""
     assert sch.reload_compatible(img, img2)
-    rng = np.random.default_rng(2)
-    x = rng.integers(-20000, 20000, size=(10, 7))
     got, cycles, dut = run_engine(img, 4, x, seed=9)
     np.testing.assert_array_equal(got, mlp.forward_int(img, x))
     assert min(cycles) >= dut.latency
@@ -156,13 +160,7 @@ def test_residual_engine_matches_model(hint_scale, mul_shift, sizes, lanes):
 def test_residual_engine_backpressure_and_reload():
     img = _residual(7, (9, 5), 2, 4096.0, seed=4)
     img2 = _residual(7, (9, 5), 2, 4096.0, seed=5)
-    assert sch.reload_compatible(img, img2)
-    x = _hint_vectors(img, 10, seed=2)
-    got, cycles, dut = run_engine(img, 4, x, seed=9)
-    np.testing.assert_array_equal(got, mlp.forward_int(img, x))
-    assert min(cycles) >= dut.latency
-    got2, _, _ = run_engine(img, 4, x, cfg_writes=sch.config_writes(img2, 4), init=False)
-    np.testing.assert_array_equal(got2, mlp.forward_int(img2, x))
+    _assert_backpressure_and_reload(img, img2, _hint_vectors(img, 10, seed=2))
 
 
 def test_residual_engine_new_shipped_shape():

@@ -79,13 +79,22 @@ def test_output_stage_clip_fires():
     want = np.clip(img.lut[lut_idx].astype(np.int64), -img.action_limit, img.action_limit)
     assert want[0] == img.action_limit and want[1] == -img.action_limit  # it fires
     dut = OutputStage(img)
+    got, cycles = _run_output_stage(dut, z)
+    assert got == want.tolist()
+    assert cycles == dut.latency
+
+
+def _run_output_stage(dut: OutputStage, z, h=None) -> tuple[list[int], int]:
+    """One decision through the output stage: the words it streams and its cycle count."""
     res = {}
 
     async def tb(ctx):
         for o, v in enumerate(z):
             ctx.set(dut.z[o], v)
+        for o, v in enumerate(h or ()):
+            ctx.set(dut.h[o], v)
         ctx.set(dut.en, 1)
-        driver = StreamDriver({}, 3, timeout_cycles=100)
+        driver = StreamDriver({}, len(z), timeout_cycles=100)
         res["cycles"] = await amaranth_decision(ctx, driver, {}, dut.act)
         res["got"] = driver.got
 
@@ -93,8 +102,7 @@ def test_output_stage_clip_fires():
     sim.add_clock(1e-8)
     sim.add_testbench(tb)
     sim.run()
-    assert res["got"] == want.tolist()
-    assert res["cycles"] == dut.latency
+    return res["got"], res["cycles"]
 
 
 def _residual_image(hint_scale=4096.0, gain=1.0):
@@ -115,23 +123,9 @@ def test_output_stage_residual_add_and_clip():
     want = np.clip(y_net + np.array(h), -lim, lim)
     assert want[0] == lim and want[1] == -lim and abs(want[2]) < 10
     dut = OutputStage(img)
-    res = {}
-
-    async def tb(ctx):
-        for o in range(3):
-            ctx.set(dut.z[o], z[o])
-            ctx.set(dut.h[o], h[o])
-        ctx.set(dut.en, 1)
-        driver = StreamDriver({}, 3, timeout_cycles=100)
-        res["cycles"] = await amaranth_decision(ctx, driver, {}, dut.act)
-        res["got"] = driver.got
-
-    sim = Simulator(dut)
-    sim.add_clock(1e-8)
-    sim.add_testbench(tb)
-    sim.run()
-    assert res["got"] == want.tolist()
-    assert res["cycles"] == dut.latency == 3 + 3 + sch.RESIDUAL_ADD_CYCLES
+    got, cycles = _run_output_stage(dut, z, h)
+    assert got == want.tolist()
+    assert cycles == dut.latency == 3 + 3 + sch.RESIDUAL_ADD_CYCLES
     plain = random_image(4, (4,), seed=1, act_dim=3, lut_bits=6, n_spheres=1, n_obstacles=1)
     stage = OutputStage(plain)
     assert stage.latency == 3 + 3 and "h" not in stage.signature.members
