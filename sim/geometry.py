@@ -14,6 +14,11 @@ conservatively: :func:`base_lower_bound` bounds its distance from below, and
 the caller asks PyBullet for any obstacle where the base might be the
 nearest link. PyBullet stays the collision truth for metrics and contacts
 (:meth:`armreflex.sim.world.World.clearance`, :meth:`~armreflex.sim.world.World.contacts`).
+
+The table is the plane under the arm: :func:`table_closest` measures it from the
+capsule ends whose height depends on the joints (a segment's lowest point is
+one of its ends), so the shoulder, which rests just above it whatever the
+joints do, is not reported as a constant near miss.
 """
 
 from __future__ import annotations
@@ -129,3 +134,42 @@ def base_lower_bound(centres_m: np.ndarray, radii_m: np.ndarray) -> np.ndarray:
     radial = np.maximum(np.hypot(d[:, 0], d[:, 1]) - kin.BASE_RADIUS_M, 0.0)
     axial = np.maximum(np.abs(d[:, 2] - half_h) - half_h, 0.0)
     return np.hypot(radial, axial) - np.asarray(radii_m, dtype=np.float64) - BASE_HULL_SLACK_M
+
+
+def _moving_capsule_ends() -> np.ndarray:
+    """Mask (C, 2) of the capsule ends whose height depends on the joints."""
+    a0, b0 = capsule_segments(kin.link_frames(np.zeros(6)))
+    a1, b1 = capsule_segments(kin.link_frames(np.array([0.0, 1.0, 1.0, 1.0, 1.0, 0.0])))
+    return np.stack([np.abs(a1[:, 2] - a0[:, 2]) > 1e-6, np.abs(b1[:, 2] - b0[:, 2]) > 1e-6],
+                    axis=1)
+
+
+_TABLE_ENDS = _moving_capsule_ends()
+
+
+def table_closest(a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """The moving arm's surface distance to the table top and the two closest points.
+
+    The table is the half-space below its top face, the plane the arm works
+    above (its 1.6 m slab reaches past everything a scene places; PyBullet
+    stays the contact truth). Only capsule ends whose height depends on the
+    joints count: the shoulder's never changes.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (C, 3)
+        Capsule segment end points (:func:`capsule_segments`), m.
+
+    Returns
+    -------
+    distance_m : float
+        Surface distance (negative below the top face), m.
+    arm_point, table_point : ndarray (3,)
+        Lowest point of the arm's surface and the point of the top face under it, m.
+    """
+    ends = np.stack([a, b], axis=1)[_TABLE_ENDS]  # (E, 3)
+    radii = np.broadcast_to(CAPSULE_RADII_M[:, None], _TABLE_ENDS.shape)[_TABLE_ENDS]
+    d = ends[:, 2] - radii - kin.TABLE_TOP_Z
+    k = int(np.argmin(d))
+    arm = ends[k] - radii[k] * _UP
+    return float(d[k]), arm, np.array([arm[0], arm[1], kin.TABLE_TOP_Z])

@@ -182,7 +182,7 @@ class WorldConfig:
 
 @dataclass(frozen=True)
 class Clearance:
-    """Arm–obstacle distances at one instant (the table is not an obstacle).
+    """Arm–obstacle distances at one instant (the table is :class:`WorldState`'s own field).
 
     Parameters
     ----------
@@ -272,6 +272,11 @@ class WorldState:
         query distance: the flange and the obstacle centre).
     goal_pos : ndarray (3,)
         The episode's goal, m.
+    table_clearance_m : float
+        Surface distance of the moving arm to the table top, m (negative when
+        penetrating; :func:`armreflex.sim.geometry.table_closest`).
+    table_arm_point_m, table_point_m : ndarray (3,)
+        The closest points on the arm and on the table top, m.
     """
 
     time_s: float
@@ -290,6 +295,9 @@ class WorldState:
     arm_points_m: np.ndarray
     obstacle_points_m: np.ndarray
     goal_pos: np.ndarray
+    table_clearance_m: float
+    table_arm_point_m: np.ndarray
+    table_point_m: np.ndarray
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -812,8 +820,9 @@ class World:
         dist = np.full(n, CLEARANCE_QUERY_M)
         arm_pts, obs_pts = np.zeros((n, 3)), np.zeros((n, 3))
         moving = np.flatnonzero(dyn)
+        a, b = geometry.capsule_segments(links)
+        table_d, table_arm, table_pt = geometry.table_closest(a, b)
         if len(moving):
-            a, b = geometry.capsule_segments(links)
             dmin, _, cp, sp = geometry.nearest_capsule_points(
                 a, b, geometry.CAPSULE_RADII_M, pos[moving], radii[moving]
             )
@@ -833,6 +842,7 @@ class World:
             obstacle_positions=pos, obstacle_velocities=vel,
             obstacle_radii=radii, dynamic_mask=dyn, clearance_m=dist, arm_points_m=arm_pts,
             obstacle_points_m=obs_pts, goal_pos=ep.task.goal_pos.copy(),
+            table_clearance_m=table_d, table_arm_point_m=table_arm, table_point_m=table_pt,
         )
         return self._snap
 

@@ -11,6 +11,9 @@ as its action:
   ``d0 = 0.5 m`` of the arm, applied at the arm's closest point, mapped with
   the Jacobian transpose of the collision sphere nearest to it and faded out
   near the goal;
+* the same repulsion from the table top, with its own, short influence
+  radius ``table_d0_m`` (the arm works just above the table: with the
+  obstacles' 0.5 m every low goal would sit inside the field);
 * the sum clipped to ±``max_dq_rad`` per joint.
 """
 
@@ -44,6 +47,8 @@ class APFGains:
         Influence radius, m.
     goal_fade_m : float
         Within this distance of the goal the repulsion fades as (d/goal_fade)², m.
+    table_d0_m : float
+        Influence radius of the table top, m.
     """
 
     k_att: float = 0.5
@@ -52,6 +57,7 @@ class APFGains:
     rep_scale: float = 2e-5
     d0_m: float = D0_M
     goal_fade_m: float = 0.1
+    table_d0_m: float = 0.1
 
 
 _DEFAULT_GAINS = APFGains()
@@ -69,6 +75,7 @@ def apf_step(
     *,
     frames: np.ndarray | None = None,
     spheres_m: np.ndarray | None = None,
+    table: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """The potential-field joint step: attraction to the waypoint plus repulsion.
 
@@ -95,6 +102,10 @@ def apf_step(
         :attr:`armreflex.sim.world.WorldState.dh_frames`), so that no kinematics is repeated.
     spheres_m : ndarray (S, 3), optional
         The arm's collision-sphere centres at ``q``.
+    table : (ndarray (3,), ndarray (3,)), optional
+        The closest arm point and table-top point
+        (:attr:`armreflex.sim.world.WorldState.table_arm_point_m`, ``table_point_m``):
+        the table repels with ``table_d0_m``. Without it the table is not seen.
 
     Returns
     -------
@@ -116,12 +127,24 @@ def apf_step(
     a = np.asarray(arm_points, dtype=np.float64).reshape(-1, 3)
     away = a - np.asarray(obstacle_points, dtype=np.float64).reshape(-1, 3)
     d = np.sqrt(np.add.reduce(away * away, axis=1))
-    near = np.flatnonzero((d < g.d0_m) & (d > 1e-9))
+    live = d > 1e-9
+    d0 = np.full(len(a), g.d0_m)
+    if table is not None:
+        # the table's normal is up even when the arm is below its top face
+        ta = np.asarray(table[0], dtype=np.float64)
+        tv = ta - np.asarray(table[1], dtype=np.float64)
+        td = math.sqrt(tv.dot(tv))
+        if tv[2] < 0.0 or td <= 1e-9:
+            tv, td = np.array([0.0, 0.0, 1.0]), -td
+        a, away = np.vstack([a, ta]), np.vstack([away, tv])
+        d, d0 = np.append(d, td), np.append(d0, g.table_d0_m)
+        live = np.append(live, True)
+    near = np.flatnonzero((d < d0) & live)
     if len(near):
         dn = d[near]
         di = np.maximum(dn, 0.01)
-        n = away[near] / dn[:, None]
-        magnitude = g.eta * (1.0 / di - 1.0 / g.d0_m) / di**2
+        n = away[near] / np.sqrt(np.add.reduce(away[near] ** 2, axis=1))[:, None]
+        magnitude = g.eta * (1.0 / di - 1.0 / d0[near]) / di**2
         centres = kinematics.arm_spheres(q, frames)[0] if spheres_m is None else spheres_m
         an = a[near]
         gap = centres[None, :, :] - an[:, None, :]

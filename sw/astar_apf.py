@@ -14,9 +14,9 @@
   would skip. Its repulsion gains (:data:`TUNED_GAINS`) come from a sweep on
   training seeds (``scripts/sweep_astar_apf.py``, ``reports/astar_sweep.md``).
 
-The planner reads the world only through its per-decision snapshot
-(:meth:`armreflex.sim.world.World.snapshot`), so the same code runs closed loop
-on every scene.
+The planner reads the world through its per-decision snapshot
+(:meth:`armreflex.sim.world.World.snapshot`) and PyBullet's clearance of the
+obstacles, so the same code runs closed loop on every scene.
 """
 
 from __future__ import annotations
@@ -259,14 +259,14 @@ class AStarAPFPlanner:
     def act(self, world) -> np.ndarray:
         """One APF decision: a joint step Δq in rad, clipped to ±max_dq.
 
-        The closest points come from PyBullet (:meth:`~armreflex.sim.world.World.clearance`),
-        not from the snapshot's analytic clearance: this float tracker has no
-        quantisation to absorb the ~1e-9 m by which the two differ, so keeping
-        PyBullet's keeps the baseline's published per-episode figures bit for bit.
+        The obstacles' closest points come from PyBullet
+        (:meth:`~armreflex.sim.world.World.clearance`), the table's from the
+        snapshot, as the HRL controller sees it.
         """
         st = world.snapshot()
         self.task.advance(st.ee_pos, st.time_s)
         cl = world.clearance()
         return apf_step(st.q, st.ee_pos, self.task.waypoint, st.goal_pos, cl.arm_points,
                         cl.obstacle_points, self.gains, world.config.max_dq_rad,
-                        frames=st.dh_frames, spheres_m=st.spheres_m)
+                        frames=st.dh_frames, spheres_m=st.spheres_m,
+                        table=(st.table_arm_point_m, st.table_point_m))

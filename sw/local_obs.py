@@ -22,6 +22,18 @@ spheres, so it needs no static shapes). Before this rule the interlock picked
 its moving obstacles by centre distance to the spheres; both rules pick the
 same set whenever a scene has at most ``interlock_slots`` moving obstacles
 (every shipped scene), so the interlock's status is unchanged.
+
+The table
+---------
+The table top is perceived like a static obstacle: its closest point to the
+moving arm (:attr:`armreflex.sim.world.WorldState.table_clearance_m`) is one
+more row for the nearest-obstacle rule (``vel = 0``, no predicted
+displacement), it repels in the APF step (with its own, short influence
+radius, :class:`armreflex.sw.apf.APFGains`), and the observation's
+``clearance`` is the smaller of the obstacles' and the table's. The reward's
+``d_min`` stays the obstacles' only: the arm works just above the table, and
+eq. 4's 0.2 m threshold would punish every low goal. The interlock compares
+arm spheres with moving obstacles, so the table is not in its input.
 """
 
 from __future__ import annotations
@@ -55,7 +67,7 @@ class LocalState:
     ee : ndarray (3,)
         End-effector position, m.
     d_min : float
-        Smallest arm–obstacle surface distance, m (inf without obstacles).
+        Smallest arm–obstacle surface distance, m (inf without obstacles; the table excluded).
     dist : ndarray (N,)
         Surface distance per obstacle, m.
     dyn : ndarray of bool (N,)
@@ -66,6 +78,8 @@ class LocalState:
         End effector to the final goal, m.
     pred_disp : ndarray (N, 3)
         Predicted displacement at the horizon per obstacle (zero for static ones), m.
+    table_m : float
+        Surface distance of the moving arm to the table top, m.
     """
 
     ee: np.ndarray
@@ -75,6 +89,7 @@ class LocalState:
     weights: np.ndarray
     dist_goal: float
     pred_disp: np.ndarray
+    table_m: float = math.inf
 
 
 class LocalObserver:
@@ -160,19 +175,22 @@ class LocalObserver:
             v = vel[dyn]
             speed = float(np.sqrt(np.add.reduce(v * v, axis=1)).mean()) if n_dyn else 0.0
             weights = self._fuzzy.weights(n_dyn, speed, dist_goal)
+        table_m, table_arm, table_pt = st.table_clearance_m, st.table_arm_point_m, st.table_point_m
         hint = apf_step(q, ee, waypoint, goal, arm, near, max_dq_rad=self.max_dq_rad,
-                        frames=st.dh_frames, spheres_m=st.spheres_m)
-        rel = near - arm
+                        frames=st.dh_frames, spheres_m=st.spheres_m, table=(table_arm, table_pt))
+        # the table is the last row: a static obstacle for the nearest-obstacle rule
+        rel = np.vstack([near - arm, table_pt - table_arm])
+        still = np.zeros((1, 3))
         order = obsmod.nearest_obstacles(rel)
         obs = obsmod.encode(
-            q, ee, waypoint, hint, rel, vel, disp,
-            d_min if math.isfinite(d_min) else obsmod.PAD_DISTANCE_M, weights,
-            max_dq_rad=self.max_dq_rad, order=order,
+            q, ee, waypoint, hint, rel, np.vstack([vel, still]), np.vstack([disp, still]),
+            min(d_min, table_m), weights, max_dq_rad=self.max_dq_rad, order=order,
         )
-        moving = order[dyn[order]][: self.interlock_slots]
+        moving = order[np.append(dyn, False)[order]][: self.interlock_slots]
         safety = SafetyInput.padded(np.array(st.spheres_m), pos[moving], pos[moving] + disp[moving],
                                     self.interlock_slots)
-        return obs, LocalState(ee, d_min, dist, dyn, weights, dist_goal, disp), safety
+        state = LocalState(ee, d_min, dist, dyn, weights, dist_goal, disp, table_m)
+        return obs, state, safety
 
 
 def _make_tracker(kind: str, lstm_path: str | None):

@@ -18,7 +18,8 @@ field                 size   unit (raw)              normalisation
 ====================  =====  ======================  ========================
 
 Each of the ``K_OBSTACLES`` = 5 nearest obstacles (nearest by surface
-distance to the arm) contributes 10 values:
+distance to the arm; the table top is one of them, a static obstacle, see
+:mod:`armreflex.sw.local_obs`) contributes 10 values:
 
 * ``rel`` (3): closest obstacle point − closest arm point, m, ÷ 1.0. Its norm
   is the surface distance, so static boxes and moving spheres share one form.
@@ -31,17 +32,24 @@ distance to the arm) contributes 10 values:
 After normalisation every value is clipped to ±``CLIP``, which the
 accelerator's input format must represent.
 
+``clearance`` is the smallest surface distance of the arm to an obstacle or
+the table.
+
 ``dq_hint`` is the artificial-potential-field joint step
 (:func:`armreflex.sw.apf.apf_step`): attraction of the end effector to
 the waypoint through a damped pseudo-inverse of the Jacobian, plus Khatib
-repulsion from every obstacle within d0 = 0.5 m of the arm, at the current
-closest points. (Repelling from predicted points flips the normal when an
-obstacle's predicted position lies beyond the arm, and doubled the hint
-follower's collisions; the prediction reaches the policy through ``pred_rel``.)
+repulsion from every obstacle within d0 = 0.5 m of the arm and from the
+table top within 0.1 m, at the current closest points. (Repelling from
+predicted points flips the normal when an obstacle's predicted position lies
+beyond the arm, and doubled the hint follower's collisions; the prediction
+reaches the policy through ``pred_rel``.)
 This is the paper's potential-field term given to the policy as an input, not
 only as a reward (eq. 8): the policy is free to ignore it, and warm-starting
 the actor on it makes SAC training fit this CPU's budget. Version 1 had the
-attraction only.
+attraction only. The table entered the obstacle rows, the clearance and the
+hint without a version change (the vector's fields, units and scales are the
+same; what the world shows in them grew): policies trained before it had
+never seen the table.
 """
 
 from __future__ import annotations
@@ -172,7 +180,7 @@ def encode(
         Predicted obstacle displacement at the prediction horizon, m
         (zeros for the "no prediction" ablation).
     clearance_m : float
-        Current minimum arm–obstacle distance, m.
+        Current minimum distance of the arm to an obstacle or the table, m.
     fuzzy_weights : ndarray, shape (3,)
         (w1, w2, w3) from the fuzzy controller.
     max_dq_rad : float

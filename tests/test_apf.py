@@ -55,3 +55,25 @@ def test_given_frames_and_spheres_change_no_bit() -> None:
         given = apf_step(q, ee, wp, goal, arm, obs, gains, frames=frames,
                          spheres_m=kin.arm_spheres(q, frames)[0])
         np.testing.assert_array_equal(own, given)
+
+
+def test_the_table_repels_upward_within_its_own_radius_even_when_penetrated() -> None:
+    """The table pushes its closest arm point up within ``table_d0_m`` only, and still up
+    when that point is below the top face."""
+    from armreflex.sim import geometry
+
+    ee = kin.ee_position(Q)
+    far_goal = ee + np.array([0.5, 0.0, 0.0])
+    none = np.zeros((0, 3))
+    base = apf_step(Q, ee, ee, far_goal, none, none)
+    _, arm, top = geometry.table_closest(*geometry.capsule_segments(kin.link_frames(Q)))
+    spheres = kin.arm_spheres(Q)[0]
+    link = kin.SPHERE_LINKS[int(np.argmin(np.linalg.norm(spheres - arm, axis=1)))]
+    Jp = kin.point_jacobians(Q, arm[None], np.array([link]))[0]
+    for height in (0.05, -0.01):  # 5 cm above the top face, then 1 cm into it
+        table = (arm, np.array([arm[0], arm[1], arm[2] - height]))
+        dq = apf_step(Q, ee, ee, far_goal, none, none, max_dq_rad=1.0, table=table)
+        assert float((Jp @ (dq - base))[2]) > 0.0
+    beyond = (arm, arm - np.array([0.0, 0.0, APFGains().table_d0_m + 0.01]))
+    np.testing.assert_array_equal(apf_step(Q, ee, ee, far_goal, none, none, table=beyond), base)
+    assert top[2] == kin.TABLE_TOP_Z

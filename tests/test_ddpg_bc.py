@@ -49,6 +49,10 @@ def test_the_regulariser_pulls_a_residual_toward_zero() -> None:
     assert pulled < 0.5 * plain, (pulled, plain)
 
 
-def test_a_regulariser_without_a_prior_is_refused() -> None:
+def test_a_regulariser_without_a_prior_or_with_a_wrong_width_is_refused() -> None:
     with pytest.raises(ValueError, match="needs a prior_slice"):
         BCDDPG("MlpPolicy", gym.make("Pendulum-v1"), prior_alpha=1.0)
+    # Pendulum: 3 observation entries, 1 action: a 2-wide prior cannot be its action
+    with pytest.raises(ValueError, match=r"selects 2 of 3 observation entries; the action has 1"):
+        BCDDPG("MlpPolicy", gym.make("Pendulum-v1"), prior_alpha=1.0, prior_slice=slice(0, 2))
+    BCDDPG("MlpPolicy", gym.make("Pendulum-v1"), prior_alpha=1.0, prior_slice=slice(2, 3))

@@ -28,19 +28,26 @@ def test_interlock_takes_the_nearest_moving_obstacles_in_the_observation_order(w
         world.step(np.full(6, 0.02))
     obs, state, safety = obs_all.observe(world, world.goal_pos)
     st = world.snapshot()
-    rel = st.obstacle_points_m - st.arm_points_m
+    # the table is the last row, a static obstacle
+    rel = np.vstack([st.obstacle_points_m - st.arm_points_m,
+                     st.table_point_m - st.table_arm_point_m])
     order = np.argsort(np.linalg.norm(rel, axis=1), kind="stable")
+    assert len(rel) - 1 in order[:obsmod.K_OBSTACLES]  # low enough to be among the nearest
     # the observation lists the K nearest by surface distance ...
     for k, i in enumerate(order[:obsmod.K_OBSTACLES]):
         np.testing.assert_array_equal(_rows(obs, k), np.clip(rel[i], -obsmod.CLIP, obsmod.CLIP)
                                       .astype(np.float32))
     # ... and the interlock the first two moving ones of the same order
-    moving = [i for i in order if st.dynamic_mask[i]][:2]
+    moving = [i for i in order if i < len(st.dynamic_mask) and st.dynamic_mask[i]][:2]
     assert safety.obstacles_m.shape == (2, 2, 3) and safety.valid.all()
     np.testing.assert_array_equal(safety.obstacles_m[0], st.obstacle_positions[moving])
     np.testing.assert_array_equal(safety.obstacles_m[1],
                                   st.obstacle_positions[moving] + state.pred_disp[moving])
     np.testing.assert_array_equal(safety.spheres_m, kin.arm_spheres(world.q)[0])
+    # the clearance is the table's or the obstacles', whichever is nearer
+    assert state.table_m == st.table_clearance_m
+    assert obs[obsmod.FIELDS["clearance"].slice][0] == pytest.approx(
+        min(state.d_min, state.table_m) * obsmod.CLEARANCE_SCALE, abs=1e-6)
 
 
 def test_padding_rows_are_invalid(world):

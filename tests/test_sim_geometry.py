@@ -5,6 +5,7 @@ import pybullet as pb
 import pytest
 from armreflex.sim import geometry
 from armreflex.sim import kinematics as kin
+from armreflex.sim.urdf import TABLE_CENTRE_XY_M
 from armreflex.sim.world import World, WorldConfig
 
 
@@ -50,6 +51,43 @@ def test_capsule_sphere_distance_matches_pybullet_to_1e6(world):
         lb = geometry.base_lower_bound(centre[None], np.array([rho]))[0]
         assert all(lb <= p[8] + 1e-9 for p in base)
     assert checked > 500
+
+
+def test_table_clearance_matches_pybullet_to_1e6(world):
+    """With the elbow below the shoulder (so the upper arm's lowest point moves), the
+    moving links' distance to the table top and its closest points are PyBullet's."""
+    rng = np.random.default_rng(2)
+    c, arm = world.client_id, world.arm_id
+    below = checked = 0
+    for _ in range(300):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        q[1] = rng.uniform(0.0, 0.25)  # upper arm level or down from the shoulder
+        pb.resetJointStatesMultiDof(arm, list(range(6)), [[v] for v in q], [[0.0]] * 6,
+                                    physicsClientId=c)
+        d, arm_pt, table_pt = geometry.table_closest(*geometry.capsule_segments(
+            kin.link_frames(q)))
+        pts = [p for p in pb.getClosestPoints(arm, world._table, 2.0, physicsClientId=c)
+               if p[3] >= 1]  # the shoulder (0) and the base (-1) never move
+        p = min(pts, key=lambda p: p[8])
+        a, b = geometry.capsule_segments(kin.link_frames(q))
+        over = np.all(np.abs(np.vstack([a, b])[:, :2] - TABLE_CENTRE_XY_M) < 0.7)
+        if d < -0.02 or not over:  # PyBullet's slab: 5 cm thick, 1.6 m wide
+            continue
+        assert abs(d - p[8]) < 1e-6
+        if p[8] > 1e-6:  # touching or penetrating: the closest points are not unique
+            assert np.max(np.abs(arm_pt - p[5])) < 1e-6
+            assert np.max(np.abs(table_pt - p[6])) < 1e-6
+        checked += 1
+        below += d < 0
+    assert checked > 30 and below > 0  # shallow penetrations are measured too (d < 0)
+
+
+def test_table_clearance_ignores_the_shoulder():
+    """The shoulder rests 2.4 cm above the table whatever the joints do: it is not the
+    nearest point of a raised arm."""
+    q = np.array([0.3, -1.2, 1.5, -1.9, -1.57, 0.0])  # a working pose, flange ~0.3 m up
+    d, arm_pt, _ = geometry.table_closest(*geometry.capsule_segments(kin.link_frames(q)))
+    assert d > 0.2 and arm_pt[2] > 0.2
 
 
 def test_snapshot_clearance_matches_world_clearance(world):

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from armreflex.training.per import bc_regularised
+from armreflex.training.per import bc_regularised, check_prior_args, check_prior_slice
 from stable_baselines3 import DDPG
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as fn
@@ -45,17 +45,17 @@ class BCDDPG(DDPG):
 
     def __init__(self, *args: Any, prior_alpha: float = 0.0, prior_slice: slice | None = None,
                  prior_zero: bool = False, **kwargs: Any) -> None:
-        if not (isinstance(prior_alpha, int | float) and prior_alpha >= 0):
-            raise ValueError(f"BCDDPG: prior_alpha={prior_alpha!r} must be a number >= 0")
-        if prior_alpha > 0 and prior_slice is None and not prior_zero:
-            raise ValueError(f"BCDDPG: prior_alpha={prior_alpha} needs a prior_slice")
+        check_prior_args("BCDDPG", prior_alpha, prior_slice, prior_zero)
         self.prior_alpha = float(prior_alpha)
         self.prior_slice = prior_slice
         self.prior_zero = bool(prior_zero)
         super().__init__(*args, **kwargs)
+        if kwargs.get("_init_setup_model", True):
+            check_prior_slice("BCDDPG", self)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """TD3's update with the optional behaviour-cloning term in the actor loss."""
+        check_prior_slice("BCDDPG", self)  # a loaded model gets prior_slice from load(...)
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
 

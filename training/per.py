@@ -431,6 +431,54 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         )
 
 
+def check_prior_args(owner: str, prior_alpha: Any, prior_slice: Any, prior_zero: bool) -> None:
+    """Refuse a bad behaviour-cloning setting with one line naming it.
+
+    Parameters
+    ----------
+    owner : str
+        The learner's name, for the message.
+    prior_alpha, prior_slice, prior_zero
+        As :class:`PERSAC` (and :class:`armreflex.training.ddpg_bc.BCDDPG`) take them.
+
+    Raises
+    ------
+    PERConfigError
+    """
+    if not (isinstance(prior_alpha, int | float) and prior_alpha >= 0):
+        raise PERConfigError(f"{owner}: prior_alpha={prior_alpha!r} must be a number >= 0")
+    if prior_slice is not None and not isinstance(prior_slice, slice):
+        raise PERConfigError(f"{owner}: prior_slice={prior_slice!r} must be a slice")
+    if prior_alpha > 0 and prior_slice is None and not prior_zero:
+        raise PERConfigError(f"{owner}: prior_alpha={prior_alpha} needs a prior_slice")
+
+
+def check_prior_slice(owner: str, model: Any) -> None:
+    """Refuse a ``prior_slice`` whose width is not the action's, once the spaces are known.
+
+    Parameters
+    ----------
+    owner : str
+        The learner's name, for the message.
+    model
+        The learner (``prior_alpha``, ``prior_slice``, ``prior_zero`` and its spaces).
+
+    Raises
+    ------
+    PERConfigError
+    """
+    if model.prior_alpha <= 0 or model.prior_zero:
+        return
+    if model.prior_slice is None:
+        raise PERConfigError(f"{owner}: prior_alpha={model.prior_alpha} needs a prior_slice")
+    obs_dim = int(np.prod(model.observation_space.shape))
+    width = len(range(obs_dim)[model.prior_slice])
+    act_dim = int(np.prod(model.action_space.shape))
+    if width != act_dim:
+        raise PERConfigError(f"{owner}: prior_slice={model.prior_slice} selects {width} of "
+                             f"{obs_dim} observation entries; the action has {act_dim}")
+
+
 def bc_regularised(actor_loss: th.Tensor, q_pi: th.Tensor, actions_pi: th.Tensor,
                    observations: th.Tensor, prior_alpha: float, prior_slice: slice | None,
                    prior_zero: bool) -> th.Tensor:
@@ -501,12 +549,7 @@ class PERSAC(SAC):
 
     def __init__(self, *args: Any, prior_alpha: float = 0.0, prior_slice: slice | None = None,
                  prior_zero: bool = False, **kwargs: Any) -> None:
-        if not (isinstance(prior_alpha, int | float) and prior_alpha >= 0):
-            raise PERConfigError(f"PERSAC: prior_alpha={prior_alpha!r} must be a number >= 0")
-        if prior_slice is not None and not isinstance(prior_slice, slice):
-            raise PERConfigError(f"PERSAC: prior_slice={prior_slice!r} must be a slice")
-        if prior_alpha > 0 and prior_slice is None and not prior_zero:
-            raise PERConfigError(f"PERSAC: prior_alpha={prior_alpha} needs a prior_slice")
+        check_prior_args("PERSAC", prior_alpha, prior_slice, prior_zero)
         self.prior_alpha = float(prior_alpha)
         self.prior_slice = prior_slice
         self.prior_zero = bool(prior_zero)
@@ -519,16 +562,7 @@ class PERSAC(SAC):
             self._check_prior_slice()
 
     def _check_prior_slice(self) -> None:
-        if self.prior_alpha <= 0 or self.prior_zero:
-            return
-        if self.prior_slice is None:
-            raise PERConfigError(f"PERSAC: prior_alpha={self.prior_alpha} needs a prior_slice")
-        obs_dim = int(np.prod(self.observation_space.shape))
-        width = len(range(obs_dim)[self.prior_slice])
-        act_dim = int(np.prod(self.action_space.shape))
-        if width != act_dim:
-            raise PERConfigError(f"PERSAC: prior_slice={self.prior_slice} selects {width} of "
-                                 f"{obs_dim} observation entries; the action has {act_dim}")
+        check_prior_slice("PERSAC", self)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """SAC's update with IS-weighted critic loss and TD-priority write-back."""
