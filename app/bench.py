@@ -141,15 +141,16 @@ class Bench:
 
         The cell's seeds are evaluated in blocks of :data:`BLOCK`; each block is
         cached (``<out>/cells/``) under a key of planner, scene, backend, its
-        seeds and the SHA-256 of the code and model files involved, so a longer
-        run reuses a shorter one's episodes, an interrupted bench resumes, and a
-        retrained model is re-measured.
+        seeds and the SHA-256 of the code, the scene file and the model files
+        involved, so a longer run reuses a shorter one's episodes, an
+        interrupted bench resumes, and a retrained model or an edited scene is
+        re-measured.
         """
         n = episodes or self.episodes_for(planner, scene)
         key = f"{planner}@{scene}/{backend}/{n}/{self.seed}"
         if key in self.cells:
             return self.cells[key]
-        fp = _fingerprint(planner)
+        fp = _fingerprint(planner, scene)
         blocks = [self._block(planner, scene, backend, start,
                               min(BLOCK, self.seed + n - start), fp)
                   for start in range(self.seed, self.seed + n, BLOCK)]
@@ -557,15 +558,22 @@ def _training_seed_floor() -> str:
     return f"{TRAIN_SEED_BASE:,}"
 
 
-def _fingerprint(planner: str) -> str:
-    """SHA-256 over the source of the packages and the model files a planner uses."""
+def _fingerprint(planner: str, scene: str) -> str:
+    """SHA-256 over the packages' source, the scene's TOML and the model files a planner uses.
+
+    Only the cell's own scene file counts, so editing one scene re-measures
+    that scene's cells and no other.
+    """
+    from armreflex.sim.scene import resolve_scene_path
+
     h = hashlib.sha256()
     root = Path(__file__).resolve().parent.parent
-    files = sorted((root / "sim").rglob("*.toml"))
+    files = []
     for package in ("common", "hw_model", "sim", "sw"):
         files += sorted((root / package).rglob("*.py"))
     for f in files:
         h.update(f.read_bytes())
+    h.update(resolve_scene_path(scene).read_bytes())
     from armreflex.common.files import models_dir
     from armreflex.sw.controller import GLOBAL_POLICY, SPECS
 

@@ -36,9 +36,24 @@ def test_a_longer_cell_reuses_a_shorter_ones_blocks(tmp_path, counted) -> None:
 
 def test_a_changed_model_file_is_measured_again(tmp_path, counted, monkeypatch) -> None:
     bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", "static")
-    monkeypatch.setattr(bench_mod, "_fingerprint", lambda planner: "another model")
+    monkeypatch.setattr(bench_mod, "_fingerprint", lambda planner, scene: "another model")
     bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", "static")
     assert counted == [(1000, 1), (1000, 1)]
+
+
+def test_an_edited_scene_is_measured_again_and_only_its_cells(tmp_path, counted) -> None:
+    from armreflex.sim.scene import resolve_scene_path
+
+    scene = tmp_path / "mine.toml"
+    scene.write_text(resolve_scene_path("static").read_text())
+    bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", str(scene))
+    bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", "static")
+    bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", str(scene))  # unchanged: reused
+    assert len(counted) == 2
+    scene.write_text(scene.read_text() + "\n# edited\n")
+    bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", str(scene))
+    bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", "static")  # another scene: reused
+    assert len(counted) == 3
 
 
 def test_headline_cells_are_the_floor_and_hrl_on_the_headline_scenes(tmp_path) -> None:
