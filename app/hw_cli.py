@@ -120,8 +120,8 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
-MAX_LANES = 27
-"""Cap on MAC lanes: each takes a MULT18, the LFE5U-25F has 28 and the interlock needs one."""
+MAX_LANES = 25
+"""Cap on MAC lanes: each takes a MULT18, the LFE5U-25F has 28 and the interlock needs three."""
 MAX_VECTORS = 100_000
 """Cap on co-simulation vectors (about an hour of Icarus)."""
 BOARDS = ("ulx3s-25f",)
@@ -129,7 +129,7 @@ BOARDS = ("ulx3s-25f",)
 
 def _lanes(text: str) -> int:
     return _bounded_int(text, 1, MAX_LANES, "the LFE5U-25F has 28 MULT18 and the interlock "
-                        "needs one")
+                        "needs three")
 
 
 def _vectors(text: str) -> int:
@@ -178,7 +178,7 @@ def _board_options(p: argparse.ArgumentParser, board_required: bool = False) -> 
                    help="nextpnr seeds; Fmax is reported as min/median/max (default 1 2 3)")
     p.add_argument("--sys-clk-mhz", type=float, default=None,
                    help="system clock made by the PLL from 25 MHz, exact dividers only "
-                        "(default: the board top's, 87.5)")
+                        "(default: the board top's, 81.25)")
 
 
 def _board_args(args: argparse.Namespace) -> tuple[list[int], float]:

@@ -63,8 +63,8 @@ def test_shipped_configuration_has_not_drifted():
         assert got[key] == base[key], (key, got[key], base[key])
     for key in ("dff_cells", "cells"):
         assert abs(got[key] - base[key]) <= RESOURCE_TOL * base[key], (key, got[key], base[key])
-    # every lane and the interlock squarer are multipliers; the device has 28 MULT18
-    assert DEFAULT_LANES + 1 <= got["multipliers"]
+    # every lane and the interlock's three squarers are multipliers; the device has 28 MULT18
+    assert DEFAULT_LANES + 3 <= got["multipliers"]
     board = json.loads(BASELINE.read_text())["board"]
     assert board["layer_sizes"] == got["layer_sizes"] and board["lanes"] == got["lanes"]
     assert board["cycles"]["accelerator"] == got["cycles"]

@@ -72,7 +72,7 @@ FORMAL_LANES = 2
 
 # the data that the stream checks leave free (Yosys selections, hierarchy names of the wrappers)
 CUT_ENGINE_DATA = "top.dut.output/w:lut_q"
-CUT_INTERLOCK_DATA = "top.dut/w:sq"
+CUT_INTERLOCK_DATA = "top.dut/w:sq*"  # the three squarers and their sums
 
 
 def formal_image(interlock: InterlockConfig = FORMAL_INTERLOCK) -> AcceleratorImage:
@@ -103,8 +103,8 @@ def engine_response_bound(image: AcceleratorImage, lanes: int) -> int:
 def interlock_response_bound(n_spheres: int, n_obstacles: int) -> int:
     """Unblocked cycles a geometry waits between its last word and its result.
 
-    The compare loop takes three cycles per (sphere, point) pair, and three
-    more cover the pipeline and the last compare: ``3·S·2M + 3``, which is the
+    The compare loop takes one cycle per (sphere, point) pair, and four
+    more cover the pipeline and the last compare: ``S·2M + 4``, which is the
     interlock latency less the geometry words and the result's own cycle. The
     bound is tight (one less fails).
     """

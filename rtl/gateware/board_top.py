@@ -22,9 +22,10 @@ from armreflex.rtl.gateware.spi import SpiSlave
 from armreflex.rtl.gateware.top import Accelerator, accelerator_latency
 
 BOARD_CLK_HZ = 25e6
-#: 25 MHz · 7 / 2: the lowest exact PLL clock at which the shipped 69-64-64-6 actor's 437
-#: cycles take ≤ 5 µs (4.994 µs); docs/board.md gives the seed spread it is timed at
-DEFAULT_SYS_CLK_HZ = 87.5e6
+#: 25 MHz · 13 / 4: the shipped 69-64-64-6 actor's 393 cycles take 4.837 µs (≤ 5 µs from
+#: 78.6 MHz up), with room below the placements' Fmax for the seed spread (seed 2: 88.9 MHz);
+#: docs/board.md gives the seeds it is timed at
+DEFAULT_SYS_CLK_HZ = 81.25e6
 #: SPI signal → ULX3S GPIO connector pin (amaranth-boards ``gpio`` 0; silkscreen GP0…GP3).
 HOST_SPI_PINS = {"cs_n": "0+", "clk": "1+", "copi": "2+", "cipo": "3+"}
 #: LED index → what it shows.

@@ -1,8 +1,9 @@
 """The safety interlock: squared sphere–obstacle distances against two thresholds.
 
-Bit-exact with :func:`armreflex.hw_model.interlock.interlock`. One multiplier
-squares one axis difference per cycle; a pair (sphere, obstacle point) takes
-three cycles, all pairs ``3·S·2M`` cycles after the geometry has loaded.
+Bit-exact with :func:`armreflex.hw_model.interlock.interlock`. Three
+multipliers (one MULT18X18D per axis) square a pair's (sphere, obstacle point)
+three axis differences in the same cycle, so all pairs take ``S·2M`` cycles
+after the geometry has loaded.
 The geometry stream's word order is :mod:`armreflex.hw_model.codec`'s; the
 thresholds are the image's (its :class:`~armreflex.hw_model.interlock.InterlockConfig`).
 """
@@ -17,12 +18,17 @@ from armreflex.hw_model.codec import geometry_length, valid_words
 from armreflex.hw_model.image import AcceleratorImage
 from armreflex.hw_model.interlock import D2_BITS, D2_NONE, Status
 
+# cycles after a geometry's last RUN issue, with the result's own cycle: diff, square,
+# partial sum, d2, compare
+PIPELINE_CYCLES = 5
+AXES = 3  # one squarer per axis
+
 ResultLayout = data.StructLayout({"status": unsigned(2), "min_d2": unsigned(D2_BITS)})
 
 
 def interlock_latency(n_spheres: int, n_obstacles: int) -> int:
     """Cycles from the first geometry word to the result beat (no stalls, both ends counted)."""
-    return geometry_length(n_spheres, n_obstacles) + 3 * n_spheres * 2 * n_obstacles + 4
+    return geometry_length(n_spheres, n_obstacles) + n_spheres * 2 * n_obstacles + PIPELINE_CYCLES
 
 
 class Interlock(wiring.Component):
@@ -68,20 +74,16 @@ class Interlock(wiring.Component):
 
         p = Signal(range(P + 1))
         s = Signal(range(S + 1))
-        a = Signal(range(3))
         issue = Signal()
-        # pipeline: diff (1) -> square (2) -> sum over axes (3) -> compare (4)
-        v1, end1 = Signal(), Signal()
-        p1 = Signal.like(p)
-        diff = Signal(signed(17))
-        a1 = Signal.like(a)
-        v2, end2 = Signal(), Signal()
-        p2 = Signal.like(p)
-        a2 = Signal.like(a)
-        sq = Signal(unsigned(34))
+        # pipeline: diff (1) -> square (2) -> x² + y², z² (3) -> d2 (4) -> compare
+        v1, v2, v3, v4 = Signal(), Signal(), Signal(), Signal()
+        end1, end2, end3 = Signal(), Signal(), Signal()
+        p1, p2, p3, p4 = (Signal.like(p, name=f"p{i}") for i in range(1, 5))
+        diff = [Signal(signed(17), name=f"diff{a}") for a in range(AXES)]
+        sq = [Signal(unsigned(34), name=f"sq{a}") for a in range(AXES)]
+        sq_xy = Signal(unsigned(D2_BITS))
+        sq_z = Signal(unsigned(D2_BITS))
         d2 = Signal(unsigned(D2_BITS))
-        v3 = Signal()
-        p3 = Signal.like(p)
         stop, slow = Signal(), Signal()
         min_d2 = Signal(unsigned(D2_BITS), init=D2_NONE)
         done = Signal()
@@ -95,17 +97,15 @@ class Interlock(wiring.Component):
                             m.d.sync += r.eq(self.geo.payload)
                     m.d.sync += widx.eq(widx + 1)
                     with m.If(widx == nwords - 1):
-                        m.d.sync += [widx.eq(0), p.eq(0), s.eq(0), a.eq(0)]
+                        m.d.sync += [widx.eq(0), p.eq(0), s.eq(0)]
                         m.next = "RUN"
             with m.State("RUN"):
                 m.d.comb += issue.eq(1)
-                m.d.sync += a.eq(Mux(a == 2, 0, a + 1))
-                with m.If(a == 2):
-                    m.d.sync += s.eq(Mux(s == S - 1, 0, s + 1))
-                    with m.If(s == S - 1):
-                        m.d.sync += p.eq(p + 1)
-                        with m.If(p == P - 1):
-                            m.next = "WAIT"
+                m.d.sync += s.eq(Mux(s == S - 1, 0, s + 1))
+                with m.If(s == S - 1):
+                    m.d.sync += p.eq(p + 1)
+                    with m.If(p == P - 1):
+                        m.next = "WAIT"
             with m.State("WAIT"):
                 with m.If(done):
                     m.next = "RESULT"
@@ -125,25 +125,27 @@ class Interlock(wiring.Component):
         sph_arr = Array(Array(sph[3 * i: 3 * i + 3]) for i in range(S))
         pts_arr = Array(Array(pts[3 * i: 3 * i + 3]) for i in range(P))
         m.d.sync += [
-            v1.eq(issue), p1.eq(p), a1.eq(a),
-            end1.eq(issue & (a == 2) & (s == S - 1) & (p == P - 1)),
-            diff.eq(pts_arr[p][a] - sph_arr[s][a]),
-            v2.eq(v1), p2.eq(p1), a2.eq(a1), end2.eq(end1),
-            sq.eq(diff * diff),
-            v3.eq(v2 & (a2 == 2)), p3.eq(p2),
+            v1.eq(issue), p1.eq(p),
+            end1.eq(issue & (s == S - 1) & (p == P - 1)),
+            *(diff[a].eq(pts_arr[p][a] - sph_arr[s][a]) for a in range(AXES)),
+            v2.eq(v1), p2.eq(p1), end2.eq(end1),
+            *(sq[a].eq(diff[a] * diff[a]) for a in range(AXES)),
+            # the sum of three squares in two registered adds (one carry chain each)
+            v3.eq(v2), p3.eq(p2), end3.eq(end2),
+            sq_xy.eq(sq[0] + sq[1]), sq_z.eq(sq[2]),
+            v4.eq(v3), p4.eq(p3),
+            d2.eq(sq_xy + sq_z),
         ]
-        with m.If(v2):
-            m.d.sync += d2.eq(Mux(a2 == 0, sq, d2 + sq))
-        with m.If(end2):
+        with m.If(end3):
             m.d.sync += done.eq(1)  # the last compare happens in the same cycle as done
         valid_bits = Signal(16 * nvw)
         m.d.comb += valid_bits.eq(Cat(*vwords))
         pv = Signal()
         kind = Signal()
-        m.d.comb += [pv.eq(valid_bits.bit_select(p3, 1)), kind.eq(p3 >= M)]
+        m.d.comb += [pv.eq(valid_bits.bit_select(p4, 1)), kind.eq(p4 >= M)]
         stop_t = Mux(kind, img.stop_sq[1], img.stop_sq[0])
         slow_t = Mux(kind, img.slow_sq[1], img.slow_sq[0])
-        with m.If(v3 & pv):
+        with m.If(v4 & pv):
             with m.If(d2 < stop_t):
                 m.d.sync += stop.eq(1)
             with m.If(d2 < slow_t):

@@ -14,16 +14,16 @@ memories and wires the stages to them:
    operand registers, per-lane multiplier operands;
 3. MAC (:class:`~.mlp_stages.MacArray`, 2 cycles): product register (one
    MULT18X18D per lane), 40-bit accumulator whose start value is bias +
-   rounding constant; then ``G - 1`` cycles of split-mode reduction;
-4. write-back (:class:`~.mlp_stages.WriteBack`, 1 cycle): snapshot,
-   requantisation, write into the next layer's bank.
+   rounding constant;
+4. write-back (:class:`~.mlp_stages.WriteBack`, 1 cycle): snapshot, then
+   ``G - 1`` cycles of split-mode reduction on the snapshot, requantisation,
+   write into the next layer's bank.
 
 A write-back lands ``5 + G`` cycles (the sum of those latencies, the drain)
 after a pass's last issue. After the last pass of a layer the engine waits
 the layer's gap (:attr:`~.schedule.LayerPlan.wait`): the whole drain before
-the output phase and after a split-mode layer, less or nothing after a
-row-mode hidden layer whose next layer reads the last pass's neurons late
-enough (:func:`~.schedule.overlap_gap`). After the last layer the output
+the output phase, less or nothing after a hidden layer whose next layer reads
+every pass's neurons late enough (:func:`~.schedule.overlap_gap`). After the last layer the output
 stage (:class:`~.mlp_stages.OutputStage`) sends the ``D_L`` words through the
 LUT and the clip out of the ``act`` stream.
 
@@ -195,6 +195,6 @@ class MlpEngine(wiring.Component):
                         m.d.comb += [wr.addr.eq(seq.sr), wr.data.eq(self.obs.payload),
                                      wr.en.eq(seq.token.valid & (seq.sb == j))]
                 with m.If(wb.bank_we[bi][j]):
-                    m.d.comb += [wr.addr.eq(wb.bank_row), wr.data.eq(wb.bank_wdata[j]),
+                    m.d.comb += [wr.addr.eq(wb.bank_row[j]), wr.data.eq(wb.bank_wdata[j]),
                                  wr.en.eq(1)]
         return m

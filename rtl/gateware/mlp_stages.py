@@ -4,11 +4,12 @@
    addresses and the decision's ``busy``/``cycles``/``decisions`` registers;
 2. :class:`OperandStage`: memory outputs, operand registers and the
    per-lane multiplier operands (the broadcast activation fans out here);
-3. :class:`MacArray`: one product register per lane (a MULT18X18D), the 40-bit
-   accumulators, and the split-mode reduction of the group accumulators;
-4. :class:`WriteBack`: the snapshot of the accumulators, requantisation
-   (saturate, ReLU) and the writes into the next layer's activation bank or
-   the output pre-activations ``z``;
+3. :class:`MacArray`: one product register per lane (a MULT18X18D) and the
+   40-bit accumulators;
+4. :class:`WriteBack`: the snapshot of the accumulators, the split-mode
+   reduction of the group sums on the snapshot, requantisation (saturate,
+   ReLU) and the writes into the next layer's activation bank or the output
+   pre-activations ``z``;
 5. :class:`OutputStage`: ``z`` → LUT → (+ the residual hint) → clip → the
    ``act`` stream;
 6. :class:`ResidualHint` (residual images only): captures the prior-step
@@ -242,7 +243,9 @@ class OperandStage(wiring.Component):
         t1 = Signal(layout)
         load1, par1, xl1 = Signal(), Signal(), Signal(ACT)
         sel1 = [Signal(_r(N), name=f"sel1_{g}") for g in range(gmax)]
-        m.d.sync += [t1.eq(self.token), load1.eq(self.load), par1.eq(self.token.lyr[0]),
+        # the bank parity a segment reads: its layer's
+        par_of = Array(Const(lp.layer % 2, 1) for lp in plans)
+        m.d.sync += [t1.eq(self.token), load1.eq(self.load), par1.eq(par_of[self.token.lyr]),
                      xl1.eq(self.obs)]
         for g in range(gmax):
             t = self.sb + g
@@ -267,15 +270,16 @@ class OperandStage(wiring.Component):
             xj = Signal(ACT, name=f"xsel{j}")
             m.d.comb += xj.eq(x2[0])
             for li, lp in enumerate(plans):
-                if lp.groups > 1 and j // lp.d_out < lp.groups:
+                w = lp.lanes_per_group(N)
+                if lp.groups > 1 and j // w < lp.groups:
                     with m.If(t2.lyr == li):
-                        m.d.comb += xj.eq(x2[j // lp.d_out])
+                        m.d.comb += xj.eq(x2[j // w])
             m.d.sync += [self.x[j].eq(xj), self.w[j].eq(w2[j]), self.b[j].eq(bias2[j])]
         return m
 
 
 class MacArray(wiring.Component):
-    """N multiply-accumulate lanes and the split-mode reduction.
+    """N multiply-accumulate lanes.
 
     Parameters
     ----------
@@ -293,7 +297,7 @@ class MacArray(wiring.Component):
     acc : Out(signed(40)).array(N)
         The accumulators.
     done : Out(1)
-        A pass's sums (reduced in split mode) are in ``acc[0 .. d_out-1]``.
+        A pass's sums (per lane; the group sums of a split-mode pass) are in ``acc``.
     lyr, ps : Out
         Layer and pass of the finished sums.
     """
@@ -313,7 +317,6 @@ class MacArray(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         plans, N = self.plans, self.lanes
-        gmax = max(lp.groups for lp in plans)
         acc = self.acc
 
         # products: one MULT18X18D per lane
@@ -324,46 +327,31 @@ class MacArray(wiring.Component):
         for j in range(N):
             m.d.sync += [prod[j].eq(self.w[j] * self.x[j]), bias3[j].eq(self.b[j])]
 
-        # accumulate; after a pass's last issue, add the group accumulators into group 0
-        post = Signal()
-        post_cnt = Signal(range(gmax + 1))
+        # accumulate; the pass's last product makes its sums done one cycle later
         with m.If(t3.valid):
             for j in range(N):
                 m.d.sync += acc[j].eq(Mux(t3.first, bias3[j], acc[j]) + prod[j])
+        m.d.sync += self.done.eq(t3.valid & t3.last)
         with m.If(t3.valid & t3.last):
-            m.d.sync += [post.eq(1), self.lyr.eq(t3.lyr), self.ps.eq(t3.ps)]
-            for li, lp in enumerate(plans):
-                with m.If(t3.lyr == li):
-                    m.d.sync += post_cnt.eq(lp.groups - 1)
-        m.d.comb += self.done.eq(post & (post_cnt == 0))
-        with m.If(post):
-            with m.If(post_cnt != 0):
-                m.d.sync += post_cnt.eq(post_cnt - 1)
-                for li, lp in enumerate(plans):
-                    if lp.groups == 1:
-                        continue
-                    do, g = lp.d_out, lp.groups
-                    with m.If(self.lyr == li):
-                        for o in range(do):
-                            m.d.sync += acc[o].eq(acc[o] + acc[do + o])
-                            for gg in range(1, g):
-                                nxt = acc[(gg + 1) * do + o] if gg + 1 < g else Const(0)
-                                m.d.sync += acc[gg * do + o].eq(nxt)
-            with m.Else():
-                m.d.sync += post.eq(0)
+            m.d.sync += [self.lyr.eq(t3.lyr), self.ps.eq(t3.ps)]
         return m
 
 
 class WriteBack(wiring.Component):
-    """Snapshot, requantise (saturate, ReLU) and write a pass's outputs.
+    """Snapshot, reduce (split mode), requantise (saturate, ReLU) and write a pass's outputs.
 
-    Hidden layer ``l`` writes neuron ``p·N + j`` into row ``p`` of lane ``j``'s
-    bank of parity ``(l + 1) % 2``; the output layer fills ``z``.
+    The snapshot takes all the accumulators when a pass is done, so the next
+    pass accumulates at once. In split mode it then adds the ``G`` group sums
+    into group 0 (``G - 1`` cycles, one two-input add per neuron and cycle);
+    the plan leaves at least that many cycles between two snapshots. A
+    segment of hidden layer ``l`` writes neuron ``n = n0 + p·W + o`` of pass
+    ``p`` into row ``n // N`` of bank ``n % N`` of parity ``(l + 1) % 2``; the
+    output layer fills ``z``.
 
     Parameters
     ----------
     plans : list of LayerPlan
-        The schedule (shifts, sizes).
+        The schedule (shifts, sizes, groups).
     lanes : int
         N.
     bank_depth : int
@@ -375,15 +363,15 @@ class WriteBack(wiring.Component):
         From :class:`MacArray`.
     bank_we : Out(1).array(2, N)
         Write enable of every bank (parity, lane).
-    bank_row : Out(range(bank_depth))
-        The row written.
+    bank_row : Out(range(bank_depth)).array(N)
+        The row written in every bank.
     bank_wdata : Out(signed(16)).array(N)
         The value written into lane ``j``'s bank.
     z : Out(signed(16)).array(D_L)
         The output layer's saturated pre-activations.
     """
 
-    latency = 1  # the snapshot; the write happens at the next edge
+    latency = 1  # the snapshot (row mode); the write happens at the next edge
 
     def __init__(self, plans: list[LayerPlan], lanes: int, bank_depth: int) -> None:
         self.plans, self.lanes = plans, lanes
@@ -391,38 +379,75 @@ class WriteBack(wiring.Component):
         super().__init__({
             "done": In(1), "lyr": In(lay["lyr"].shape), "ps": In(lay["ps"].shape),
             "acc": In(ACC).array(lanes),
-            "bank_we": Out(1).array(2, lanes), "bank_row": Out(range(bank_depth)),
+            "bank_we": Out(1).array(2, lanes), "bank_row": Out(range(bank_depth)).array(lanes),
             "bank_wdata": Out(ACT).array(lanes), "z": Out(ACT).array(plans[-1].d_out),
         })
 
     def elaborate(self, platform):
         m = Module()
-        plans, N, L = self.plans, self.lanes, len(self.plans)
+        plans, N = self.plans, self.lanes
+        out_layer = plans[-1].layer
+        widths = [lp.lanes_per_group(N) for lp in plans]
         # the snapshot keeps the requantisers' inputs still while the next pass
-        # accumulates, and cuts the accumulator -> buffer timing path
-        wide = max(min(N, lp.d_out) for lp in plans)
+        # accumulates, holds the group sums while they are reduced, and cuts the
+        # accumulator -> buffer timing path
+        wide = max(min(N, lp.d_out) if lp.groups == 1 else lp.groups * w
+                   for lp, w in zip(plans, widths, strict=True))
         snap = [Signal(ACC, name=f"snap{j}") for j in range(wide)]
-        wb, wb_lyr, wb_ps = Signal(), Signal.like(self.lyr), Signal.like(self.ps)
-        m.d.sync += wb.eq(self.done)
+        gmax = max(lp.groups for lp in plans)
+        pending, cnt = Signal(), Signal(range(gmax))
+        wb_lyr, wb_ps = Signal.like(self.lyr), Signal.like(self.ps)
+        fire = Signal()
+        m.d.comb += fire.eq(pending & (cnt == 0))
         with m.If(self.done):
-            m.d.sync += [wb_lyr.eq(self.lyr), wb_ps.eq(self.ps)]
+            m.d.sync += [pending.eq(1), wb_lyr.eq(self.lyr), wb_ps.eq(self.ps)]
             m.d.sync += [snap[j].eq(self.acc[j]) for j in range(wide)]
-        m.d.comb += self.bank_row.eq(wb_ps)
-        for li, lp in enumerate(plans):
-            hit = wb & (wb_lyr == li)
-            for j in range(min(N, lp.d_out)):
-                q = saturate(m, snap[j] >> lp.shift)
-                if li < L - 1:
-                    r = Signal(ACT, name=f"relu{li}_{j}")
-                    m.d.comb += r.eq(Mux(q[-1], 0, q))
-                    with m.If(hit):
-                        m.d.comb += [self.bank_wdata[j].eq(r),
-                                     self.bank_we[(li + 1) % 2][j].eq(1)]
+            for li, lp in enumerate(plans):
+                with m.If(self.lyr == li):
+                    m.d.sync += cnt.eq(lp.groups - 1)
+        with m.Elif(pending & (cnt != 0)):
+            m.d.sync += cnt.eq(cnt - 1)
+            for li, lp in enumerate(plans):
+                if lp.groups == 1:
                     continue
+                w, g = widths[li], lp.groups
+                with m.If(wb_lyr == li):
+                    for o in range(w):
+                        m.d.sync += snap[o].eq(snap[o] + snap[w + o])
+                        for gg in range(1, g):
+                            nxt = snap[(gg + 1) * w + o] if gg + 1 < g else Const(0)
+                            m.d.sync += snap[gg * w + o].eq(nxt)
+        with m.Elif(fire):
+            m.d.sync += pending.eq(0)
+        for li, lp in enumerate(plans):
+            hit = fire & (wb_lyr == li)
+            w = widths[li]
+            outs = min(w, lp.d_out)
+            q = [saturate(m, snap[o] >> lp.shift) for o in range(outs)]
+            if lp.layer < out_layer:
+                r = [Signal(ACT, name=f"relu{li}_{o}") for o in range(outs)]
+                m.d.comb += [r[o].eq(Mux(q[o][-1], 0, q[o])) for o in range(outs)]
+                # bank b takes neuron o = b mod W of every pass (W divides N when P > 1)
+                data_of, rows = {}, {}
                 for p in range(lp.passes):
-                    if p * N + j < lp.d_out:
+                    for o in range(outs):
+                        n = lp.n0 + p * w + o
+                        if n < lp.n0 + lp.d_out:
+                            assert data_of.setdefault(n % N, o) == o
+                            rows.setdefault(p, []).append((n % N, n // N))
+                with m.If(hit):
+                    m.d.comb += [self.bank_wdata[b].eq(r[o]) for b, o in data_of.items()]
+                for p, banks in rows.items():
+                    with m.If(hit & (wb_ps == p)):
+                        for b, row in banks:
+                            m.d.comb += [self.bank_we[(lp.layer + 1) % 2][b].eq(1),
+                                         self.bank_row[b].eq(row)]
+                continue
+            for p in range(lp.passes):
+                for o in range(outs):
+                    if p * w + o < lp.d_out:
                         with m.If(hit & (wb_ps == p)):
-                            m.d.sync += self.z[p * N + j].eq(q)
+                            m.d.sync += self.z[lp.n0 + p * w + o].eq(q[o])
         return m
 
 

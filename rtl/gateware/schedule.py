@@ -1,26 +1,40 @@
 """The MLP engine's static schedule: lane assignment, memory contents and latency.
 
 Every layer ``l`` (``D_in → D_out``) runs on N lanes, one 16×16 MAC per lane
-per cycle:
+per cycle, in passes. A pass computes ``W`` neurons with ``G`` lane groups of
+``W`` lanes each (``G·W ≤ N``); group ``g`` takes inputs ``i ≡ g (mod G)``,
+interleaved, so a pass takes ``ceil(D_in/G)`` issue cycles, and in pass ``p``
+lane ``g·W + o`` works on neuron ``p·W + o``:
 
-* **row mode** (``D_out ≥ N``, and always for the first layer): ``P = ceil(D_out/N)``
-  passes of ``D_in`` issue cycles; in pass ``p`` lane ``j`` computes neuron
-  ``p·N + j``.
-* **split mode** (``D_out < N``, later layers): ``G = N // D_out`` lane groups
-  share the inputs, interleaved: group ``g`` takes inputs ``i ≡ g (mod G)``,
-  so one pass takes ``ceil(D_in/G)`` cycles, followed by ``G - 1`` cycles that
-  add the group accumulators into group 0. The sum is exact (40-bit, no
-  wrap), so the split gives the same bits as the row order.
+* **row mode** (``G = 1``, ``W = N``; always for the first layer, whose first
+  pass takes the observation words as they stream in): ``P = ceil(D_out/N)``
+  passes of ``D_in`` issue cycles;
+* **split mode** (``G ≥ 2``, not the first layer's first pass): one pass
+  with ``W = D_out`` and ``G = N // D_out`` when ``D_out < N``, otherwise
+  ``P = ceil(D_out/W)`` passes with a ``W`` that divides ``N`` (a pass's
+  neurons then share one bank row).
+
+A layer is one segment (:class:`LayerPlan`) of one ``(G, W)``, or a row-mode
+pass of ``N`` neurons and a split-mode rest (:func:`layer_segments`), whichever
+takes the fewest issue cycles. For the shipped 69-64-64-6 actor on 24 lanes
+each hidden layer is a row pass and 5 split passes of ``G = 3``, ``W = 8``:
+69 + 5·23 = 184 and 64 + 5·22 = 174 issue cycles (3 row passes took 207 and
+192), 374 in all with the output layer's 16, against the ideal 370.7.
+
+The group accumulators of a pass are snapshotted when the pass ends and added
+into group 0 in the write-back stage (``G - 1`` cycles), so the next pass
+accumulates at once. The sum is exact (40-bit, no wrap), so the split gives
+the same bits as the row order.
 
 Each lane's weight memory holds its words in issue order, so its read address
 is one counter that steps with every issue. Padding words are 0.
 
 Between a layer's last issue and the next layer's first one the issue stage
 waits :attr:`LayerPlan.gap` cycles. The full drain (``5 + G``) is only needed
-before the output phase and after a split-mode layer; after a row-mode hidden
-layer the next layer may start at once when its first read of a neuron of the
-last pass comes after that pass's write-back (:func:`overlap_gap`): for the
-shipped 69-64-64-6 actor at 24 lanes both hidden-layer drains vanish.
+before the output phase; a hidden layer may overlap the next one when the
+next layer's first read of a neuron of each pass comes after that pass's
+write-back (:func:`overlap_gap`): for the shipped 69-64-64-6 actor at 24
+lanes both hidden-layer drains vanish.
 """
 
 from __future__ import annotations
@@ -37,27 +51,38 @@ RESIDUAL_ADD_CYCLES = 1  # the output stage's register between the residual add 
 
 @dataclass(frozen=True)
 class LayerPlan:
-    """Schedule of one layer.
+    """Schedule of one segment of a layer: a run of passes with one ``(G, W)``.
+
+    A layer is one segment, or two: a row-mode pass and a split-mode rest
+    (the first layer's first pass must be row mode, and the rest may use the
+    lanes better split).
 
     Parameters
     ----------
     d_in, d_out : int
-        Layer sizes.
+        Inputs of the layer, neurons of this segment.
     groups : int
         G (1 in row mode).
     passes : int
-        P (1 in split mode).
+        P.
     issues : int
         Issue cycles per pass.
     weight_base : int
-        First weight word of this layer in every lane memory.
+        First weight word of this segment in every lane memory.
     pass_base : int
-        First bias word of this layer.
+        First bias word of this segment.
     shift : int
         Requantisation shift.
     gap : int
-        Idle issue cycles after the layer's last issue (set by :func:`plan`;
+        Idle issue cycles after the segment's last issue (set by :func:`plan`;
         -1: the full drain).
+    width : int
+        W, neurons per pass (lanes per group; 0: N in row mode, ``d_out`` in split mode).
+    layer : int
+        The actor layer (its weights; bank parity ``layer % 2`` is read,
+        ``(layer + 1) % 2`` written).
+    n0 : int
+        The layer's neuron that is this segment's neuron 0.
     """
 
     d_in: int
@@ -69,6 +94,15 @@ class LayerPlan:
     pass_base: int
     shift: int
     gap: int = -1
+    width: int = 0
+    layer: int = 0
+    n0: int = 0
+
+    def lanes_per_group(self, lanes: int) -> int:
+        """W: neurons per pass, one lane of every group each."""
+        if self.width:
+            return self.width
+        return lanes if self.groups == 1 else self.d_out
 
     @property
     def drain(self) -> int:
@@ -77,42 +111,106 @@ class LayerPlan:
 
     @property
     def wait(self) -> int:
-        """Idle issue cycles after this layer's last issue (:attr:`gap`, else the drain)."""
+        """Idle issue cycles after this segment's last issue (:attr:`gap`, else the drain)."""
         return self.drain if self.gap < 0 else self.gap
 
 
-def overlap_gap(cur: LayerPlan, nxt: LayerPlan, lanes: int) -> int:
-    """Idle cycles needed between row-mode layer ``cur``'s last issue and ``nxt``'s first.
+def overlap_gap(done: list[LayerPlan], nxt: LayerPlan, lanes: int) -> int:
+    """Idle cycles needed between the last issue of ``done[-1]`` and ``nxt``'s first.
 
-    The last issue of pass ``p`` is at cycle ``-(P-1-p)·I`` (``I`` issues per
-    pass, the layer's last issue at 0), and its neurons ``p·N …`` are written
-    at the end of cycle ``drain - (P-1-p)·I``; a bank read issued in cycle
-    ``c`` sees a write of the end of cycle ``c - 1`` or earlier. ``nxt`` issue
-    ``k`` (at cycle ``gap + 1 + k``) first reads neuron ``p·N`` at
-    ``k = p·N`` in row mode and ``k = p·N // G`` in split mode. The
-    accumulators need no wait in row mode: the next token's first product
-    lands one cycle after the snapshot, as between the passes of a layer.
+    With ``done[-1]``'s last issue at cycle 0, the last issue of pass ``p`` of
+    a segment is ``behind`` cycles earlier, and its neurons ``n0 + p·W …``
+    are written at the end of cycle ``drain - behind``; a bank read issued in
+    cycle ``c`` sees a write of the end of cycle ``c - 1`` or earlier. ``nxt``
+    issue ``k`` (at cycle ``gap + 1 + k``) first reads neuron ``n`` at
+    ``k = n // G_nxt``. Every segment of the previous layer counts, not only
+    the last. The accumulators need no wait: the next token's first product
+    lands one cycle after the snapshot, as between the passes of a layer; but
+    the last reduction (``G - 1`` cycles on the snapshot) must end before
+    ``nxt``'s first pass snapshots, so ``gap ≥ G - I_nxt``. A next segment of
+    the same layer reads nothing that this layer writes.
 
     Parameters
     ----------
-    cur, nxt : LayerPlan
-        A row-mode layer (``cur.groups == 1``) and the layer after it.
+    done : list of LayerPlan
+        The segments so far, in order, with their gaps set (the last one's aside).
+    nxt : LayerPlan
+        The segment after them.
     lanes : int
         N.
 
     Returns
     -------
     int
-        The gap, ``0 .. cur.drain``.
+        The gap, ``>= 0``.
     """
-    if cur.groups != 1:
-        raise ValueError("overlap_gap: only a row-mode layer can overlap the next one")
-    need = 0
-    for p in range(cur.passes):
-        behind = (cur.passes - 1 - p) * cur.issues
-        k0 = (p * lanes) // nxt.groups
-        need = max(need, cur.drain - behind - k0)
+    cur = done[-1]
+    need = max(0, cur.groups - nxt.issues)
+    if nxt.layer == cur.layer:
+        return need
+    end = 0  # the walked segment's last issue, relative to cur's
+    for i in range(len(done) - 1, -1, -1):
+        seg = done[i]
+        if seg.layer != cur.layer:
+            break
+        if i < len(done) - 1:
+            after = done[i + 1]
+            end -= after.passes * after.issues + seg.wait
+        width = seg.lanes_per_group(lanes)
+        for p in range(seg.passes):
+            behind = (seg.passes - 1 - p) * seg.issues - end
+            k0 = (seg.n0 + p * width) // nxt.groups
+            need = max(need, seg.drain - behind - k0)
     return need
+
+
+def layer_options(d_in: int, d_out: int, lanes: int, first: bool) -> list[tuple[int, int]]:
+    """The ``(G, W)`` a segment may run with: row mode, and for a later one every split.
+
+    A split with more than one pass needs ``W`` to divide ``N`` and at least
+    ``G`` issues per pass (the snapshot's reduction takes ``G - 1`` cycles).
+    """
+    out = [(1, lanes)]
+    if first:
+        return out
+    for g in range(2, lanes + 1):
+        if d_out <= lanes // g:
+            w = d_out
+            if lanes // d_out != g:
+                continue  # one pass: the most groups that fit
+        else:
+            w = lanes // g
+            if lanes % w or -(-d_in // g) < g:
+                continue
+        out.append((g, w))
+    return out
+
+
+def _cost(d_in: int, d_out: int, gw: tuple[int, int]) -> tuple[int, int]:
+    """Issue cycles, then the reduction (the drain grows with G); fewer groups on a tie."""
+    g, w = gw
+    return (-(-d_out // w) * -(-d_in // g) + g, g)
+
+
+def layer_segments(d_in: int, d_out: int, lanes: int, first: bool, last: bool = False
+                   ) -> list[tuple[int, int, int, int]]:
+    """A layer's segments ``(G, W, n0, neurons)``: one, or a row-mode pass and a split rest.
+
+    The first layer's first pass takes the observation as it streams in, so
+    it is row mode; the rest of that layer, and any later layer, takes the
+    split with the fewest issue cycles (:func:`layer_options`). The last
+    layer is one segment (the output stage reads one pass set).
+    """
+    best = min(layer_options(d_in, d_out, lanes, first), key=lambda gw: _cost(d_in, d_out, gw))
+    single = [(*best, 0, d_out)]
+    if d_out <= lanes or last:
+        return single
+    rest = d_out - lanes
+    tail = min(layer_options(d_in, rest, lanes, False), key=lambda gw: _cost(d_in, rest, gw))
+    mixed = d_in + 1 + _cost(d_in, rest, tail)[0]
+    if tail[0] == 1 or mixed >= _cost(d_in, d_out, best)[0]:
+        return single
+    return [(1, lanes, 0, lanes), (*tail, lanes, rest)]
 
 
 def plan(image: AcceleratorImage, lanes: int) -> list[LayerPlan]:
@@ -128,6 +226,7 @@ def plan(image: AcceleratorImage, lanes: int) -> list[LayerPlan]:
     Returns
     -------
     list of LayerPlan
+        The segments in issue order (one or two per layer; the last layer has one).
     """
     if lanes < 1:
         raise ValueError(f"lanes must be >= 1, got {lanes}")
@@ -135,19 +234,16 @@ def plan(image: AcceleratorImage, lanes: int) -> list[LayerPlan]:
     out, wbase, pbase = [], 0, 0
     for i in range(image.n_layers):
         d_in, d_out = sizes[i], sizes[i + 1]
-        if i > 0 and d_out < lanes and lanes // d_out >= 2:
-            g = lanes // d_out
-            p, c = 1, -(-d_in // g)
-        else:
-            g, p, c = 1, -(-d_out // lanes), d_in
-        out.append(LayerPlan(d_in, d_out, g, p, c, wbase, pbase, shifts[i]))
-        wbase += p * c
-        pbase += p
-    # the last layer drains fully before the output phase, and so does a split-mode layer
-    # (its reduction uses the accumulators); a row-mode layer may overlap the next one
+        segs = layer_segments(d_in, d_out, lanes, i == 0, i == image.n_layers - 1)
+        for g, w, n0, count in segs:
+            p, c = -(-count // w), -(-d_in // g)
+            out.append(LayerPlan(d_in, count, g, p, c, wbase, pbase, shifts[i], width=w,
+                                 layer=i, n0=n0))
+            wbase += p * c
+            pbase += p
+    # the last segment drains fully before the output phase; any other may overlap the next
     for i in range(len(out) - 1):
-        gap = overlap_gap(out[i], out[i + 1], lanes) if out[i].groups == 1 else out[i].drain
-        out[i] = replace(out[i], gap=gap)
+        out[i] = replace(out[i], gap=overlap_gap(out[: i + 1], out[i + 1], lanes))
     out[-1] = replace(out[-1], gap=out[-1].drain)
     return out
 
@@ -157,21 +253,17 @@ def weight_words(image: AcceleratorImage, lanes: int) -> np.ndarray:
     plans = plan(image, lanes)
     total = sum(lp.passes * lp.issues for lp in plans)
     mem = np.zeros((lanes, max(total, 1)), dtype=np.int64)
-    for lp, w in zip(plans, image.weights, strict=True):
-        w = w.astype(np.int64)
+    for lp in plans:
+        w = image.weights[lp.layer].astype(np.int64)
+        width = lp.lanes_per_group(lanes)
         for j in range(lanes):
+            g, o = divmod(j, width)
             for p in range(lp.passes):
+                n = p * width + o
                 for k in range(lp.issues):
-                    addr = lp.weight_base + p * lp.issues + k
-                    if lp.groups == 1:
-                        n, i = p * lanes + j, k
-                    else:
-                        g, n = divmod(j, lp.d_out)
-                        i = k * lp.groups + g
-                        if g >= lp.groups:
-                            continue
-                    if n < lp.d_out and i < lp.d_in:
-                        mem[j, addr] = w[n, i]
+                    i = k * lp.groups + g
+                    if g < lp.groups and n < lp.d_out and i < lp.d_in:
+                        mem[j, lp.weight_base + p * lp.issues + k] = w[lp.n0 + n, i]
     return mem
 
 
@@ -180,16 +272,15 @@ def bias_words(image: AcceleratorImage, lanes: int) -> np.ndarray:
     plans = plan(image, lanes)
     total = sum(lp.passes for lp in plans)
     mem = np.zeros((lanes, max(total, 1)), dtype=np.int64)
-    for lp, b in zip(plans, image.biases, strict=True):
+    for lp in plans:
+        b = image.biases[lp.layer]
         r = fmt.rounding_constant(lp.shift)
-        for j in range(lanes):
+        w = lp.lanes_per_group(lanes)
+        for j in range(w):  # only group 0 carries the bias
             for p in range(lp.passes):
-                if lp.groups == 1:
-                    n = p * lanes + j
-                else:
-                    n = j if j < lp.d_out else lp.d_out  # only group 0 carries the bias
+                n = p * w + j
                 if n < lp.d_out:
-                    mem[j, lp.pass_base + p] = int(b[n]) + r
+                    mem[j, lp.pass_base + p] = int(b[lp.n0 + n]) + r
     return mem
 
 

@@ -85,8 +85,8 @@ def test_depths_cover_two_decisions():
 
 def test_response_bounds():
     img = formal_image()
-    assert interlock_response_bound(1, 1) == 3 * 1 * 2 + 3
-    assert interlock_response_bound(3, 9) == 3 * 3 * 18 + 3
+    assert interlock_response_bound(1, 1) == 1 * 2 + 4
+    assert interlock_response_bound(3, 9) == 3 * 18 + 4
     assert engine_response_bound(img, 2) == sch.latency_cycles(img, 2) - img.obs_dim - 1
 
 

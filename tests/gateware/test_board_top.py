@@ -80,9 +80,13 @@ def test_decisions_over_spi_match_model():
 def test_pll_params():
     assert pll_params(25e6, 75e6) == {"CLKI_DIV": 1, "CLKFB_DIV": 3, "CLKOP_DIV": 8,
                                       "CLKOP_CPHASE": 4}  # yowasp-ecppll -i 25 -o 75
-    # the default clock: 25 MHz / 2 · 7 = 87.5 MHz, VCO 612.5 MHz
-    assert pll_params(25e6, DEFAULT_SYS_CLK_HZ) == {"CLKI_DIV": 2, "CLKFB_DIV": 7,
+    # the default clock: 25 MHz / 4 · 13 = 81.25 MHz, VCO 568.75 MHz (yowasp-ecppll -i 25
+    # -o 81.25 gives these dividers)
+    assert pll_params(25e6, DEFAULT_SYS_CLK_HZ) == {"CLKI_DIV": 4, "CLKFB_DIV": 13,
                                                     "CLKOP_DIV": 7, "CLKOP_CPHASE": 3}
+    # the 87.5 MHz of the interlock-bound build before: 25 MHz / 2 · 7
+    assert pll_params(25e6, 87.5e6) == {"CLKI_DIV": 2, "CLKFB_DIV": 7, "CLKOP_DIV": 7,
+                                        "CLKOP_CPHASE": 3}
     p = pll_params(25e6, 50e6)
     assert 25e6 / p["CLKI_DIV"] * p["CLKFB_DIV"] == 50e6
     assert 400e6 <= 50e6 * p["CLKOP_DIV"] <= 800e6

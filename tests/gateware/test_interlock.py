@@ -63,7 +63,7 @@ def test_rtl_interlock_matches_model():
     assert [g[0] for g in got] == want_st.tolist()
     assert [g[1] for g in got] == want_d2.tolist()
     assert {g[2] for g in got} == {latency}
-    assert latency == interlock_latency(3, 9) == codec.geometry_length(3, 9) + 3 * 3 * 18 + 4
+    assert latency == interlock_latency(3, 9) == codec.geometry_length(3, 9) + 3 * 18 + 5
 
 
 def test_rtl_interlock_under_backpressure_and_shipped_thresholds():

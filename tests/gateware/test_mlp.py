@@ -45,7 +45,8 @@ def run_engine(image, lanes, xs, seed=None, cfg_writes=None, init=True):
 @pytest.mark.parametrize(
     ("sizes", "lanes"),
     [((7, (9, 5), 2), 4), ((5, (3,), 2), 1), ((6, (8, 4), 3), 8), ((4, (), 6), 3),
-     ((9, (10, 3), 2), 7), ((13, (11,), 1), 5)],
+     ((9, (10, 3), 2), 7), ((13, (11,), 1), 5),
+     ((13, (20, 20), 3), 6)],  # row + multi-pass split segments, as the shipped shape
 )
 def test_engine_matches_model(sizes, lanes):
     obs, hidden, act = sizes
@@ -69,13 +70,23 @@ def test_engine_backpressure_and_reload():
     _assert_backpressure_and_reload(img, img2, x)
 
 
-def _assert_backpressure_and_reload(img, img2, x) -> None:
+def test_engine_segments_under_backpressure_and_reload():
+    """Row and multi-pass split segments (13-20-20-3 on 6 lanes) with stalls and a reload."""
+    img = random_image(13, (20, 20), seed=6, n_spheres=1, n_obstacles=1, act_dim=3, lut_bits=8)
+    img2 = random_image(13, (20, 20), seed=7, n_spheres=1, n_obstacles=1, act_dim=3, lut_bits=8)
+    assert len(sch.plan(img, 6)) == 4
+    x = np.random.default_rng(3).integers(-32768, 32768, size=(6, 13))
+    _assert_backpressure_and_reload(img, img2, x, lanes=6)
+
+
+def _assert_backpressure_and_reload(img, img2, x, lanes: int = 4) -> None:
     """Bit-exact under random backpressure, then again after reloading ``img2`` at run time."""
     assert sch.reload_compatible(img, img2)
-    got, cycles, dut = run_engine(img, 4, x, seed=9)
+    got, cycles, dut = run_engine(img, lanes, x, seed=9)
     np.testing.assert_array_equal(got, mlp.forward_int(img, x))
     assert min(cycles) >= dut.latency
-    got2, _, _ = run_engine(img, 4, x, cfg_writes=sch.config_writes(img2, 4), init=False)
+    got2, _, _ = run_engine(img, lanes, x, cfg_writes=sch.config_writes(img2, lanes),
+                            init=False)
     np.testing.assert_array_equal(got2, mlp.forward_int(img2, x))
 
 
@@ -169,4 +180,4 @@ def test_residual_engine_new_shipped_shape():
     x = _hint_vectors(img, 5, seed=8)[[0, 4]]  # saturating words; ±1 hints
     got, cycles, dut = run_engine(img, sch.DEFAULT_LANES, x)
     np.testing.assert_array_equal(got, mlp.forward_int(img, x))
-    assert cycles == [dut.latency] * 2 == [434] * 2  # 433 without the add
+    assert cycles == [dut.latency] * 2 == [393] * 2  # 392 without the add

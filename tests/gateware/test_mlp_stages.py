@@ -23,7 +23,7 @@ from armreflex.rtl.harness.streams import StreamDriver, amaranth_decision
 
 
 @pytest.mark.parametrize(("sizes", "lanes"), [((7, (9, 5), 2), 4), ((69, (96, 96), 6), 24),
-                                              ((9, (10, 3), 2), 7)])
+                                              ((9, (10, 3), 2), 7), ((69, (64, 64), 6), 24)])
 def test_stage_latencies_make_the_drain(sizes, lanes):
     obs, hidden, act = sizes
     img = random_image(obs, hidden, seed=0, act_dim=act, n_spheres=1, n_obstacles=1)

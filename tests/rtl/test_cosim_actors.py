@@ -71,15 +71,16 @@ def test_residual_small_backpressure_reset_reload(bit_exact):
 def test_residual_new_shipped_shape(bit_exact):
     """80 vectors on a residual 69-64-64-6 actor (hint at dq_hint, inputs 9..14, scaled
     as the quantiser does: no multiplier), default lanes, a reset; no stalls (the small
-    residual test has them), so every ``cycles`` equals the latency: the interlock's
-    (12 spheres, 5 obstacles: 437 cycles), above the engine's 434."""
+    residual test has them), so every ``cycles`` equals the latency: the engine's 393
+    (row and multi-pass split segments), above the interlock's 192 + 6 action words
+    (12 spheres, 5 obstacles, three squarers)."""
     img = _residual_image(69, (64, 64), 6, 9, residual_input_scale(0.1), seed=0)
     assert (img.residual_mul, img.residual_shift) == (1, 0)
     vec = _with_hints(img, vectors.random_vectors(img, 80, seed=9), seed=10)
     res = cosim.run(img, DEFAULT_LANES, vec, seed=11, backpressure=False, resets=1)
     assert res.compared == 80 and res.resets == 1
     bit_exact(res)
-    assert set(res.cycles.tolist()) == {res.latency} == {437}
+    assert set(res.cycles.tolist()) == {res.latency} == {393}
 
 
 @pytest.mark.skipif(not glob.glob(str(VECTOR_DIR / "*.npz")),
