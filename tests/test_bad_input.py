@@ -206,7 +206,7 @@ OPTION_CASES: dict[str, tuple[list[str], list[str]]] = {
     ),
     "hw export 1000 lanes": (
         ["hw", "export", "{tmp}/img.npz", "--out", "{tmp}", "--lanes", "1000"],
-        ["--lanes", "1000", "27"],
+        ["--lanes", "1000", "25"],
     ),
     "hw build unknown board": (
         ["hw", "build", "--board", "de10", "--out", "{tmp}"], ["--board", "de10"]
