@@ -579,11 +579,31 @@ def _fingerprint(planner: str, scene: str) -> str:
 
     spec = SPECS.get(planner)
     if spec is not None:
-        names = [GLOBAL_POLICY, "lstm.pt"] + ([spec.actor, spec.image] if spec.actor else [])
+        prior_only = spec.prior_only and spec.actor
+        names = [GLOBAL_POLICY, "lstm.pt"]
+        names += [spec.actor, spec.image] if spec.actor and not prior_only else []
         for name in names:
             f = models_dir() / name
             h.update(f.read_bytes() if f.is_file() else b"missing")
+        if prior_only:
+            h.update(_prior_image_key(models_dir() / spec.image))
     return h.hexdigest()[:16]
+
+
+PRIOR_IMAGE_FIELDS = ("obs_layout_version", "n_spheres", "n_obstacles", "pos_frac", "stop_sq",
+                      "slow_sq", "slow_factor", "action_max_rad")
+"""What the prior-only floor reads of its image (:class:`armreflex.sw.prior.PriorBackend`:
+the interlock, its slots and the slow gate; the actor's weights are unused)."""
+
+
+def _prior_image_key(path: Path) -> bytes:
+    """The image fields the floor uses, as bytes: retraining the actor keeps its cells."""
+    from armreflex.hw_model.image import load_image
+
+    if not path.is_file():
+        return b"missing"
+    image = load_image(path)
+    return repr([(f, getattr(image, f)) for f in PRIOR_IMAGE_FIELDS]).encode()
 
 
 def _hw_latency() -> str:

@@ -68,3 +68,24 @@ def test_prune_keeps_only_the_blocks_a_run_used(tmp_path, counted) -> None:
     b.cell("apf", "static", episodes=1)  # a new block 1000+1
     assert b.prune() == 1
     assert len(list((tmp_path / "cells").glob("*.json"))) == 1
+
+
+def test_a_retrained_actor_re_measures_hrl_but_not_the_floor(tmp_path, monkeypatch) -> None:
+    """The floor reads only the interlock of its image: new actor weights keep its cells."""
+    import dataclasses
+    import shutil
+
+    from armreflex.common.files import MODELS_ENV, models_dir
+    from armreflex.hw_model.image import load_image
+
+    for name in ("global_ppo.npz", "lstm.pt", "local_sac.npz", "local_sac_image.npz"):
+        shutil.copy(models_dir() / name, tmp_path / name)
+    monkeypatch.setenv(MODELS_ENV, str(tmp_path))
+    before = {p: bench_mod._fingerprint(p, "static") for p in ("apf", "hrl")}
+    shipped = load_image(tmp_path / "local_sac_image.npz")
+    other = dataclasses.replace(shipped, biases=[b // 2 for b in shipped.biases])
+    other.save(tmp_path / "local_sac_image.npz")
+    (tmp_path / "local_sac.npz").write_bytes(b"another actor")
+    after = {p: bench_mod._fingerprint(p, "static") for p in ("apf", "hrl")}
+    assert after["apf"] == before["apf"]
+    assert after["hrl"] != before["hrl"]
