@@ -579,7 +579,7 @@ def _fingerprint(planner: str, scene: str) -> str:
 
     spec = SPECS.get(planner)
     if spec is not None:
-        prior_only = spec.prior_only and spec.actor
+        prior_only = bool(spec.prior_only and spec.actor)
         names = [GLOBAL_POLICY, "lstm.pt"]
         names += [spec.actor, spec.image] if spec.actor and not prior_only else []
         for name in names:
