@@ -181,6 +181,36 @@ def test_cli_errors_are_one_line_on_stderr(tmp_path, capsys):
         assert captured.out == "" and len(err) == 1 and err[0].startswith("error:"), argv
 
 
+def test_export_reproduces_the_shipped_actor_and_refuses_bad_input(tmp_path, capsys):
+    models = Path(__file__).resolve().parents[1] / "models"
+    out = tmp_path / "local_sac.npz"
+    assert cli.main(["export", str(models / "local_sac.zip"), "--out", str(out)]) == 0
+    got, shipped = MLPPolicy.load(out), MLPPolicy.load(models / "local_sac.npz")
+    assert (got.head, got.residual_gain, got.residual_index, got.action_scale) == (
+        shipped.head, shipped.residual_gain, shipped.residual_index, shipped.action_scale)
+    for a, b in zip([*got.weights, *got.biases], [*shipped.weights, *shipped.biases],
+                    strict=True):
+        assert np.array_equal(a, b)
+    assert got.meta["source"] == "local_sac.zip"
+    small = tmp_path / "small.npz"
+    assert cli.main(["export", str(models / "local_sac.zip"), "--out", str(small),
+                     "--residual-gain", "0.25"]) == 0
+    smaller = MLPPolicy.load(small)
+    assert smaller.residual_gain == 0.25 and np.array_equal(smaller.weights[0], got.weights[0])
+    capsys.readouterr()
+    (tmp_path / "bad.zip").write_text("not a zip")
+    for argv in (["export", str(tmp_path / "missing.zip"), "--out", str(out)],
+                 ["export", str(tmp_path / "bad.zip"), "--out", str(out)],
+                 ["export", str(models / "global_ppo.zip"), "--out", str(out)],
+                 ["export", str(models / "local_sac.zip"), "--out", str(tmp_path / "x.zip")],
+                 ["export", str(models / "local_sac.zip"), "--out", str(out),
+                  "--residual-gain", "2"]):
+        assert cli.main(argv) == 2, argv
+        captured = capsys.readouterr()
+        err = captured.err.strip().splitlines()
+        assert captured.out == "" and len(err) == 1 and err[0].startswith("error:"), argv
+
+
 def test_add_train_parser_imports_no_sb3():
     import subprocess
     import sys

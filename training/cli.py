@@ -1,4 +1,4 @@
-"""The ``armreflex train lstm|local|global|ddpg`` commands.
+"""The ``armreflex train lstm|local|global|ddpg|export`` commands.
 
 :func:`add_train_parser` registers them on the main CLI's subparsers. It
 imports nothing heavy: SB3, torch and the envs are imported inside the
@@ -22,6 +22,7 @@ Examples::
     armreflex train ddpg --steps 500 --out /tmp/ddpg.zip
     armreflex train lstm --out models/lstm.pt
     armreflex train local --seeds 0,1,2 --ray                # three seeds as Ray tasks
+    armreflex train export runs/x/local_sac.ckpt/model_100000.zip --out /tmp/cand/local_sac.npz
 
 A sweep (``--seeds``) trains one model per seed, ``<out stem>_seed<K>.zip``
 (and its ``.npz``), each recorded in the manifest. Locally the runs go one
@@ -67,7 +68,7 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
         The ``train`` parser (its handler is in ``defaults["func"]``).
     """
     train = subparsers.add_parser("train", help="train a model (lstm, local, global, ddpg)")
-    sub = train.add_subparsers(dest="train_target", metavar="{lstm,local,global,ddpg}")
+    sub = train.add_subparsers(dest="train_target", metavar="{lstm,local,global,ddpg,export}")
     sub.required = True
     helps = {
         "lstm": "obstacle trajectory predictor (models/lstm.pt)",
@@ -109,7 +110,36 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
                            help="full system or an ablation (ignored with --config; "
                                 "default: full)")
         p.set_defaults(func=run_train, train_target=target)
+    p = sub.add_parser("export", help="a saved model (run output, checkpoint, milestone) "
+                                      "as a policy .npz, as the run exports it")
+    p.add_argument("model", type=Path, help="SB3 .zip (e.g. runs/X/local_sac.ckpt/model.zip)")
+    p.add_argument("--config", type=Path, default=CONFIG_DIR / LOCAL_VARIANTS["full"],
+                   help="the run's training config (default: the shipped local.toml)")
+    p.add_argument("--out", type=Path, required=True, help="policy file to write (.npz)")
+    p.add_argument("--residual-gain", type=float, default=None, metavar="G",
+                   help="deploy the residual head with gain G in (0, 1] instead of the "
+                        "config's (the same weights, a smaller or larger correction)")
+    p.set_defaults(func=run_export, train_target="export")
     return train
+
+
+def run_export(args: argparse.Namespace) -> int:
+    """Handler of ``armreflex train export``; returns the process exit code."""
+    if args.out.suffix != ".npz":
+        return _error(f"--out {args.out}: a policy file ends in .npz")
+    try:
+        from armreflex.training.learners import export_model
+
+        path = export_model(args.model, args.config, args.out, args.residual_gain)
+    except (ValueError, FileNotFoundError) as exc:
+        return _error(str(exc))
+    from armreflex.sw.policy_io import MLPPolicy
+
+    hint = "" if MLPPolicy.load(path).head == "argmax" else (
+        f"; quantise it with: armreflex quantize {path} "
+        f"--out {path.with_name(path.stem + '_image.npz')}")
+    print(f"wrote {path}{hint}")
+    return 0
 
 
 MAX_SWEEP_SEEDS = 64

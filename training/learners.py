@@ -55,6 +55,8 @@ import logging
 import math
 import time
 import tomllib
+import warnings
+import zipfile
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -1023,13 +1025,7 @@ def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Pat
         model.policy.load_state_dict(torch.load(ckpt_dir / BEST_POLICY_FILE))
         log.info("%s: shipping the best validated policy (%s)", run["name"], state.get("best"))
     write_atomic(out, model.save)
-    policy_file = out.with_suffix(".npz")
-    action_scale = 1.0 if run["env"] == "global" else float(cfg["env"].get("max_dq_rad", 0.1))
-    export_policy(model, run["algo"], policy_file, action_scale,
-                  {"source": out.name, "algo": run["algo"], "env": run["env"],
-                   "obs_layout_version": _obs_layout_version(run["env"]),
-                   "crop": cfg["env"].get("crop", 5) if run["env"] == "global" else None},
-                  residual=residual_gain(cfg))
+    policy_file = _export_with_config(model, cfg, out.with_suffix(".npz"), out.name)
     train_wall = time.monotonic() - t0
 
     ev = dict(cfg["eval"])
@@ -1117,6 +1113,66 @@ def export_policy(model: Any, algo: str, path: str | Path, action_scale: float =
     policy = MLPPolicy(weights, biases, **{"head": head, **extra},
                        action_scale=float(action_scale), meta=dict(meta or {}))
     return policy.save(path)
+
+
+def _export_with_config(model: Any, cfg: dict[str, Any], path: Path, source: str,
+                        gain: float | None = None) -> Path:
+    """:func:`export_policy` with the action scale, residual head and meta of ``cfg``'s run
+    (``gain`` replaces the config's residual gain)."""
+    run = cfg["run"]
+    action_scale = 1.0 if run["env"] == "global" else float(cfg["env"].get("max_dq_rad", 0.1))
+    return export_policy(model, run["algo"], path, action_scale,
+                         {"source": source, "algo": run["algo"], "env": run["env"],
+                          "obs_layout_version": _obs_layout_version(run["env"]),
+                          "crop": cfg["env"].get("crop", 5) if run["env"] == "global" else None},
+                         residual=residual_gain(cfg) if gain is None else gain)
+
+
+def export_model(model_path: str | Path, config_path: str | Path, out: str | Path,
+                 gain: float | None = None) -> Path:
+    """Export a saved SB3 model (a run's output, checkpoint or milestone zip) to a policy ``.npz``.
+
+    Parameters
+    ----------
+    model_path : path-like
+        An SB3 ``.zip`` written by :func:`train` (``<name>.zip``, a checkpoint's
+        ``model.zip`` or a milestone ``model_<steps>.zip``).
+    config_path : path-like
+        The run's training config: it gives the algorithm, the action scale
+        and the residual head, as the run itself exported them.
+    out : path-like
+        The ``.npz`` to write (atomically). Its ``meta.source`` is the config's
+        ``[run] name`` + ``.zip``, so ``armreflex quantize`` and the planners
+        treat it as that run's actor.
+    gain : float, optional
+        Residual gain to deploy instead of the config's, in (0, 1] (a residual
+        run's config only): the same weights with a scaled correction.
+
+    Returns
+    -------
+    Path
+        ``out``.
+    """
+    cfg = load_config(config_path)
+    if gain is not None:
+        if residual_gain(cfg) is None:
+            raise TrainConfigError(f"residual gain {gain}: {config_path} trains no residual head")
+        if not 0.0 < gain <= 1.0:
+            raise TrainConfigError(f"residual gain {gain}: must be in (0, 1]")
+    model_path = Path(model_path)
+    if not model_path.is_file():
+        raise TrainConfigError(f"{model_path}: no such model file")
+    run = cfg["run"]
+    cls = _algo_class(run["algo"], bool(cfg.get("per", {}).get("enabled", False)))
+    try:
+        with warnings.catch_warnings():  # PER's buffer class: SB3 notes that n_steps is unused
+            warnings.filterwarnings("ignore", message=".*n_steps", category=UserWarning)
+            model = cls.load(str(model_path), device="cpu")
+    except (OSError, ValueError, KeyError, RuntimeError, AttributeError, TypeError,
+            zipfile.BadZipFile) as exc:
+        raise TrainConfigError(f"{model_path}: not a {run['algo']} model of this "
+                               f"config ({type(exc).__name__}: {exc})") from None
+    return _export_with_config(model, cfg, Path(out), f"{run['name']}.zip", gain)
 
 
 def _obs_layout_version(env_kind: str) -> int | None:
