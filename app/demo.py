@@ -7,9 +7,12 @@ models are missing the demo says so and stops: it never switches planner.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 from armreflex.app.evaluate import format_table
+from armreflex.hw_model.image import AcceleratorImage
 from armreflex.sim.metrics import aggregate
 from armreflex.sim.render import plot_trajectory_png, render_gif
 from armreflex.sim.scene import load_scene
@@ -21,6 +24,38 @@ logger = logging.getLogger(__name__)
 GIF_EVERY = 3  # decisions per GIF frame: 0.12 s, ≈ 8 frames per simulated second
 DEFAULT_PLANNER = "hrl"
 """The demo's planner: the paper's full system."""
+
+
+def board_time_line(image: AcceleratorImage, cycles: Sequence[int]) -> str:
+    """The simulated decisions' time on the board build, compute and through the SPI link.
+
+    The cycle counts are the simulated RTL's own; the link adds the bytes of
+    one WRITE_REQUEST and one READ_RESULT at the board's maximum SCLK
+    (:func:`armreflex.rtl.flow.board.latency_report`, docs/board.md).
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        The image the RTL ran (its shapes set the link's byte counts).
+    cycles : sequence of int
+        Accelerator cycles of each simulated decision.
+
+    Returns
+    -------
+    str
+        One line: mean cycles, compute time at the board clock, link time, end to end.
+    """
+    from armreflex.rtl.flow.board import DEFAULT_SYS_CLK_HZ, latency_report
+    from armreflex.rtl.gateware.schedule import DEFAULT_LANES
+
+    rep = latency_report(image, DEFAULT_LANES, DEFAULT_SYS_CLK_HZ)
+    mean_cycles = float(np.mean(cycles))
+    compute_us = mean_cycles / DEFAULT_SYS_CLK_HZ * 1e6
+    return (f"on the ULX3S-25F build ({DEFAULT_SYS_CLK_HZ / 1e6:g} MHz, SPI at "
+            f"{rep['sclk_mhz']:.7g} MHz): {mean_cycles:.0f} cycles = {compute_us:.3f} µs of "
+            f"compute, {rep['link_us']:.2f} µs of link ({rep['request_bytes']} + "
+            f"{rep['result_bytes']} bytes), {compute_us + rep['link_us']:.2f} µs end to end "
+            "per decision")
 
 
 def run_demo(
@@ -81,6 +116,9 @@ def run_demo(
     extra = getattr(agent, "describe", None)
     if extra is not None:
         print(extra())
+    cycles = getattr(agent, "cycles", None)
+    if backend == "rtl" and cycles:
+        print(board_time_line(agent.image, cycles))
     png = plot_trajectory_png(
         out / "demo.png", result.ee_path, result.obstacle_paths, result.goal_pos,
         result.start_pos, src, title=f"{label}: {src.name}, seed {seed} ({outcome})",

@@ -188,3 +188,19 @@ def test_sigint_stops_eval_and_its_workers(tmp_path, workers):
     assert not (tmp_path / "never.json").exists()
     time.sleep(0.5)
     assert [c for c in children if _is_our_eval(c)] == []
+
+
+def test_rtl_demo_states_the_board_time_of_its_simulated_cycles():
+    from armreflex.app.demo import board_time_line
+    from armreflex.hw_model.image import load_image
+
+    root = Path(__file__).resolve().parents[1]
+    rep = json.loads((root / "reports/hw/report.json").read_text())["latency"]
+    line = board_time_line(load_image(root / "models/local_sac_image.npz"),
+                           [rep["compute_cycles"]] * 3)
+    assert f"{rep['compute_us_at_sys_clk']:.3f} µs of compute" in line
+    assert f"{rep['link_us']:.2f} µs of link" in line
+    assert f"{rep['end_to_end_us']:.2f} µs end to end" in line
+    slower = board_time_line(load_image(root / "models/local_sac_image.npz"),
+                             [rep["compute_cycles"] + 81] * 3)  # +81 cycles at 81.25 MHz
+    assert f"{rep['compute_us_at_sys_clk'] + 81 / 81.25:.3f} µs of compute" in slower
