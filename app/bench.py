@@ -12,8 +12,9 @@ table carries:
   (waypoint advance and stall rule) and swept repulsion gains, OMPL
   RRT-Connect, DDPG with the interlock;
 * the learned rows (SAC only, the full HRL);
-* 95 % Wilson intervals on every rate, and collisions split into *arm moving*
-  (the planner's fault, the headline safety figure) and *arm stopped, struck*.
+* 95 % Wilson intervals on every rate, collisions split into *arm moving*
+  (the planner's fault, the headline safety figure) and *arm stopped, struck*,
+  and the rest of the failures, *timed out* (neither reached nor collided).
 
 The headline cells (the floor and the full HRL on static, dynamic, the three
 hard scenes and warehouse) run ``--target-episodes`` episodes (at least
@@ -196,9 +197,9 @@ class Bench:
         rows = [
             f"### {title or scene} (seeds from {self.seed}; n episodes per row)", "",
             "| method | n | success [95 % CI] | collisions, arm moving [95 % CI] | struck while "
-            "stopped | path (m) | energy (J) | min clearance (m) | "
+            "stopped | timed out | path (m) | energy (J) | min clearance (m) | "
             + " | ".join(label for _, label in COUNTERS) + " |",
-            "|---|---|---|---|---|---|---|---|" + "---|" * len(COUNTERS),
+            "|---|---|---|---|---|---|---|---|---|" + "---|" * len(COUNTERS),
         ]
         out: dict[str, Any] = {}
         for m in methods:
@@ -209,6 +210,7 @@ class Bench:
                 f"| {LABELS[m]} | {a['n_episodes']} | {_rate_ci(a, 'success_rate')} | "
                 f"{_rate_ci(a, 'collision_moving_rate')} | "
                 f"{_pct(a.get('collision_stopped_rate'))} | "
+                f"{_pct(max(0.0, 1.0 - a['success_rate'] - a['collision_rate']))} | "
                 f"{_num(a['path_length_m_mean_success'])} | "
                 f"{_num(a['energy_j_mean_success'], '{:.1f}')} | "
                 f"{_num(a['min_clearance_m_mean'], '{:.3f}')} | {counters} |"
