@@ -67,7 +67,8 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     argparse.ArgumentParser
         The ``train`` parser (its handler is in ``defaults["func"]``).
     """
-    train = subparsers.add_parser("train", help="train a model (lstm, local, global, ddpg)")
+    train = subparsers.add_parser("train", help="train a model (lstm, local, global, ddpg) "
+                                                "or export a saved one")
     sub = train.add_subparsers(dest="train_target", metavar="{lstm,local,global,ddpg,export}")
     sub.required = True
     helps = {
