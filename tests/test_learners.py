@@ -231,3 +231,17 @@ def test_reference_hint_follower_in_manifest(tmp_path):
     assert data["references"]["hint_follower"]["eval_episodes_per_scene"] == 1
     assert entry["evaluation"]["static"]["n_episodes"] == 1
     assert data["models"] == {}
+
+
+@pytest.mark.timeout(120)
+def test_an_interrupted_subproc_step_does_not_hang_close():
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = SubprocVecEnv([lambda: gym.make("CartPole-v1")] * 2)
+    venv.reset()
+    venv.step_async(np.zeros(2, dtype=np.int64))
+    venv.remotes[0].recv()  # the interrupt lands after the first reply was read
+    learners._forget_pending_steps(venv)
+    venv.close()  # without the fix: waits on remote 0 forever
+    assert all(not p.is_alive() for p in venv.processes)

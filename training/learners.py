@@ -1018,6 +1018,7 @@ def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Pat
         if callback is not None and callback.started \
                 and callback.last_ckpt != callback.learning_steps():
             _checkpoint_on_interrupt(callback)
+        _forget_pending_steps(env)
         raise _interrupted(ckpt_dir, phase) from None
     finally:
         env.close()
@@ -1068,6 +1069,20 @@ def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Pat
         mpath = Path(manifest_path) if manifest_path else out.parent / "manifest.json"
         update_manifest(mpath, out.stem, entry)
     return entry
+
+
+def _forget_pending_steps(venv: Any) -> None:
+    """Let an interrupted ``SubprocVecEnv`` close without waiting for its step's replies.
+
+    An interrupt (Ctrl-C, ``kill -TERM``) can land inside ``step_wait`` after
+    some workers' replies were read: ``close()`` would then wait for replies
+    that never come, and the process would hang after its checkpoint. The
+    workers still get ``close`` and are joined; a reply left in a pipe is dropped.
+    """
+    while hasattr(venv, "venv"):  # VecEnv wrappers
+        venv = venv.venv
+    if getattr(venv, "waiting", False):
+        venv.waiting = False
 
 
 def _linear_layers(module: Any) -> list[Any]:
