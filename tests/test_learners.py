@@ -163,7 +163,8 @@ def test_bad_configs(tmp_path, text, match):
 
 
 def test_shipped_configs_load():
-    for name in ("local", "local_nolstm", "local_fixed", "sac_only", "ddpg", "global"):
+    for name in ("local", "local_nolstm", "local_fixed", "sac_only", "ddpg", "global",
+                 "local_gamma99"):
         cfg = load_config(cli.CONFIG_DIR / f"{name}.toml")
         assert cfg["run"]["algo"] in learners.ALGOS
     full = load_config(cli.CONFIG_DIR / "local.toml")
