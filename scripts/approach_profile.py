@@ -94,7 +94,7 @@ def trace(planner: str, scene: str, seed: int, backend: str, every: int) -> None
     world, pl = World(WorldConfig()), make_planner(planner, backend)
     if not hasattr(pl, "last_obs"):
         raise ValueError(f"--trace: {planner} has no local observation to trace")
-    scale = pl.watchdog.backend.image.action_max_rad
+    scale = pl.observer.max_dq_rad  # the observation's normalisation of dq_hint
     print(f"{planner} on {scene}, seed {seed}:")
 
     names, seen = ("ok", "slow", "stop"), [pl.status_counts.copy()]
