@@ -91,9 +91,10 @@ def trace(planner: str, scene: str, seed: int, backend: str, every: int) -> None
     from armreflex.sw.episode import make_planner, run_episode
     from armreflex.sw.prior import HINT
 
-    world, pl = World(WorldConfig()), make_planner(planner, backend)
+    pl = make_planner(planner, backend)
     if not hasattr(pl, "last_obs"):
         raise ValueError(f"--trace: {planner} has no local observation to trace")
+    world = World(WorldConfig())
     scale = pl.observer.max_dq_rad  # the observation's normalisation of dq_hint
     print(f"{planner} on {scene}, seed {seed}:")
 

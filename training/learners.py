@@ -1169,11 +1169,8 @@ def export_model(model_path: str | Path, config_path: str | Path, out: str | Pat
         ``out``.
     """
     cfg = load_config(config_path)
-    if gain is not None:
-        if residual_gain(cfg) is None:
-            raise TrainConfigError(f"residual gain {gain}: {config_path} trains no residual head")
-        if not 0.0 < gain <= 1.0:
-            raise TrainConfigError(f"residual gain {gain}: must be in (0, 1]")
+    if gain is not None and residual_gain(cfg) is None:  # its range: MLPPolicy checks it
+        raise TrainConfigError(f"residual gain {gain}: {config_path} trains no residual head")
     model_path = Path(model_path)
     if not model_path.is_file():
         raise TrainConfigError(f"{model_path}: no such model file")
