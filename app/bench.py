@@ -17,7 +17,8 @@ table carries:
   and the rest of the failures, *timed out* (neither reached nor collided).
 
 The headline cells (the floor and the full HRL on static, dynamic, the three
-hard scenes and warehouse) run ``--target-episodes`` episodes (at least
+hard scenes and warehouse, and the cells the targets compare HRL with:
+:data:`TARGET_COMPARISONS`) run ``--target-episodes`` episodes (at least
 ``--episodes``); every other cell runs ``--episodes``. Cells are evaluated and
 cached in blocks of :data:`BLOCK` consecutive seeds (``<out>/cells/``), keyed by
 the code and models involved, so a longer run reuses a shorter one's episodes and
@@ -66,6 +67,10 @@ HEADLINE_SCENES = ("static", "dynamic", "dynamic-fast", "goal-blocked", "clutter
                    "warehouse")
 HEADLINE_METHODS = ("apf", "hrl")
 """The rows of the headline cells: the prior-only floor and the full HRL."""
+TARGET_COMPARISONS = (("sac-only", "cluttered"), ("sac-only", "warehouse"),
+                      ("hrl-nolstm", "dynamic-fast"))
+"""Cells the targets compare HRL with (it beats SAC only where the global layer should
+count, the no-LSTM variant where prediction should): headline counts too."""
 BLOCK = 20
 """Consecutive seeds per cached block of a cell."""
 LEARNED = ("sac-only", "hrl")
@@ -133,7 +138,8 @@ class Bench:
 
     def episodes_for(self, planner: str, scene: str) -> int:
         """Episodes of the cell ``planner`` × ``scene``: the headline count for headline cells."""
-        headline = planner in HEADLINE_METHODS and scene in HEADLINE_SCENES
+        headline = ((planner in HEADLINE_METHODS and scene in HEADLINE_SCENES)
+                    or (planner, scene) in TARGET_COMPARISONS)
         return self.target_episodes if headline else self.episodes
 
     def cell(self, planner: str, scene: str, backend: str = "fixed",
@@ -411,8 +417,9 @@ class Bench:
         """Table 4: the three industrial scenes, with the paper's marks beside ours."""
         rows = [
             f"### Table 4 — industrial scenes ({self.episodes} episodes per cell; "
-            f"{self.target_episodes} for the headline cells, the floor and HRL on "
-            f"{', '.join(s for s in INDUSTRIAL_SCENES if s in HEADLINE_SCENES)})", "",
+            f"{self.target_episodes} for the headline cells: "
+            + ", ".join(f"{LABELS[m]} on {sc}" for m in methods for sc in INDUSTRIAL_SCENES
+                        if self.episodes_for(m, sc) > self.episodes) + ")", "",
             "Each cell: success / moving-arm collision rate, then our mark ("
             + " ".join(rating.__doc__.split("\n\n")[1].split()) + ") and the paper's.", "",
             "| scene | " + " | ".join(LABELS[m] for m in methods) + " |",
@@ -528,7 +535,9 @@ class Bench:
         head = [
             "# armreflex bench: the paper's experiments on our simulator", "",
             f"Headline cells ({', '.join(LABELS[m] for m in HEADLINE_METHODS)} on "
-            f"{', '.join(HEADLINE_SCENES)}): {self.target_episodes} seeded episodes, seeds "
+            f"{', '.join(HEADLINE_SCENES)}; and "
+            + ", ".join(f"{LABELS[m]} on {sc}" for m, sc in TARGET_COMPARISONS)
+            + f"): {self.target_episodes} seeded episodes, seeds "
             f"{self.seed}–{self.seed + self.target_episodes - 1}; other cells "
             f"{self.episodes} (seeds from {self.seed}); each row gives its n. The same "
             "seeds for every method. Training never uses these seeds (every training "

@@ -18,6 +18,12 @@
 # models/seeds/<name>_seed<K>.zip), the no-LSTM and fixed-weight ablations and
 # DDPG for seed 0. The LSTM predictor (models/lstm.pt, `armreflex train lstm`)
 # and the PPO global layer (GLOBAL=1) are trained first when asked.
+#
+# The shipped SAC local-layer models are each run's SHIP_AT milestone (100k
+# learning steps of the 400k schedule: validation did not improve past it, see
+# the README): after a run ends, `armreflex train ship` installs its
+# model_<SHIP_AT>.zip as models/<name>.zip with its manifest entry (SHIP_AT=0
+# keeps each run's last model instead).
 set -u
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -27,6 +33,7 @@ STEPS=${STEPS:-400000}
 SEEDS=${SEEDS:-"0 1 2"}
 GLOBAL=${GLOBAL:-0}
 GLOBAL_STEPS=${GLOBAL_STEPS:-300000}
+SHIP_AT=${SHIP_AT:-100000}
 CONFIGS=training/configs
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
@@ -42,6 +49,25 @@ run() {  # run OUT TARGET ARGS... : one training of OUT (.zip), logged
     echo "$(date -u +%FT%TZ) end   $name: rc=$?" >> "$LOGS/driver.log"
 }
 
+ship() {  # ship OUT CONFIG : install the run's SHIP_AT milestone as OUT
+    local ckpt=${1%.zip}.ckpt
+    [ "$SHIP_AT" = 0 ] && return
+    if [ -f "$ckpt/model_$SHIP_AT.zip" ]; then
+        "$PY" -m armreflex.training.cli ship "$ckpt" --steps "$SHIP_AT" --config "$2" \
+            --out "$1" >> "$LOGS/driver.log" 2>&1
+        echo "$(date -u +%FT%TZ) ship  $(basename "$1" .zip) at $SHIP_AT: rc=$?" >> "$LOGS/driver.log"
+    else
+        echo "$(date -u +%FT%TZ) ship  $(basename "$1" .zip): no milestone at $SHIP_AT" \
+            >> "$LOGS/driver.log"
+    fi
+}
+
+local_run() {  # local_run OUT CONFIG ARGS... : a local-layer run, then its milestone shipped
+    local out=$1 config=$2; shift 2
+    run "$out" local --config "$config" "$@"
+    ship "$out" "$config"
+}
+
 out_for() {  # out_for NAME SEED
     if [ "$2" = 0 ]; then echo "models/$1.zip"; else echo "models/seeds/$1_seed$2.zip"; fi
 }
@@ -49,18 +75,18 @@ out_for() {  # out_for NAME SEED
 queue_a() {
     [ "$GLOBAL" = 1 ] && run models/global_ppo.zip global --steps "$GLOBAL_STEPS"
     for seed in $SEEDS; do
-        run "$(out_for local_sac "$seed")" local --config "$CONFIGS/local.toml" \
+        local_run "$(out_for local_sac "$seed")" "$CONFIGS/local.toml" \
             --seed "$seed" --steps "$STEPS"
     done
-    run models/local_sac_fixed.zip local --config "$CONFIGS/local_fixed.toml" --steps "$STEPS"
+    local_run models/local_sac_fixed.zip "$CONFIGS/local_fixed.toml" --steps "$STEPS"
 }
 
 queue_b() {
     for seed in $SEEDS; do
-        run "$(out_for sac_only "$seed")" local --config "$CONFIGS/sac_only.toml" \
+        local_run "$(out_for sac_only "$seed")" "$CONFIGS/sac_only.toml" \
             --seed "$seed" --steps "$STEPS"
     done
-    run models/local_sac_nolstm.zip local --config "$CONFIGS/local_nolstm.toml" --steps "$STEPS"
+    local_run models/local_sac_nolstm.zip "$CONFIGS/local_nolstm.toml" --steps "$STEPS"
     run models/ddpg.zip ddpg --config "$CONFIGS/ddpg.toml" --steps "$STEPS"
 }
 

@@ -60,6 +60,10 @@ def test_headline_cells_are_the_floor_and_hrl_on_the_headline_scenes(tmp_path) -
     b = bench_mod.Bench(20, 1000, 1, tmp_path, target_episodes=200)
     assert b.episodes_for("hrl", "warehouse") == b.episodes_for("apf", "cluttered") == 200
     assert b.episodes_for("ompl", "static") == b.episodes_for("hrl", "assembly") == 20
+    # and the cells the targets compare HRL with
+    assert b.episodes_for("sac-only", "cluttered") == 200
+    assert b.episodes_for("hrl-nolstm", "dynamic-fast") == 200
+    assert b.episodes_for("sac-only", "static") == b.episodes_for("hrl-nolstm", "dynamic") == 20
 
 
 def test_prune_keeps_only_the_blocks_a_run_used(tmp_path, counted) -> None:

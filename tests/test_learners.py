@@ -123,6 +123,29 @@ def test_off_policy_smoke_save_load_resume(tmp_path, algo, env, predictor, per):
     assert entry2["learning_steps"] == 300 and entry2["warm_start_steps"] == 40
     assert entry2["train_wall_s"] >= entry["train_wall_s"]
 
+    if env == "local":  # the 100-step milestone shipped as a finished run would be
+        shipped = tmp_path / "shipped"
+        name = f"shipped_{algo}"
+        assert cli.main(["ship", str(ckpt), "--steps", "100", "--config", str(cfg),
+                         "--out", str(shipped / f"{name}.zip"), "--eval-episodes", "1"]) == 0
+        entry3 = json.loads((shipped / "manifest.json").read_text())["models"][name]
+        assert entry3["learning_steps"] == 100 and entry3["steps"] == 140
+        assert (shipped / f"{name}.ckpt" / "curve.csv").is_file()
+        assert not (shipped / f"{name}.ckpt" / "model.zip").exists()  # not --resumable
+        milestone = learners._algo_class(algo, bool(per)).load(ckpt / "model_100.zip")
+        obs = np.random.default_rng(1).uniform(-1, 1, (4, 69)).astype(np.float32)
+        np.testing.assert_allclose(MLPPolicy.load(shipped / f"{name}.npz")(obs),
+                                   0.1 * milestone.predict(obs, deterministic=True)[0],
+                                   atol=1e-5)
+        assert cli.main(["ship", str(ckpt), "--steps", "150", "--config", str(cfg),
+                         "--out", str(shipped / f"{name}.zip")]) == 2  # no milestone at 150
+        # shipped into its own run's folder: the checkpoint stays, model and entry are new
+        assert cli.main(["ship", str(ckpt), "--steps", "100", "--config", str(cfg),
+                         "--out", str(out), "--eval-episodes", "0"]) == 0
+        assert (ckpt / "replay_buffer.npz").is_file() and (ckpt / "model_100.zip").is_file()
+        assert json.loads((out.parent / "manifest.json").read_text())["models"][out.stem][
+            "learning_steps"] == 100
+
     # the exported float policy is the model's deterministic action, in rad
     model = learners._algo_class(algo, bool(per)).load(out)
     policy = MLPPolicy.load(out.with_suffix(".npz"))

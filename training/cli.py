@@ -121,7 +121,40 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
                    help="deploy the residual head with gain G in (0, 1] instead of the "
                         "config's (the same weights, a smaller or larger correction)")
     p.set_defaults(func=run_export, train_target="export")
+    p = sub.add_parser("ship", help="install a run's milestone model_<N>.zip in the models "
+                                    "folder: model, policy, manifest entry, logs")
+    p.add_argument("checkpoint", type=Path, help="the run's checkpoint folder (<out>.ckpt)")
+    p.add_argument("--steps", type=int, required=True,
+                   help="the milestone, in learning steps (model_<steps>.zip)")
+    p.add_argument("--config", type=Path, required=True, help="the run's training config")
+    p.add_argument("--out", type=Path, default=None,
+                   help="model file to write (default: <models dir>/<config [run] name>.zip)")
+    p.add_argument("--eval-episodes", type=int, default=None,
+                   help="evaluation episodes per scene (default: the config's)")
+    p.add_argument("--resumable", action="store_true",
+                   help="also ship the run's last checkpoint and replay buffer "
+                        "(default: logs only)")
+    p.set_defaults(func=run_ship, train_target="ship")
     return train
+
+
+def run_ship(args: argparse.Namespace) -> int:
+    """Handler of ``armreflex train ship``; returns the process exit code."""
+    if args.steps < 1:
+        return _error(f"--steps {args.steps}: must be >= 1 (learning steps)")
+    if args.eval_episodes is not None and args.eval_episodes < 0:
+        return _error(f"--eval-episodes {args.eval_episodes}: must be >= 0")
+    try:
+        from armreflex.training.learners import load_config
+        from armreflex.training.ship import ship_milestone
+
+        out = args.out or models_dir() / f"{load_config(args.config)['run']['name']}.zip"
+        entry = ship_milestone(args.checkpoint, args.steps, args.config, out,
+                               args.eval_episodes, args.resumable)
+    except (ValueError, FileNotFoundError) as exc:
+        return _error(str(exc))
+    _summary(entry)
+    return 0
 
 
 def run_export(args: argparse.Namespace) -> int:

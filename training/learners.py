@@ -1038,22 +1038,66 @@ def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Pat
         evaluation = fn(model, cfg, n_eval, eval_seed)
     else:
         evaluation = {}
-    entry = {
+    entry = manifest_entry(cfg, out, policy_file, int(model.num_timesteps), seed, state,
+                           ckpt_dir, wall_s, evaluation, n_eval, time.monotonic() - t1)
+    entry["this_session_wall_s"] = round(train_wall, 1)
+    if manifest_path != "":
+        mpath = Path(manifest_path) if manifest_path else out.parent / "manifest.json"
+        update_manifest(mpath, out.stem, entry)
+    return entry
+
+
+def manifest_entry(cfg: dict[str, Any], out: Path, policy_file: Path, steps: int, seed: int,
+                   state: dict[str, Any], ckpt_dir: Path, wall_s: float,
+                   evaluation: dict[str, Any], eval_episodes: int,
+                   eval_wall_s: float) -> dict[str, Any]:
+    """The ``models/manifest.json`` entry of a trained model (a run's end or a milestone).
+
+    Parameters
+    ----------
+    cfg : dict
+        The run's config (:func:`load_config`).
+    out, policy_file : Path
+        The model's SB3 ``.zip`` and its exported policy ``.npz``.
+    steps : int
+        All env steps of the model, warm start included (SB3's ``num_timesteps``).
+    seed : int
+        The run's seed.
+    state : dict
+        The checkpoint state (warm start, sessions, best validation).
+    ckpt_dir : Path
+        The run's checkpoint folder (learning curve, validation, SB3 log).
+    wall_s : float
+        Training wall time up to this model, warm start included (s).
+    evaluation : dict
+        Per-scene evaluation (:func:`evaluate_local` or :func:`evaluate_global`).
+    eval_episodes : int
+        Evaluation episodes per scene.
+    eval_wall_s : float
+        The evaluation's wall time (s).
+
+    Returns
+    -------
+    dict
+        The entry, for :func:`~armreflex.training.checkpoint.update_manifest`.
+    """
+    run = cfg["run"]
+    warm = int(state.get("warm_start_steps", 0))
+    return {
         "file": out.name,
         "policy_file": policy_file.name,
         "algo": run["algo"],
         "env": run["env"],
         "config_file": cfg["path"],
         "config": {k: v for k, v in cfg.items() if k != "path"},
-        "steps": int(model.num_timesteps),
+        "steps": int(steps),
         "warm_start_steps": warm,
-        "learning_steps": int(model.num_timesteps) - warm,
+        "learning_steps": int(steps) - warm,
         "seed": seed,
         "train_wall_s": round(wall_s, 1),
-        "this_session_wall_s": round(train_wall, 1),
-        "eval_wall_s": round(time.monotonic() - t1, 1),
-        "eval_episodes_per_scene": n_eval,
-        "eval_seed": eval_seed,
+        "eval_wall_s": round(eval_wall_s, 1),
+        "eval_episodes_per_scene": eval_episodes,
+        "eval_seed": int(cfg["eval"].get("seed", 100000)),
         "evaluation": evaluation,
         "warm_start": state.get("warm_start", {}),
         "validation": {"file": str(ckpt_dir / VALIDATION_FILE), "best": state.get("best"),
@@ -1065,10 +1109,6 @@ def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Pat
         "trained_at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "obs_layout_version": _obs_layout_version(run["env"]),
     }
-    if manifest_path != "":
-        mpath = Path(manifest_path) if manifest_path else out.parent / "manifest.json"
-        update_manifest(mpath, out.stem, entry)
-    return entry
 
 
 def _forget_pending_steps(venv: Any) -> None:
@@ -1171,6 +1211,18 @@ def export_model(model_path: str | Path, config_path: str | Path, out: str | Pat
     cfg = load_config(config_path)
     if gain is not None and residual_gain(cfg) is None:  # its range: MLPPolicy checks it
         raise TrainConfigError(f"residual gain {gain}: {config_path} trains no residual head")
+    model = load_model(model_path, cfg)
+    return _export_with_config(model, cfg, Path(out), f"{cfg['run']['name']}.zip", gain)
+
+
+def load_model(model_path: str | Path, cfg: dict[str, Any]) -> Any:
+    """Load a saved SB3 model of ``cfg``'s run on the CPU (no env, no replay buffer).
+
+    Raises
+    ------
+    TrainConfigError
+        No such file, or not a model of this config's algorithm (one line).
+    """
     model_path = Path(model_path)
     if not model_path.is_file():
         raise TrainConfigError(f"{model_path}: no such model file")
@@ -1179,12 +1231,11 @@ def export_model(model_path: str | Path, config_path: str | Path, out: str | Pat
     try:
         with warnings.catch_warnings():  # PER's buffer class: SB3 notes that n_steps is unused
             warnings.filterwarnings("ignore", message=".*n_steps", category=UserWarning)
-            model = cls.load(str(model_path), device="cpu")
+            return cls.load(str(model_path), device="cpu")
     except (OSError, ValueError, KeyError, RuntimeError, AttributeError, TypeError,
             zipfile.BadZipFile) as exc:
         raise TrainConfigError(f"{model_path}: not a {run['algo']} model of this "
                                f"config ({type(exc).__name__}: {exc})") from None
-    return _export_with_config(model, cfg, Path(out), f"{run['name']}.zip", gain)
 
 
 def _obs_layout_version(env_kind: str) -> int | None:

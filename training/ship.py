@@ -1,0 +1,140 @@
+"""Ship a run's milestone: the model a run wrote at N learning steps, into the models folder.
+
+A run of ``armreflex train local`` with ``[run] milestones = [N]`` keeps a copy of its
+model at N learning steps (``<out>.ckpt/model_<N>.zip``) on the way to its target. The
+shipped local layer and the equal-budget ablations are such milestones of 400k-step runs
+(PER's β horizon and the other schedules are the 400k run's, so every model stopped at N
+trained under the same conditions). :func:`ship_milestone` puts one into ``models/``
+as a finished run would: ``<name>.zip``, its policy ``<name>.npz``, a manifest entry
+evaluated as the run evaluates (:func:`~armreflex.training.learners.evaluate_local`), and
+the run's logs in ``<name>.ckpt/`` (learning curve, validation, SB3 log, state), with the
+resumable model and replay buffer when asked.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+from armreflex.common.files import write_atomic
+from armreflex.training.checkpoint import (
+    CURVE_FILE,
+    MODEL_FILE,
+    REPLAY_FILE,
+    SB3_LOG_DIR,
+    STATE_FILE,
+    read_state,
+    update_manifest,
+)
+from armreflex.training.learners import (
+    VALIDATION_FILE,
+    TrainConfigError,
+    _export_with_config,
+    evaluate_local,
+    load_config,
+    load_model,
+    manifest_entry,
+)
+
+log = logging.getLogger(__name__)
+
+
+def _wall_at(curve: Path, learning_steps: int) -> float:
+    """Training wall time (s) of the learning curve's first row at or past ``learning_steps``."""
+    try:
+        with curve.open(newline="") as fh:
+            for row in csv.DictReader(fh):
+                if int(row["learning_steps"]) >= learning_steps:
+                    return float(row["wall_s"])
+    except (OSError, KeyError, ValueError) as exc:
+        raise TrainConfigError(f"{curve}: unreadable learning curve ({exc})") from None
+    raise TrainConfigError(f"{curve}: no row at {learning_steps} learning steps or later")
+
+
+def ship_milestone(ckpt_dir: str | Path, learning_steps: int, config_path: str | Path,
+                   out: str | Path, eval_episodes: int | None = None,
+                   resumable: bool = False) -> dict[str, Any]:
+    """Install the milestone ``<ckpt_dir>/model_<learning_steps>.zip`` as the model ``out``.
+
+    Parameters
+    ----------
+    ckpt_dir : path-like
+        The run's checkpoint folder (``<out>.ckpt``).
+    learning_steps : int
+        The milestone, in learning steps after the warm start.
+    config_path : path-like
+        The run's training config; its ``[run] name`` names the shipped files.
+    out : path-like
+        The model to write (``<models>/<name>.zip``); its policy is ``out`` with
+        ``.npz``, the logs go to ``<out stem>.ckpt/`` and the entry to the
+        ``manifest.json`` beside it, under ``out``'s stem. When that folder is
+        ``ckpt_dir`` itself (a run trained into the models folder), only the model,
+        the policy and the entry are written.
+    eval_episodes : int, optional
+        Evaluation episodes per scene (default: the config's ``[eval] episodes``).
+    resumable : bool
+        Also copy the run's last checkpoint (model and replay buffer), so that
+        ``armreflex train local --resume`` continues it from the models folder.
+
+    Returns
+    -------
+    dict
+        The manifest entry written.
+
+    Raises
+    ------
+    TrainConfigError
+        No such milestone or checkpoint, or a model of another config (one line).
+    """
+    cfg = load_config(config_path)
+    run = cfg["run"]
+    ckpt_dir, out = Path(ckpt_dir), Path(out)
+    src = ckpt_dir / f"model_{learning_steps}.zip"
+    if not src.is_file():
+        raise TrainConfigError(f"{src}: no milestone at {learning_steps} learning steps "
+                               "(a run writes those listed in its [run] milestones)")
+    state = read_state(ckpt_dir)
+    if not state:
+        raise TrainConfigError(f"{ckpt_dir / STATE_FILE}: missing (not a run's checkpoint)")
+    model = load_model(src, cfg)
+    wall = _wall_at(ckpt_dir / CURVE_FILE, learning_steps)
+
+    dest = out.with_name(out.stem + ".ckpt")
+    in_place = dest.resolve() == ckpt_dir.resolve()
+    files = [CURVE_FILE, STATE_FILE] + ([MODEL_FILE, REPLAY_FILE] if resumable else [])
+    missing = [f for f in files if not (ckpt_dir / f).is_file()]
+    if missing:
+        raise TrainConfigError(f"{ckpt_dir}: no {', '.join(missing)} to ship")
+    if (ckpt_dir / VALIDATION_FILE).is_file():
+        files.append(VALIDATION_FILE)
+    write_atomic(out, lambda tmp: shutil.copyfile(src, tmp))
+    policy_file = _export_with_config(model, cfg, out.with_suffix(".npz"), out.name)
+    if not in_place:
+        if dest.exists():
+            shutil.rmtree(dest)
+        dest.mkdir(parents=True)
+        for f in files:
+            write_atomic(dest / f, lambda tmp, f=f: shutil.copyfile(ckpt_dir / f, tmp))
+        if (ckpt_dir / SB3_LOG_DIR).is_dir():
+            shutil.copytree(ckpt_dir / SB3_LOG_DIR, dest / SB3_LOG_DIR)
+
+    n_eval = int(cfg["eval"].get("episodes", 50) if eval_episodes is None else eval_episodes)
+    t0 = time.monotonic()
+    evaluation = evaluate_local(model, cfg, n_eval, int(cfg["eval"].get("seed", 100000))) \
+        if n_eval > 0 else {}
+    entry = manifest_entry(cfg, out, policy_file, int(model.num_timesteps),
+                           int(state.get("seed", run["seed"])), state, dest, wall, evaluation,
+                           n_eval, time.monotonic() - t0)
+    entry["note"] = (f"The {learning_steps}-learning-step milestone (model_{learning_steps}"
+                     f".zip) of a run of this config stopped at {state.get('learning_steps')} "
+                     "learning steps; " + (f"{dest.name} holds that run's last checkpoint "
+                     "(resumable)." if resumable or in_place else f"its logs are in "
+                     f"{dest.name} (not resumable: no replay buffer shipped).")
+                     + (" " + run["note"] if run.get("note") else ""))
+    update_manifest(out.parent / "manifest.json", out.stem, entry)
+    log.info("%s: shipped %s as %s (%d learning steps)", run["name"], src, out, learning_steps)
+    return entry
