@@ -223,11 +223,16 @@ def load_config(path: str | Path) -> dict[str, Any]:
             env_config(cfg, evaluation=True)
     except ValueError as exc:
         raise TrainConfigError(f"{p}: [env] {exc}") from None
-    try:  # repo-relative in the manifest where possible
-        cfg["path"] = str(p.resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        cfg["path"] = str(p)
+    cfg["path"] = _relative(p)
     return cfg
+
+
+def _relative(p: Path) -> str:
+    """``p`` relative to the working directory where it lies below it (manifest paths)."""
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
 
 
 def env_config(cfg: dict[str, Any], evaluation: bool = False) -> Any:
@@ -1100,12 +1105,12 @@ def manifest_entry(cfg: dict[str, Any], out: Path, policy_file: Path, steps: int
         "eval_seed": int(cfg["eval"].get("seed", 100000)),
         "evaluation": evaluation,
         "warm_start": state.get("warm_start", {}),
-        "validation": {"file": str(ckpt_dir / VALIDATION_FILE), "best": state.get("best"),
+        "validation": {"file": _relative(ckpt_dir / VALIDATION_FILE), "best": state.get("best"),
                        "kept": run["keep"]} if cfg["eval"].get("validate_every") else None,
         "note": run.get("note", ""),
         "sessions": state.get("sessions", []),
-        "learning_curve": str(ckpt_dir / CURVE_FILE),
-        "sb3_log": str(ckpt_dir / SB3_LOG_DIR),
+        "learning_curve": _relative(ckpt_dir / CURVE_FILE),
+        "sb3_log": _relative(ckpt_dir / SB3_LOG_DIR),
         "trained_at_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "obs_layout_version": _obs_layout_version(run["env"]),
     }
