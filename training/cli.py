@@ -153,7 +153,7 @@ def run_ship(args: argparse.Namespace) -> int:
                                args.eval_episodes, args.resumable)
     except (ValueError, FileNotFoundError) as exc:
         return _error(str(exc))
-    _summary(entry)
+    _summary(entry, "shipped")
     return 0
 
 
@@ -324,8 +324,8 @@ def run_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _summary(entry: dict) -> None:
-    print(f"trained {entry['file']}: {entry['learning_steps']} learning steps after "
+def _summary(entry: dict, verb: str = "trained") -> None:
+    print(f"{verb} {entry['file']}: {entry['learning_steps']} learning steps after "
           f"{entry['warm_start_steps']} warm-start steps, seed {entry['seed']}, "
           f"{entry['train_wall_s']:.0f} s")
     keys = ("n_episodes", "success_rate", "collision_rate", "path_length_m_mean_success",
