@@ -535,8 +535,10 @@ class Bench:
         head = [
             "# armreflex bench: the paper's experiments on our simulator", "",
             f"Headline cells ({', '.join(LABELS[m] for m in HEADLINE_METHODS)} on "
-            f"{', '.join(HEADLINE_SCENES)}; and "
-            + ", ".join(f"{LABELS[m]} on {sc}" for m, sc in TARGET_COMPARISONS)
+            f"{', '.join(HEADLINE_SCENES)}; the target comparisons: "
+            + "; ".join(f"{LABELS[m]} on " + " and ".join(sc for mm, sc in TARGET_COMPARISONS
+                                                          if mm == m)
+                        for m in dict.fromkeys(m for m, _ in TARGET_COMPARISONS))
             + f"): {self.target_episodes} seeded episodes, seeds "
             f"{self.seed}–{self.seed + self.target_episodes - 1}; other cells "
             f"{self.episodes} (seeds from {self.seed}); each row gives its n. The same "
