@@ -802,17 +802,10 @@ def evaluate_reference(config_path: str | Path, manifest_path: str | Path,
     evaluation is read against it.
     """
     cfg = load_config(config_path)
-    ev = cfg["eval"]
-    n = int(ev.get("episodes", 50) if episodes is None else episodes)
-    seed = int(ev.get("seed", 100000))
-    t0 = time.monotonic()
     entry = {"policy": "dq_hint (damped least squares toward the waypoint), no learning",
              "config_file": cfg["path"], "env": cfg["run"]["env"],
              "waypoints": cfg["env"].get("waypoints", "line"),
-             "eval_episodes_per_scene": n, "eval_seed": seed,
-             "evaluation": evaluate_local(HintPolicy(residual_gain(cfg) is not None), cfg, n,
-                                           seed),
-             "eval_wall_s": round(time.monotonic() - t0, 1)}
+             **evaluate_model(HintPolicy(residual_gain(cfg) is not None), cfg, episodes)}
     update_manifest(manifest_path, name, entry, section="references")
     return entry
 
@@ -1034,17 +1027,8 @@ def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Pat
     policy_file = _export_with_config(model, cfg, out.with_suffix(".npz"), out.name)
     train_wall = time.monotonic() - t0
 
-    ev = dict(cfg["eval"])
-    n_eval = int(ev.get("episodes", 50) if eval_episodes is None else eval_episodes)
-    eval_seed = int(ev.get("seed", 100000))
-    t1 = time.monotonic()
-    if n_eval > 0:
-        fn = evaluate_global if run["env"] == "global" else evaluate_local
-        evaluation = fn(model, cfg, n_eval, eval_seed)
-    else:
-        evaluation = {}
     entry = manifest_entry(cfg, out, policy_file, int(model.num_timesteps), seed, state,
-                           ckpt_dir, wall_s, evaluation, n_eval, time.monotonic() - t1)
+                           ckpt_dir, wall_s, evaluate_model(model, cfg, eval_episodes))
     entry["this_session_wall_s"] = round(train_wall, 1)
     if manifest_path != "":
         mpath = Path(manifest_path) if manifest_path else out.parent / "manifest.json"
@@ -1052,10 +1036,38 @@ def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Pat
     return entry
 
 
+def evaluate_model(model: Any, cfg: dict[str, Any],
+                   episodes: int | None = None) -> dict[str, Any]:
+    """A trained model's seeded evaluation, as its manifest entry records it.
+
+    Parameters
+    ----------
+    model : stable_baselines3 BaseAlgorithm
+    cfg : dict
+        The run's config: ``[eval] episodes`` (per scene) and ``seed``;
+        :func:`evaluate_global` for a global run, else :func:`evaluate_local`.
+    episodes : int, optional
+        Episodes per scene instead of the config's (0: no evaluation).
+
+    Returns
+    -------
+    dict
+        ``eval_wall_s``, ``eval_episodes_per_scene``, ``eval_seed`` and
+        ``evaluation`` (per scene).
+    """
+    ev = cfg["eval"]
+    n = int(ev.get("episodes", 50) if episodes is None else episodes)
+    seed = int(ev.get("seed", 100000))
+    t0 = time.monotonic()
+    fn = evaluate_global if cfg["run"]["env"] == "global" else evaluate_local
+    evaluation = fn(model, cfg, n, seed) if n > 0 else {}
+    return {"eval_wall_s": round(time.monotonic() - t0, 1), "eval_episodes_per_scene": n,
+            "eval_seed": seed, "evaluation": evaluation}
+
+
 def manifest_entry(cfg: dict[str, Any], out: Path, policy_file: Path, steps: int, seed: int,
                    state: dict[str, Any], ckpt_dir: Path, wall_s: float,
-                   evaluation: dict[str, Any], eval_episodes: int,
-                   eval_wall_s: float) -> dict[str, Any]:
+                   evaluated: dict[str, Any]) -> dict[str, Any]:
     """The ``models/manifest.json`` entry of a trained model (a run's end or a milestone).
 
     Parameters
@@ -1074,12 +1086,8 @@ def manifest_entry(cfg: dict[str, Any], out: Path, policy_file: Path, steps: int
         The run's checkpoint folder (learning curve, validation, SB3 log).
     wall_s : float
         Training wall time up to this model, warm start included (s).
-    evaluation : dict
-        Per-scene evaluation (:func:`evaluate_local` or :func:`evaluate_global`).
-    eval_episodes : int
-        Evaluation episodes per scene.
-    eval_wall_s : float
-        The evaluation's wall time (s).
+    evaluated : dict
+        The model's evaluation (:func:`evaluate_model`).
 
     Returns
     -------
@@ -1100,10 +1108,7 @@ def manifest_entry(cfg: dict[str, Any], out: Path, policy_file: Path, steps: int
         "learning_steps": int(steps) - warm,
         "seed": seed,
         "train_wall_s": round(wall_s, 1),
-        "eval_wall_s": round(eval_wall_s, 1),
-        "eval_episodes_per_scene": eval_episodes,
-        "eval_seed": int(cfg["eval"].get("seed", 100000)),
-        "evaluation": evaluation,
+        **evaluated,
         "warm_start": state.get("warm_start", {}),
         "validation": {"file": _relative(ckpt_dir / VALIDATION_FILE), "best": state.get("best"),
                        "kept": run["keep"]} if cfg["eval"].get("validate_every") else None,

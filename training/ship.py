@@ -6,7 +6,7 @@ shipped local layer and the equal-budget ablations are such milestones of 400k-s
 (PER's β horizon and the other schedules are the 400k run's, so every model stopped at N
 trained under the same conditions). :func:`ship_milestone` puts one into ``models/``
 as a finished run would: ``<name>.zip``, its policy ``<name>.npz``, a manifest entry
-evaluated as the run evaluates (:func:`~armreflex.training.learners.evaluate_local`), and
+evaluated as the run evaluates (:func:`~armreflex.training.learners.evaluate_model`), and
 the run's logs in ``<name>.ckpt/`` (learning curve, validation, SB3 log, state), with the
 resumable model and replay buffer when asked. The evaluation runs before anything is
 written, and every file goes through ``write_atomic``.
@@ -17,7 +17,6 @@ from __future__ import annotations
 import csv
 import logging
 import shutil
-import time
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +34,7 @@ from armreflex.training.learners import (
     VALIDATION_FILE,
     TrainConfigError,
     _export_with_config,
-    evaluate_global,
-    evaluate_local,
+    evaluate_model,
     load_config,
     load_model,
     manifest_entry,
@@ -113,14 +111,7 @@ def ship_milestone(ckpt_dir: str | Path, learning_steps: int, config_path: str |
         raise TrainConfigError(f"{ckpt_dir}: no {', '.join(missing)} to ship")
     if (ckpt_dir / VALIDATION_FILE).is_file():
         files.append(VALIDATION_FILE)
-    # evaluate first: a failed evaluation leaves the models folder as it was
-    n_eval = int(cfg["eval"].get("episodes", 50) if eval_episodes is None else eval_episodes)
-    t0 = time.monotonic()
-    evaluate = evaluate_global if run["env"] == "global" else evaluate_local
-    evaluation = evaluate(model, cfg, n_eval, int(cfg["eval"].get("seed", 100000))) \
-        if n_eval > 0 else {}
-    eval_wall = time.monotonic() - t0
-
+    evaluated = evaluate_model(model, cfg, eval_episodes)  # first: a failure writes nothing
     write_atomic(out, lambda tmp: shutil.copyfile(src, tmp))
     policy_file = _export_with_config(model, cfg, out.with_suffix(".npz"), out.name)
     if not in_place:
@@ -132,8 +123,7 @@ def ship_milestone(ckpt_dir: str | Path, learning_steps: int, config_path: str |
         if (ckpt_dir / SB3_LOG_DIR).is_dir():
             shutil.copytree(ckpt_dir / SB3_LOG_DIR, dest / SB3_LOG_DIR)
     entry = manifest_entry(cfg, out, policy_file, int(model.num_timesteps),
-                           int(state.get("seed", run["seed"])), state, dest, wall, evaluation,
-                           n_eval, eval_wall)
+                           int(state.get("seed", run["seed"])), state, dest, wall, evaluated)
     entry["note"] = (f"The {learning_steps}-learning-step milestone (model_{learning_steps}"
                      f".zip) of a run of this config stopped at {state.get('learning_steps')} "
                      "learning steps; " + (f"{dest.name} holds that run's last checkpoint "
