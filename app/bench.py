@@ -14,7 +14,9 @@ table carries:
 * the learned rows (SAC only, the full HRL);
 * 95 % Wilson intervals on every rate, collisions split into *arm moving*
   (the planner's fault, the headline safety figure) and *arm stopped, struck*,
-  and the rest of the failures, *timed out* (neither reached nor collided).
+  and the rest of the failures, *timed out* (neither reached nor collided);
+* the spread over training seeds of the headline learned planners
+  (:mod:`armreflex.app.seeds`).
 
 The headline cells (the floor and the full HRL on static, dynamic, the three
 hard scenes and warehouse, and the cells the targets compare HRL with:
@@ -56,7 +58,8 @@ from armreflex.app.paper import (
     PAPER_WELDING,
     rating,
 )
-from armreflex.common.files import write_atomic, write_json
+from armreflex.app.seeds import table_seeds
+from armreflex.common.files import models_dir, write_atomic, write_json
 from armreflex.sim.metrics import aggregate
 
 logger = logging.getLogger(__name__)
@@ -80,7 +83,7 @@ HARD_SCENES = ("dynamic-fast", "goal-blocked", "cluttered")
 INDUSTRIAL_SCENES = ("assembly", "warehouse", "narrow")
 ABLATIONS = ("hrl", "hrl-nolstm", "hrl-fixed", "sac-only", "hrl-nointerlock", "apf")
 TABLES = ("static", "dynamic", "hard", "latency", "ablation", "industrial", "welding",
-          "prediction", "apf", "targets")
+          "prediction", "apf", "targets", "seeds")
 FLOOR = "apf"
 BACKENDLESS = ("apf", "astar-apf", "ompl")
 """Planners without a learned actor: the accelerator backend does not apply."""
@@ -154,7 +157,7 @@ class Bench:
         re-measured.
         """
         n = episodes or self.episodes_for(planner, scene)
-        key = f"{planner}@{scene}/{backend}/{n}/{self.seed}"
+        key = f"{planner}@{scene}/{backend}/{n}/{self.seed}/{models_dir()}"
         if key in self.cells:
             return self.cells[key]
         fp = _fingerprint(planner, scene)
@@ -587,7 +590,6 @@ def _fingerprint(planner: str, scene: str) -> str:
     for f in files:
         h.update(f.read_bytes())
     h.update(resolve_scene_path(scene).read_bytes())
-    from armreflex.common.files import models_dir
     from armreflex.sw.controller import GLOBAL_POLICY, SPECS
 
     spec = SPECS.get(planner)
@@ -715,6 +717,8 @@ def main(args: argparse.Namespace) -> int:
         bench.apf()
     if "targets" in only:
         bench.targets()
+    if "seeds" in only:
+        table_seeds(bench)
     bench.write(time.perf_counter() - t0)
     if prune:
         print(f"removed {bench.prune()} cached blocks this run did not use")

@@ -219,17 +219,10 @@ def _models_option(args: argparse.Namespace) -> Iterator[None]:
         return
     if not Path(folder).is_dir():
         raise OptionError(f"--models {folder}: no such folder")
-    from armreflex.common.files import MODELS_ENV
+    from armreflex.app.evaluate import models_override
 
-    before = os.environ.get(MODELS_ENV)
-    os.environ[MODELS_ENV] = str(Path(folder).resolve())
-    try:
+    with models_override(folder):
         yield
-    finally:
-        if before is None:
-            os.environ.pop(MODELS_ENV, None)
-        else:
-            os.environ[MODELS_ENV] = before
 
 
 def _add_models_option(p: argparse.ArgumentParser) -> None:

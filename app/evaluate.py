@@ -12,17 +12,21 @@ the parent, which stops every worker before re-raising
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import logging
 import math
+import os
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, fields
+from pathlib import Path
 from typing import Any
 
+from armreflex.common.files import MODELS_ENV
 from armreflex.sim.metrics import EpisodeMetrics, aggregate
 from armreflex.sim.scene import Scene, load, load_scene
 from armreflex.sim.sensor import SensorConfig
@@ -36,6 +40,24 @@ METRIC_FIELDS = tuple(f.name for f in fields(EpisodeMetrics))
 
 RAY_CHUNK = 5
 """Consecutive seeds per Ray task: small enough to balance, large enough to amortise start-up."""
+
+
+@contextlib.contextmanager
+def models_override(folder: str | os.PathLike) -> Iterator[None]:
+    """Make ``folder`` the models folder (``$ARMREFLEX_MODELS``) inside the block.
+
+    :func:`armreflex.common.files.models_dir` reads it in this process and in
+    every worker process started inside the block; the variable is restored after.
+    """
+    before = os.environ.get(MODELS_ENV)
+    os.environ[MODELS_ENV] = str(Path(folder).resolve())
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(MODELS_ENV, None)
+        else:
+            os.environ[MODELS_ENV] = before
 
 
 def episode_metrics(row: dict[str, Any]) -> EpisodeMetrics:
