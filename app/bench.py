@@ -70,10 +70,15 @@ HEADLINE_SCENES = ("static", "dynamic", "dynamic-fast", "goal-blocked", "clutter
                    "warehouse")
 HEADLINE_METHODS = ("apf", "hrl")
 """The rows of the headline cells: the prior-only floor and the full HRL."""
-TARGET_COMPARISONS = (("sac-only", "cluttered"), ("sac-only", "warehouse"),
+GLOBAL_LAYER_SCENES = ("cluttered", "warehouse", "narrow")
+"""Scenes where the global layer must earn its place: HRL beats SAC only there."""
+TARGET_COMPARISONS = (*(("sac-only", sc) for sc in GLOBAL_LAYER_SCENES), ("hrl", "narrow"),
+                      ("apf", "narrow"), ("sac-only", "dynamic-fast"),
                       ("hrl-nolstm", "dynamic-fast"))
 """Cells the targets compare HRL with (it beats SAC only where the global layer should
-count, the no-LSTM variant where prediction should): headline counts too."""
+count, the no-LSTM variant where prediction should), HRL's own and the floor's cells where
+that scene is not a headline one, and SAC only on dynamic-fast (where a 20-episode cell put
+it far above HRL): headline counts too."""
 BLOCK = 20
 """Consecutive seeds per cached block of a cell."""
 LEARNED = ("sac-only", "hrl")
@@ -384,9 +389,11 @@ class Bench:
                  and _le(h["energy_j_mean_success"], f["energy_j_mean_success"])),
             ]
             out[scene] = {**cells, "met": met}
-        checks.append(("cluttered: HRL success > SAC only's",
-                       out["cluttered"]["hrl"]["success_rate"]
-                       > out["cluttered"]["sac-only"]["success_rate"]))
+        for scene in GLOBAL_LAYER_SCENES:
+            hrl, single = self.agg("hrl", scene), self.agg("sac-only", scene)
+            checks.append((f"{scene}: HRL success ({_pct(hrl['success_rate'])}) > SAC only's "
+                           f"({_pct(single['success_rate'])}, n = {single['n_episodes']})",
+                           hrl["success_rate"] > single["success_rate"]))
         nolstm = self.agg("hrl-nolstm", "dynamic-fast")
         checks.append(("dynamic-fast: HRL success > no-LSTM's "
                        f"({_pct(nolstm['success_rate'])}, n = {nolstm['n_episodes']})",
@@ -539,8 +546,8 @@ class Bench:
             "# armreflex bench: the paper's experiments on our simulator", "",
             f"Headline cells ({', '.join(LABELS[m] for m in HEADLINE_METHODS)} on "
             f"{', '.join(HEADLINE_SCENES)}; the target comparisons: "
-            + "; ".join(f"{LABELS[m]} on " + " and ".join(sc for mm, sc in TARGET_COMPARISONS
-                                                          if mm == m)
+            + "; ".join(f"{LABELS[m]} on " + ", ".join(sc for mm, sc in TARGET_COMPARISONS
+                                                        if mm == m)
                         for m in dict.fromkeys(m for m, _ in TARGET_COMPARISONS))
             + f"): {self.target_episodes} seeded episodes, seeds "
             f"{self.seed}–{self.seed + self.target_episodes - 1}; other cells "

@@ -129,7 +129,7 @@ def _mean_ci(values: Sequence[float]) -> str:
 
 def table_seeds(bench: Bench, planners: Sequence[str] = SEED_PLANNERS,
                 scenes: Sequence[str] = SEED_SCENES) -> dict[str, Any]:
-    """The seed table: each seed's success / moving-arm collisions, their mean and interval.
+    """The seed table: each seed's success / collisions, their mean and interval, the floor's.
 
     Parameters
     ----------
@@ -142,8 +142,11 @@ def table_seeds(bench: Bench, planners: Sequence[str] = SEED_PLANNERS,
     -------
     dict
         ``{planner: {scene: {"per_seed": {seed: aggregate}, "success": [mean, lo, hi],
-        "collision_moving": [mean, lo, hi]}}}``, also stored as ``bench.data["seeds"]``.
+        "collision_moving": [mean, lo, hi], "floor": aggregate}}}`` (the floor on the same
+        seeds), also stored as ``bench.data["seeds"]``.
     """
+    from armreflex.app.bench import FLOOR
+
     n = min(bench.target_episodes, SEED_EPISODES)
     actors = {p: seed_actors(p) for p in planners}
     seeds = sorted({s for a in actors.values() for s in a})
@@ -155,8 +158,8 @@ def table_seeds(bench: Bench, planners: Sequence[str] = SEED_PLANNERS,
         "interval across them (it holds the run-to-run spread and each seed's evaluation "
         f"noise at n = {n}).", "",
         "| planner | scene | " + " | ".join(f"seed {s}" for s in seeds)
-        + " | success, mean [95 % CI] | collisions, mean [95 % CI] |",
-        "|---|---|" + "---|" * len(seeds) + "---|---|",
+        + " | success, mean [95 % CI] | collisions, mean [95 % CI] | prior only, same seeds |",
+        "|---|---|" + "---|" * len(seeds) + "---|---|---|",
     ]
     out: dict[str, Any] = {}
     for planner in planners:
@@ -170,11 +173,14 @@ def table_seeds(bench: Bench, planners: Sequence[str] = SEED_PLANNERS,
                      if s in per_seed else "not trained" for s in seeds]
             succ = [a["success_rate"] for a in per_seed.values()]
             coll = [a["collision_moving_rate"] for a in per_seed.values()]
+            floor = bench.agg(FLOOR, scene, episodes=n)
             rows.append(f"| {LABELS[planner]} | {scene} | " + " | ".join(cells)
-                        + f" | {_mean_ci(succ)} | {_mean_ci(coll)} |")
+                        + f" | {_mean_ci(succ)} | {_mean_ci(coll)} | "
+                        f"{100 * floor['success_rate']:.1f} / "
+                        f"{100 * floor['collision_moving_rate']:.1f} % |")
             out.setdefault(planner, {})[scene] = {
                 "per_seed": per_seed, "success": list(seed_interval(succ)),
-                "collision_moving": list(seed_interval(coll))}
+                "collision_moving": list(seed_interval(coll)), "floor": floor}
     rows.append("")
     bench.sections.append("\n".join(rows))
     bench.data["seeds"] = out

@@ -4,7 +4,8 @@ Each ``validation.csv`` (written by the learner every ``[eval] validate_every``
 learning steps) starts with the warm-started policy, which for a residual run
 *is* the prior-only floor: the dashed line. Run::
 
-    .venv/bin/python scripts/plot_learning_curve.py reports/learning/local_sac_validation.csv \\
+    .venv/bin/python scripts/plot_learning_curve.py \\
+        reports/learning/local_sac_cap3_validation.csv \\
         reports/learning/local_sac_alpha1_validation.csv \\
         reports/learning/local_sac_gamma99_validation.csv --out reports/learning/learning_curve.png
 """

@@ -62,6 +62,8 @@ def test_headline_cells_are_the_floor_and_hrl_on_the_headline_scenes(tmp_path) -
     assert b.episodes_for("ompl", "static") == b.episodes_for("hrl", "assembly") == 20
     # and the cells the targets compare HRL with
     assert b.episodes_for("sac-only", "cluttered") == 200
+    assert b.episodes_for("sac-only", "narrow") == b.episodes_for("hrl", "narrow") == 200
+    assert b.episodes_for("apf", "narrow") == 200
     assert b.episodes_for("hrl-nolstm", "dynamic-fast") == 200
     assert b.episodes_for("sac-only", "static") == b.episodes_for("hrl-nolstm", "dynamic") == 20
 

@@ -58,9 +58,10 @@ def test_the_table_evaluates_each_seed_with_its_own_actor(models, tmp_path) -> N
     out = seeds.table_seeds(bench, planners=("hrl",), scenes=("static",))
     per_seed = out["hrl"]["static"]["per_seed"]
     assert sorted(per_seed) == [0, 1]
-    assert len(bench.cells) == 2  # two cells: the models folder is part of the key
-    blocks = {c["blocks"][0] for c in bench.cells.values()}
-    assert len(blocks) == 2  # and of the cache key (the actor files differ)
+    assert len(bench.cells) == 3  # two seeds and the floor: the models folder is in the key
+    blocks = {c["blocks"][0] for p, c in bench.cells.items() if p.startswith("hrl@")}
+    assert len(blocks) == 2  # and in the cache key (the actor files differ)
+    assert out["hrl"]["static"]["floor"]["n_episodes"] == 1
     table = bench.sections[-1]
     assert "| seed 0 | seed 1 |" in table and "| HRL-SAC-PPO | static |" in table
     assert bench.data["seeds"] is out
