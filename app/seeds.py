@@ -16,6 +16,7 @@ run's evaluation noise at the table's episode count.
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 from collections.abc import Sequence
@@ -28,6 +29,8 @@ from armreflex.common.files import cache_dir, models_dir
 
 if TYPE_CHECKING:
     from armreflex.app.bench import Bench
+
+logger = logging.getLogger(__name__)
 
 SEED_PLANNERS = ("hrl", "sac-only")
 """The headline learned planners trained with several seeds."""
@@ -111,6 +114,8 @@ def seed_models_dir(planner: str, seed: int, models: Path | None = None) -> Path
 def seed_interval(values: Sequence[float]) -> tuple[float, float | None, float | None]:
     """Mean of per-seed rates and its 95 % Student-t interval (None with one seed)."""
     k = len(values)
+    if k == 0:
+        raise ValueError("seed_interval: no values")
     mean = sum(values) / k
     if k < 2:
         return mean, None, None
@@ -163,6 +168,9 @@ def table_seeds(bench: Bench, planners: Sequence[str] = SEED_PLANNERS,
     ]
     out: dict[str, Any] = {}
     for planner in planners:
+        if not actors[planner]:
+            logger.info("seed table: no actor of %s under %s", planner, models_dir())
+            continue
         for scene in scenes:
             per_seed: dict[int, dict[str, Any]] = {}
             for seed in actors[planner]:

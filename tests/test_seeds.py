@@ -55,7 +55,8 @@ def test_seeds_are_found_and_each_gets_its_own_models_folder(models) -> None:
 
 def test_the_table_evaluates_each_seed_with_its_own_actor(models, tmp_path) -> None:
     bench = bench_mod.Bench(1, 1000, 1, tmp_path / "out")
-    out = seeds.table_seeds(bench, planners=("hrl",), scenes=("static",))
+    out = seeds.table_seeds(bench, planners=("hrl", "sac-only"), scenes=("static",))
+    assert "sac-only" not in out  # no actor in this models folder: no rows
     per_seed = out["hrl"]["static"]["per_seed"]
     assert sorted(per_seed) == [0, 1]
     assert len(bench.cells) == 3  # two seeds and the floor: the models folder is in the key
