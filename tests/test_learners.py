@@ -132,6 +132,9 @@ def test_off_policy_smoke_save_load_resume(tmp_path, algo, env, predictor, per):
         assert entry3["learning_steps"] == 100 and entry3["steps"] == 140
         assert (shipped / f"{name}.ckpt" / "curve.csv").is_file()
         assert not (shipped / f"{name}.ckpt" / "model.zip").exists()  # not --resumable
+        # its source is the config's run, not the file name: planners treat it as that run's
+        assert MLPPolicy.load(shipped / f"{name}.npz").meta["source"] == \
+            f"{load_config(cfg)['run']['name']}.zip"
         milestone = learners._algo_class(algo, bool(per)).load(ckpt / "model_100.zip")
         obs = np.random.default_rng(1).uniform(-1, 1, (4, 69)).astype(np.float32)
         np.testing.assert_allclose(MLPPolicy.load(shipped / f"{name}.npz")(obs),

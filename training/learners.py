@@ -1024,7 +1024,7 @@ def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Pat
         model.policy.load_state_dict(torch.load(ckpt_dir / BEST_POLICY_FILE))
         log.info("%s: shipping the best validated policy (%s)", run["name"], state.get("best"))
     write_atomic(out, model.save)
-    policy_file = _export_with_config(model, cfg, out.with_suffix(".npz"), out.name)
+    policy_file = _export_with_config(model, cfg, out.with_suffix(".npz"))
     train_wall = time.monotonic() - t0
 
     entry = manifest_entry(cfg, out, policy_file, int(model.num_timesteps), seed, state,
@@ -1180,14 +1180,19 @@ def export_policy(model: Any, algo: str, path: str | Path, action_scale: float =
     return policy.save(path)
 
 
-def _export_with_config(model: Any, cfg: dict[str, Any], path: Path, source: str,
+def _export_with_config(model: Any, cfg: dict[str, Any], path: Path,
                         gain: float | None = None) -> Path:
     """:func:`export_policy` with the action scale, residual head and meta of ``cfg``'s run
-    (``gain`` replaces the config's residual gain)."""
+    (``gain`` replaces the config's residual gain).
+
+    ``meta.source`` is the config's ``[run] name`` + ``.zip`` wherever the model is
+    written (a training seed's ``models/seeds/<name>_seed<K>.zip`` included), so
+    :func:`armreflex.sw.controller.spec_for_actor` gives it that run's planner options.
+    """
     run = cfg["run"]
     action_scale = 1.0 if run["env"] == "global" else float(cfg["env"].get("max_dq_rad", 0.1))
     return export_policy(model, run["algo"], path, action_scale,
-                         {"source": source, "algo": run["algo"], "env": run["env"],
+                         {"source": f"{run['name']}.zip", "algo": run["algo"], "env": run["env"],
                           "obs_layout_version": _obs_layout_version(run["env"]),
                           "crop": cfg["env"].get("crop", 5) if run["env"] == "global" else None},
                          residual=residual_gain(cfg) if gain is None else gain)
@@ -1222,7 +1227,7 @@ def export_model(model_path: str | Path, config_path: str | Path, out: str | Pat
     if gain is not None and residual_gain(cfg) is None:  # its range: MLPPolicy checks it
         raise TrainConfigError(f"residual gain {gain}: {config_path} trains no residual head")
     model = load_model(model_path, cfg)
-    return _export_with_config(model, cfg, Path(out), f"{cfg['run']['name']}.zip", gain)
+    return _export_with_config(model, cfg, Path(out), gain)
 
 
 def load_model(model_path: str | Path, cfg: dict[str, Any]) -> Any:

@@ -113,7 +113,7 @@ def ship_milestone(ckpt_dir: str | Path, learning_steps: int, config_path: str |
         files.append(VALIDATION_FILE)
     evaluated = evaluate_model(model, cfg, eval_episodes)  # first: a failure writes nothing
     write_atomic(out, lambda tmp: shutil.copyfile(src, tmp))
-    policy_file = _export_with_config(model, cfg, out.with_suffix(".npz"), out.name)
+    policy_file = _export_with_config(model, cfg, out.with_suffix(".npz"))
     if not in_place:
         if dest.exists():
             shutil.rmtree(dest)
