@@ -19,7 +19,7 @@
 # DDPG for seed 0. The LSTM predictor (models/lstm.pt, `armreflex train lstm`)
 # and the PPO global layer (GLOBAL=1) are trained first when asked.
 #
-# The shipped SAC local-layer models are each run's SHIP_AT milestone (100k
+# The shipped SAC local-layer models and DDPG are each run's SHIP_AT milestone (100k
 # learning steps of the 400k schedule: validation did not improve past it, see
 # the README): after a run ends, `armreflex train ship` installs its
 # model_<SHIP_AT>.zip as models/<name>.zip with its manifest entry (SHIP_AT=0
@@ -88,6 +88,7 @@ queue_b() {
     done
     local_run models/local_sac_nolstm.zip "$CONFIGS/local_nolstm.toml" --steps "$STEPS"
     run models/ddpg.zip ddpg --config "$CONFIGS/ddpg.toml" --steps "$STEPS"
+    ship models/ddpg.zip "$CONFIGS/ddpg.toml"
 }
 
 case "${1:-all}" in

@@ -129,3 +129,12 @@ def test_shipped_configs_share_the_local_layers_settings():
         assert cfg["policy"]["pi"] == [64, 64], name
         assert cfg["env"]["action_mode"] == "residual", name
         assert cfg["env"]["scenes"] == cfgs["local"]["env"]["scenes"], name
+    # DDPG is written out in full (no base: it takes no ent_coef); every key it shares with
+    # local.toml but the planner's own (goal, no predictor) has local.toml's value
+    local, ddpg = cfgs["local"], cfgs["ddpg"]
+    own = {("run", "name"), ("run", "algo"), ("run", "env"), ("env", "predictor"),
+           ("env", "waypoints")}
+    for section in ("run", "env", "algo", "policy", "eval", "warmstart"):
+        for key, value in ddpg[section].items():
+            if (section, key) not in own and key in local[section]:
+                assert value == local[section][key], (section, key)
