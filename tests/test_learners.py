@@ -190,10 +190,14 @@ def test_bad_configs(tmp_path, text, match):
 
 def test_shipped_configs_load():
     for name in ("local", "local_nolstm", "local_fixed", "sac_only", "ddpg", "global",
-                 "local_gamma99"):
+                 "local_gamma99", "local_400k"):
         cfg = load_config(cli.CONFIG_DIR / f"{name}.toml")
         assert cfg["run"]["algo"] in learners.ALGOS
     full = load_config(cli.CONFIG_DIR / "local.toml")
+    longer = load_config(cli.CONFIG_DIR / "local_400k.toml")  # local.toml with more milestones
+    assert {k: v for k, v in longer["run"].items() if k != "milestones"} == \
+        {k: v for k, v in full["run"].items() if k != "milestones"}
+    assert all(longer[s] == full[s] for s in full if s not in ("run", "path"))
     assert full["policy"]["pi"] == [64, 64] and full["per"]["mode"] == "reward"
     assert load_config(cli.CONFIG_DIR / "global.toml")["algo"]["gae_lambda"] == 0.95
 
