@@ -157,6 +157,31 @@ def test_off_policy_smoke_save_load_resume(tmp_path, algo, env, predictor, per):
     np.testing.assert_allclose(policy(obs), 0.1 * action, atol=1e-5)
 
 
+def test_stop_at_ends_the_run_early_on_the_whole_schedule(tmp_path):
+    # stop_at = 100 of total_steps = 200: the run's model is its 100-step one, while PER's β
+    # (annealed over the schedule) is only part-way, as at 100 steps of a 200-step run
+    text = SAC_SMOKE.format(algo="sac", env="local", predictor="cv",
+                            per='enabled = true\nmode = "reward"')
+    cfg = _write(tmp_path, "stop.toml", text.replace("milestones = [100]",
+                                                     "milestones = [100]\nstop_at = 100"))
+    out = tmp_path / "stop.zip"
+    entry = learners.train(cfg, seed=1, out_path=out, progress=False, eval_episodes=0,
+                           manifest_path="")
+    ckpt = out.with_name("stop.ckpt")
+    assert entry["learning_steps"] == 100 and entry["steps"] == 140
+    assert json.loads((ckpt / "state.json").read_text())["learning_steps"] == 100
+    meta = json.loads(str(np.load(ckpt / "replay_buffer.npz")["meta"]))
+    assert 0.6 < meta["beta"] < 0.9  # 0.4 + 0.6 * 136/240: not the 1.0 of a run's end
+    stopped = learners._algo_class("sac", True).load(out)
+    milestone = learners._algo_class("sac", True).load(ckpt / "model_100.zip")
+    for a, b in zip(stopped.policy.state_dict().values(),
+                    milestone.policy.state_dict().values(), strict=True):
+        assert a.equal(b)
+    with pytest.raises(TrainConfigError, match="stop_at"):
+        load_config(_write(tmp_path, "bad.toml", text.replace("milestones = [100]",
+                                                              "stop_at = -1")))
+
+
 def test_ppo_smoke_and_export(tmp_path):
     cfg = _write(tmp_path, "ppo.toml", PPO_SMOKE)
     out = tmp_path / "ppo.zip"
@@ -194,9 +219,10 @@ def test_shipped_configs_load():
         cfg = load_config(cli.CONFIG_DIR / f"{name}.toml")
         assert cfg["run"]["algo"] in learners.ALGOS
     full = load_config(cli.CONFIG_DIR / "local.toml")
-    longer = load_config(cli.CONFIG_DIR / "local_400k.toml")  # local.toml with more milestones
-    assert {k: v for k, v in longer["run"].items() if k != "milestones"} == \
-        {k: v for k, v in full["run"].items() if k != "milestones"}
+    longer = load_config(cli.CONFIG_DIR / "local_400k.toml")  # local.toml to its schedule's end
+    assert full["run"]["stop_at"] == 300000 and longer["run"]["stop_at"] == 0
+    assert {k: v for k, v in longer["run"].items() if k != "stop_at"} == \
+        {k: v for k, v in full["run"].items() if k != "stop_at"}
     assert all(longer[s] == full[s] for s in full if s not in ("run", "path"))
     assert full["policy"]["pi"] == [64, 64] and full["per"]["mode"] == "reward"
     assert load_config(cli.CONFIG_DIR / "global.toml")["algo"]["gae_lambda"] == 0.95

@@ -126,6 +126,7 @@ def test_shipped_configs_share_the_local_layers_settings():
             for n in ("local", "sac_only", "local_nolstm", "local_fixed", "ddpg")}
     for name, cfg in cfgs.items():
         assert cfg["run"]["total_steps"] == cfgs["local"]["run"]["total_steps"], name
+        assert cfg["run"]["stop_at"] == cfgs["local"]["run"]["stop_at"], name
         assert cfg["policy"]["pi"] == [64, 64], name
         assert cfg["env"]["action_mode"] == "residual", name
         assert cfg["env"]["scenes"] == cfgs["local"]["env"]["scenes"], name

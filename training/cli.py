@@ -84,7 +84,8 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
         p.add_argument("--seed", type=int, default=None, help="seed (default: the config's)")
         steps_help = ("training steps (default: the config's)" if target == "lstm" else
                       "learning (RL) steps after the warm start, resumed ones included "
-                      "(default: the config's [run] total_steps)")
+                      "(default: the config's [run] total_steps; the run ends at [run] stop_at "
+                      "when that is smaller)")
         p.add_argument("--steps", type=int, default=None, help=steps_help)
         out_default = "lstm.pt" if target == "lstm" else "<config [run] name>.zip"
         p.add_argument("--out", type=Path, default=None,

@@ -3,7 +3,10 @@
 Every hyperparameter lives in the config (``training/configs/*.toml``)::
 
     [run]     algo ("sac" | "ddpg" | "ppo"), env ("local" | "end_to_end" | "global"),
-              total_steps (learning steps, after the warm start), seed, n_envs,
+              total_steps (learning steps, after the warm start: the horizon of
+              the schedules, PER's β and SB3's progress), stop_at (learning
+              steps at which the run ends early with its schedules still
+              spanning total_steps; 0 = at total_steps), seed, n_envs,
               checkpoint_every (learning steps), checkpoint_every_s (wall
               seconds, 0 = off), torch_threads, log_every, save_replay_buffer,
               name, milestones (learning-step counts at which a copy of the
@@ -82,7 +85,7 @@ ENV_KINDS = ("local", "end_to_end", "global")
 _RUN_KEYS = {
     "algo", "env", "total_steps", "seed", "n_envs", "checkpoint_every", "checkpoint_every_s",
     "torch_threads", "log_every", "save_replay_buffer", "name", "vec_env", "milestones", "note",
-    "keep",
+    "keep", "stop_at",
 }
 VALIDATION_FILE = "validation.csv"
 BEST_POLICY_FILE = "best_policy.pt"
@@ -187,7 +190,7 @@ def load_config(path: str | Path) -> dict[str, Any]:
         raise TrainConfigError(f"{p}: [run] algo={run['algo']} cannot train env={run['env']}")
     for key, default, low in (("total_steps", 10000, 1), ("seed", 0, 0), ("n_envs", 1, 1),
                               ("checkpoint_every", 10000, 1), ("torch_threads", 1, 1),
-                              ("log_every", 2000, 1)):
+                              ("log_every", 2000, 1), ("stop_at", 0, 0)):
         value = run.setdefault(key, default)
         if not isinstance(value, int) or isinstance(value, bool) or value < low:
             raise TrainConfigError(f"{p}: [run] {key}={value!r}: must be an integer >= {low}")
@@ -351,12 +354,31 @@ def build_model(cfg: dict[str, Any], env: Any, seed: int) -> Any:
 # ---------------------------------------------------------------------------
 
 
+def stop_steps(run: dict[str, Any], target: int) -> int:
+    """The learning steps a run ends at: ``[run] stop_at`` when set and below ``target``.
+
+    Parameters
+    ----------
+    run : dict
+        The config's ``[run]`` table.
+    target : int
+        The run's schedule horizon (``total_steps`` or ``--steps``), learning steps.
+
+    Returns
+    -------
+    int
+    """
+    stop = int(run.get("stop_at", 0))
+    return min(stop, target) if stop > 0 else target
+
+
 def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str, Any],
                progress: bool) -> Any:
     from stable_baselines3.common.callbacks import BaseCallback
 
     run = cfg["run"]
     warm = int(state["warm_start_steps"])
+    end = stop_steps(run, target)
 
     class TrainCallback(BaseCallback):
         """Progress bar (learning steps), learning curve (CSV), milestones and checkpoints."""
@@ -386,7 +408,7 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str
             if progress:
                 from tqdm import tqdm
 
-                self.bar = tqdm(total=target, initial=self.learning_steps(), unit="step",
+                self.bar = tqdm(total=end, initial=self.learning_steps(), unit="step",
                                 desc=f"{run['name']} learning", dynamic_ncols=True)
             if not self.curve.exists():
                 write_atomic(self.curve, "steps,wall_s,episodes,success_rate,collision_rate,"
@@ -423,7 +445,7 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str
             if (learned // every > self.last_ckpt // every
                     or (every_s > 0 and time.monotonic() - self.last_ckpt_t >= every_s)):
                 self.checkpoint()
-            return True
+            return learned < end  # False: stop_at reached, the schedules still span target
 
         def _rates(self) -> tuple[float, float, float]:
             if not self.outcomes:
@@ -875,7 +897,8 @@ def train(
         Overrides ``[run] seed``.
     steps : int, optional
         Overrides ``[run] total_steps``: learning (RL) steps after the warm
-        start, counting the resumed ones.
+        start, counting the resumed ones; the run ends there or at ``[run]
+        stop_at`` when that is smaller (:func:`stop_steps`).
     out_path : str or Path, optional
         Final model (default ``<models_dir()>/<name>.zip``).
     resume : bool
@@ -1003,12 +1026,15 @@ def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Pat
              "start_learning_steps": learned,
              "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
         callback = _callbacks(cfg, ckpt_dir, target, state, progress)
-        remaining = target - learned
-        log.info("%s: %d warm-start steps, %d of %d learning steps done, %d to go", run["name"],
-                 warm, learned, target, max(remaining, 0))
+        end = stop_steps(run, target)
+        remaining = end - learned
+        log.info("%s: %d warm-start steps, %d of %d learning steps done, %d to go%s", run["name"],
+                 warm, learned, end, max(remaining, 0),
+                 f" (schedules over {target})" if end < target else "")
         t0 = time.monotonic()
         if remaining > 0:
-            model.learn(remaining, callback=callback, reset_num_timesteps=False)
+            # learn() gets the whole schedule; the callback stops the run at `end`
+            model.learn(target - learned, callback=callback, reset_num_timesteps=False)
             if callback.last_ckpt != callback.learning_steps():  # not written at the last step
                 callback.checkpoint()
         wall_s = callback.wall() if remaining > 0 else float(state["wall_s"])
