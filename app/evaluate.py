@@ -40,6 +40,8 @@ METRIC_FIELDS = tuple(f.name for f in fields(EpisodeMetrics))
 
 RAY_CHUNK = 5
 """Consecutive seeds per Ray task: small enough to balance, large enough to amortise start-up."""
+LOCAL_CHUNK = 5
+"""Seeds per world and planner built by a local run (a worker's, or the serial loop's)."""
 
 
 @contextlib.contextmanager
@@ -199,14 +201,17 @@ def evaluate(
                                 ray_address, num_cpus=workers if workers > 1 else None,
                                 on_result=lambda part: bar.update(len(part))):
                 results.extend(part)
-        elif workers <= 1:
-            for s in seeds:
-                results.extend(_run_chunk(planner, backend, src.source, [s], realtime, sensor))
-                bar.update(1)
+        elif workers <= 1:  # one world and planner per chunk, as in a worker
+            for j in range(0, len(seeds), LOCAL_CHUNK):
+                part = _run_chunk(planner, backend, src.source, seeds[j : j + LOCAL_CHUNK],
+                                  realtime, sensor)
+                results.extend(part)
+                bar.update(len(part))
         else:
             chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
             # many small chunks keep the bar moving and the workers balanced
-            small = [c[j : j + 5] for c in chunks for j in range(0, len(c), 5)]
+            small = [c[j : j + LOCAL_CHUNK] for c in chunks
+                     for j in range(0, len(c), LOCAL_CHUNK)]
             pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
             try:
                 futures = [pool.submit(_run_chunk, planner, backend, src.source, c, realtime,

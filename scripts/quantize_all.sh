@@ -1,18 +1,25 @@
 #!/usr/bin/env bash
-# Quantise every shipped actor into its accelerator image (models/<name>_image.npz + .json).
+# Quantise every actor of a models folder into its accelerator image (<name>_image.npz + .json).
 # The full system's image also gets the closed-loop float-vs-fixed comparison; the
-# other training seeds' actors (models/seeds/<name>_seed<K>.npz) get their images beside them.
+# other training seeds' actors (<folder>/seeds/<name>_seed<K>.npz) get their images beside
+# them. An actor the folder does not hold is skipped (a staging folder such as
+# models/candidates/300k/ holds only what was retrained).
 #
-#   scripts/quantize_all.sh [EPISODES]
+#   scripts/quantize_all.sh [EPISODES] [FOLDER]     # defaults: 50, models
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${BIN:-.venv/bin/armreflex}
 EPISODES=${1:-50}
-"$BIN" quantize models/local_sac.npz --out models/local_sac_image.npz --episodes "$EPISODES"
+DIR=${2:-models}
+[ -d "$DIR" ] || { echo "error: $DIR: no such models folder" >&2; exit 2; }
+if [ -f "$DIR/local_sac.npz" ]; then
+    "$BIN" quantize "$DIR/local_sac.npz" --out "$DIR/local_sac_image.npz" --episodes "$EPISODES"
+fi
 for name in local_sac_nolstm local_sac_fixed sac_only ddpg; do
-    "$BIN" quantize "models/$name.npz" --out "models/${name}_image.npz" --episodes 0
+    [ -f "$DIR/$name.npz" ] || continue
+    "$BIN" quantize "$DIR/$name.npz" --out "$DIR/${name}_image.npz" --episodes 0
 done
-for actor in models/seeds/*_seed[0-9]*.npz; do
-    case "$actor" in *_image.npz|'models/seeds/*_seed[0-9]*.npz') continue ;; esac
+for actor in "$DIR"/seeds/*_seed[0-9]*.npz; do
+    case "$actor" in *_image.npz|*'*_seed[0-9]*.npz') continue ;; esac
     "$BIN" quantize "$actor" --out "${actor%.npz}_image.npz" --episodes 0
 done

@@ -2,22 +2,22 @@
 
 from __future__ import annotations
 
+import pytest
 from armreflex.app.evaluate import evaluate
 
 
-def test_parallel_evaluation_keeps_seed_order_and_results():
-    one = evaluate("astar-apf", "static", episodes=3, seed=7, workers=1, progress=False)
-    two = evaluate("astar-apf", "static", episodes=3, seed=7, workers=2, progress=False)
+@pytest.mark.parametrize(("planner", "scene"), [("astar-apf", "static"), ("apf", "dynamic")])
+def test_parallel_evaluation_keeps_seed_order_and_results(planner, scene):
+    # workers=1 runs seeds 7-9 in one world and controller, workers=2 runs [7, 9] and [8]:
+    # a row must not depend on the episodes run before it (the LSTM tracker, the global
+    # layer and the task are reset per episode)
+    one = evaluate(planner, scene, episodes=3, seed=7, workers=1, progress=False)
+    two = evaluate(planner, scene, episodes=3, seed=7, workers=2, progress=False)
     assert [e["seed"] for e in two["per_episode"]] == [7, 8, 9]
-
-    def strip(res):  # latency is wall time, the rest is deterministic
-        return [{k: v for k, v in e.items() if not k.startswith("latency")}
-                for e in res["per_episode"]]
-
-    assert strip(one) == strip(two)
+    assert _strip(one) == _strip(two)
 
 
-def _strip(res):
+def _strip(res):  # latency is wall time (and so is a decision's lateness), the rest is seeded
     return [{k: v for k, v in e.items() if not k.startswith("latency") and k != "late_decisions"}
             for e in res["per_episode"]]
 
