@@ -140,6 +140,42 @@ def test_resume_restores_the_checkpointed_buffer_and_is_small(tmp_path) -> None:
     env.close()
 
 
+def test_a_checkpoint_is_written_all_or_nothing(tmp_path, monkeypatch) -> None:
+    """A signal during the slow writes keeps the previous set; one during the renames is held."""
+    cfg = learners.load_config(_config(tmp_path, prefill=60))
+    env = learners.make_vec_env(cfg, 0)
+    model = learners.build_model(cfg, env, 0)
+    model.set_logger(learners._sb3_logger(tmp_path / "ckpt", 0))
+    learners.warm_start(model, env, cfg, 0)
+    env.close()
+    ckpt = tmp_path / "ckpt"
+    ck.write_checkpoint(model, ckpt, {"steps": 1})
+    before = {f: (ckpt / f).read_bytes() for f in ("model.zip", "replay_buffer.npz", "state.json")}
+
+    def killed(buffer, path):  # SIGTERM while the buffer is compressed, the model written
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(ck, "save_replay_buffer", killed)
+        model.num_timesteps += 1  # a different model file
+        with pytest.raises(KeyboardInterrupt):
+            ck.write_checkpoint(model, ckpt, {"steps": 2})
+    assert {f: (ckpt / f).read_bytes() for f in before} == before  # the previous set, whole
+    assert not list(ckpt.glob("*.next.*")) and not list(ckpt.glob(".*.tmp*"))
+
+    written = []
+
+    def signal_meanwhile() -> None:  # a signal once the files are in place: held, then raised
+        written.append(True)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        ck.write_checkpoint(model, ckpt, {"steps": 3}, on_written=signal_meanwhile)
+    assert written and json.loads((ckpt / "state.json").read_text()) == {"steps": 3}
+    assert (ckpt / "model.zip").read_bytes() != before["model.zip"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
 def test_steps_are_learning_steps_with_step_checkpoints_and_sb3_log(tmp_path, caplog,
                                                                     monkeypatch) -> None:
     sb3_default = tmp_path / "tmp"

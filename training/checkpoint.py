@@ -10,7 +10,11 @@ A run that writes ``<out>.zip`` keeps its checkpoint in ``<out>.ckpt/``::
     sb3/session_<k>/    SB3's own log (progress.csv) of each session
 
 Every file goes through :func:`armreflex.common.files.write_atomic` (mode
-0644), so a kill leaves the previous checkpoint whole.
+0644), and :func:`write_checkpoint` writes the set all or nothing: model and
+buffer go to temporary names first, and only their renames and the state
+(written last: it marks the set) run with SIGINT and SIGTERM held, so a
+signal at any point leaves either the previous checkpoint or the new one,
+never the new model beside the old buffer and state.
 
 **Replay buffer.** SB3's ``save_replay_buffer`` pickles the whole
 preallocated buffer: 176 MB for 300k transitions of 69 floats, filled or not.
@@ -39,8 +43,11 @@ import fcntl
 import hashlib
 import json
 import logging
+import os
 import shutil
-from collections.abc import Iterator
+import signal
+import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -226,8 +233,15 @@ def has_checkpoint(ckpt_dir: str | Path) -> bool:
 
 
 def write_checkpoint(model: Any, ckpt_dir: str | Path, state: dict[str, Any],
-                     save_replay: bool = True) -> None:
-    """Write the model, optionally its replay buffer, then the state (last: it marks the set).
+                     save_replay: bool = True,
+                     on_written: Callable[[], None] | None = None) -> None:
+    """Write the model, optionally its replay buffer, then the state: all or nothing.
+
+    Model and buffer are written to ``*.next.*`` names (the slow part, which a
+    signal may interrupt: the previous set stays), then renamed into place and
+    the state written with SIGINT and SIGTERM held (:func:`_signals_held`); a
+    signal that came meanwhile is raised as ``KeyboardInterrupt`` once the set
+    is whole.
 
     Parameters
     ----------
@@ -237,13 +251,51 @@ def write_checkpoint(model: Any, ckpt_dir: str | Path, state: dict[str, Any],
         JSON-serialisable run state (steps, wall time, sessions).
     save_replay : bool
         Also store the replay buffer (off-policy models only).
+    on_written : callable, optional
+        Called when the set is complete, before a held signal is raised.
     """
     ckpt_dir = Path(ckpt_dir)
-    write_atomic(ckpt_dir / MODEL_FILE, model.save)
-    if save_replay and getattr(model, "replay_buffer", None) is not None:
-        save_replay_buffer(model.replay_buffer, ckpt_dir / REPLAY_FILE)
-        (ckpt_dir / LEGACY_REPLAY_FILE).unlink(missing_ok=True)
-    write_json(ckpt_dir / STATE_FILE, state)
+    staged = [(ckpt_dir / "model.next.zip", ckpt_dir / MODEL_FILE)]
+    replay = save_replay and getattr(model, "replay_buffer", None) is not None
+    if replay:
+        staged.append((ckpt_dir / "replay_buffer.next.npz", ckpt_dir / REPLAY_FILE))
+    try:
+        write_atomic(staged[0][0], model.save)
+        if replay:
+            save_replay_buffer(model.replay_buffer, staged[1][0])
+        with _signals_held():
+            for src, dst in staged:
+                os.replace(src, dst)
+            if replay:
+                (ckpt_dir / LEGACY_REPLAY_FILE).unlink(missing_ok=True)
+            write_json(ckpt_dir / STATE_FILE, state)
+            if on_written is not None:
+                on_written()
+    finally:
+        for src, _ in staged:  # what an interrupted write left
+            src.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM for the block; raise ``KeyboardInterrupt`` after it if one came.
+
+    Only the main thread can set handlers; elsewhere the block runs as is.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received: list[int] = []
+    held = (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.signal(sig, lambda signum, frame: received.append(signum))
+                for sig in held}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if received:
+        raise KeyboardInterrupt
 
 
 def read_state(ckpt_dir: str | Path) -> dict[str, Any]:

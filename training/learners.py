@@ -486,11 +486,16 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str
                      state["best"]["learning_steps"])
 
         def checkpoint(self) -> None:
-            """Write model, replay buffer and state to the checkpoint folder."""
-            self.last_ckpt, self.last_ckpt_t = self.learning_steps(), time.monotonic()
+            """Write model, replay buffer and state to the checkpoint folder (all or nothing)."""
+            learned = self.learning_steps()
             snap = {**state, "steps": int(self.num_timesteps),
-                    "learning_steps": self.learning_steps(), "wall_s": round(self.wall(), 1)}
-            write_checkpoint(self.model, ckpt_dir, snap, bool(run["save_replay_buffer"]))
+                    "learning_steps": learned, "wall_s": round(self.wall(), 1)}
+
+            def written() -> None:  # only a complete set counts as this step's checkpoint
+                self.last_ckpt, self.last_ckpt_t = learned, time.monotonic()
+
+            write_checkpoint(self.model, ckpt_dir, snap, bool(run["save_replay_buffer"]),
+                             on_written=written)
             log.info("%s: checkpoint at %d learning steps in %s", run["name"],
                      self.learning_steps(), ckpt_dir)
 
@@ -981,7 +986,8 @@ def _checkpoint_on_interrupt(callback: Any) -> None:
     try:
         callback.checkpoint()
     except KeyboardInterrupt:
-        log.warning("interrupted again while checkpointing: kept the previous checkpoint")
+        log.warning("interrupted again while checkpointing: the checkpoint folder keeps its "
+                    "last complete set")
 
 
 def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Path,
