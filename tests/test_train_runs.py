@@ -165,15 +165,22 @@ def test_a_checkpoint_is_written_all_or_nothing(tmp_path, monkeypatch) -> None:
 
     written = []
 
-    def signal_meanwhile() -> None:  # a signal once the files are in place: held, then raised
+    def signal_meanwhile() -> None:  # a TERM once the files are in place: held, then delivered
         written.append(True)
-        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), signal.SIGTERM)
 
-    with pytest.raises(KeyboardInterrupt):
+    handlers = [signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)]
+    with learners._sigterm_as_interrupt(), pytest.raises(KeyboardInterrupt):  # as in a run
         ck.write_checkpoint(model, ckpt, {"steps": 3}, on_written=signal_meanwhile)
     assert written and json.loads((ckpt / "state.json").read_text()) == {"steps": 3}
     assert (ckpt / "model.zip").read_bytes() != before["model.zip"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert [signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)] == handlers  # restored
+    previous = signal.signal(signal.SIGTERM, signal.SIG_IGN)  # an ignored signal stays ignored
+    try:
+        ck.write_checkpoint(model, ckpt, {"steps": 4}, on_written=signal_meanwhile)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert json.loads((ckpt / "state.json").read_text()) == {"steps": 4}
 
 
 def test_steps_are_learning_steps_with_step_checkpoints_and_sb3_log(tmp_path, caplog,

@@ -240,8 +240,7 @@ def write_checkpoint(model: Any, ckpt_dir: str | Path, state: dict[str, Any],
     Model and buffer are written to ``*.next.*`` names (the slow part, which a
     signal may interrupt: the previous set stays), then renamed into place and
     the state written with SIGINT and SIGTERM held (:func:`_signals_held`); a
-    signal that came meanwhile is raised as ``KeyboardInterrupt`` once the set
-    is whole.
+    signal that came meanwhile is delivered once the set is whole.
 
     Parameters
     ----------
@@ -252,7 +251,7 @@ def write_checkpoint(model: Any, ckpt_dir: str | Path, state: dict[str, Any],
     save_replay : bool
         Also store the replay buffer (off-policy models only).
     on_written : callable, optional
-        Called when the set is complete, before a held signal is raised.
+        Called when the set is complete, before a held signal is delivered.
     """
     ckpt_dir = Path(ckpt_dir)
     staged = [(ckpt_dir / "model.next.zip", ckpt_dir / MODEL_FILE)]
@@ -278,9 +277,12 @@ def write_checkpoint(model: Any, ckpt_dir: str | Path, state: dict[str, Any],
 
 @contextlib.contextmanager
 def _signals_held() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM for the block; raise ``KeyboardInterrupt`` after it if one came.
+    """Hold SIGINT and SIGTERM for the block, then deliver what came to the restored handlers.
 
-    Only the main thread can set handlers; elsewhere the block runs as is.
+    A held signal is raised again once the block is done, so it does what it
+    would have done (``KeyboardInterrupt`` under Python's SIGINT handler or a
+    training's SIGTERM one, nothing where it is ignored). Only the main thread
+    can set handlers; elsewhere the block runs as is.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -294,8 +296,8 @@ def _signals_held() -> Iterator[None]:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    if received:
-        raise KeyboardInterrupt
+        for sig in dict.fromkeys(received):
+            signal.raise_signal(sig)
 
 
 def read_state(ckpt_dir: str | Path) -> dict[str, Any]:
