@@ -19,11 +19,11 @@
 # DDPG for seed 0. The LSTM predictor (models/lstm.pt, `armreflex train lstm`)
 # and the PPO global layer (GLOBAL=1) are trained first when asked.
 #
-# The shipped SAC local-layer models and DDPG are each run's SHIP_AT milestone (100k
-# learning steps of the 400k schedule: validation did not improve past it, see
-# the README): after a run ends, `armreflex train ship` installs its
-# model_<SHIP_AT>.zip as models/<name>.zip with its manifest entry (SHIP_AT=0
-# keeps each run's last model instead).
+# Each SAC/DDPG run ends at its config's [run] stop_at (300k learning steps, the schedules
+# over STEPS = 400k). The shipped SAC local-layer models and DDPG are still each run's
+# SHIP_AT milestone (100k learning steps; the 300k set is being trained, see the README):
+# after a run ends, `armreflex train ship` installs its model_<SHIP_AT>.zip as
+# models/<name>.zip with its manifest entry (SHIP_AT=0 keeps each run's last model instead).
 set -u
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
