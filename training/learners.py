@@ -372,13 +372,12 @@ def stop_steps(run: dict[str, Any], target: int) -> int:
     return min(stop, target) if stop > 0 else target
 
 
-def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str, Any],
+def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, end: int, state: dict[str, Any],
                progress: bool) -> Any:
     from stable_baselines3.common.callbacks import BaseCallback
 
     run = cfg["run"]
     warm = int(state["warm_start_steps"])
-    end = stop_steps(run, target)
 
     class TrainCallback(BaseCallback):
         """Progress bar (learning steps), learning curve (CSV), milestones and checkpoints."""
@@ -445,7 +444,7 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str
             if (learned // every > self.last_ckpt // every
                     or (every_s > 0 and time.monotonic() - self.last_ckpt_t >= every_s)):
                 self.checkpoint()
-            return learned < end  # False: stop_at reached, the schedules still span target
+            return learned < end  # False: the run's end (stop_at) reached; SB3 stops
 
         def _rates(self) -> tuple[float, float, float]:
             if not self.outcomes:
@@ -496,8 +495,8 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, target: int, state: dict[str
 
             write_checkpoint(self.model, ckpt_dir, snap, bool(run["save_replay_buffer"]),
                              on_written=written)
-            log.info("%s: checkpoint at %d learning steps in %s", run["name"],
-                     self.learning_steps(), ckpt_dir)
+            log.info("%s: checkpoint at %d learning steps in %s", run["name"], learned,
+                     ckpt_dir)
 
         def _on_training_end(self) -> None:
             if self.bar is not None:
@@ -1031,8 +1030,8 @@ def _train(cfg: dict[str, Any], seed: int, target: int, out: Path, ckpt_dir: Pat
             {"config_file": cfg["path"], "start_steps": int(model.num_timesteps),
              "start_learning_steps": learned,
              "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
-        callback = _callbacks(cfg, ckpt_dir, target, state, progress)
         end = stop_steps(run, target)
+        callback = _callbacks(cfg, ckpt_dir, end, state, progress)
         remaining = end - learned
         log.info("%s: %d warm-start steps, %d of %d learning steps done, %d to go%s", run["name"],
                  warm, learned, end, max(remaining, 0),
