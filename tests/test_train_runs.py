@@ -124,13 +124,19 @@ def test_replay_buffer_round_trip_is_exact(tmp_path, cls, kwargs, n) -> None:
         ck.load_replay_buffer(wrong, path)
 
 
-def test_resume_restores_the_checkpointed_buffer_and_is_small(tmp_path) -> None:
+def _warm_started(tmp_path: Path, ckpt: Path) -> tuple[dict, object, object]:
+    """A small run's config, vec env and model after a 60-step warm start, logged to ``ckpt``."""
     cfg = learners.load_config(_config(tmp_path, prefill=60))
     env = learners.make_vec_env(cfg, 0)
     model = learners.build_model(cfg, env, 0)
-    ckpt = tmp_path / "ckpt"
     model.set_logger(learners._sb3_logger(ckpt, 0))
     learners.warm_start(model, env, cfg, 0)
+    return cfg, env, model
+
+
+def test_resume_restores_the_checkpointed_buffer_and_is_small(tmp_path) -> None:
+    ckpt = tmp_path / "ckpt"
+    cfg, env, model = _warm_started(tmp_path, ckpt)
     ck.write_checkpoint(model, ckpt, {"steps": int(model.num_timesteps)})
     model.save_replay_buffer(tmp_path / "sb3.pkl")
     assert (ckpt / "replay_buffer.npz").stat().st_size < (tmp_path / "sb3.pkl").stat().st_size / 4
@@ -142,13 +148,9 @@ def test_resume_restores_the_checkpointed_buffer_and_is_small(tmp_path) -> None:
 
 def test_a_checkpoint_is_written_all_or_nothing(tmp_path, monkeypatch) -> None:
     """A signal during the slow writes keeps the previous set; one during the renames is held."""
-    cfg = learners.load_config(_config(tmp_path, prefill=60))
-    env = learners.make_vec_env(cfg, 0)
-    model = learners.build_model(cfg, env, 0)
-    model.set_logger(learners._sb3_logger(tmp_path / "ckpt", 0))
-    learners.warm_start(model, env, cfg, 0)
-    env.close()
     ckpt = tmp_path / "ckpt"
+    _, env, model = _warm_started(tmp_path, ckpt)
+    env.close()
     ck.write_checkpoint(model, ckpt, {"steps": 1})
     before = {f: (ckpt / f).read_bytes() for f in ("model.zip", "replay_buffer.npz", "state.json")}
 
