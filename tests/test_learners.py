@@ -157,6 +157,57 @@ def test_off_policy_smoke_save_load_resume(tmp_path, algo, env, predictor, per):
     np.testing.assert_allclose(policy(obs), 0.1 * action, atol=1e-5)
 
 
+def _staged(folder: Path, name: str, tag: str) -> dict:
+    """A model ``name`` in ``folder`` (files holding ``tag``) and its manifest entry."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for suffix in (".zip", ".npz", "_image.npz"):
+        (folder / f"{name}{suffix}").write_text(tag)
+    (folder / f"{name}.ckpt").mkdir(exist_ok=True)
+    (folder / f"{name}.ckpt" / f"{tag}.csv").write_text(tag)
+    entry = {"file": f"{name}.zip", "tag": tag, "learning_curve": str(
+        folder / f"{name}.ckpt" / f"{tag}.csv"), "validation": {"file": str(folder / "v.csv")}}
+    manifest = folder / "manifest.json"
+    data = json.loads(manifest.read_text()) if manifest.is_file() else {"models": {}}
+    data["models"][name] = entry
+    manifest.write_text(json.dumps(data))
+    return entry
+
+
+def test_promote_installs_a_staged_set_with_its_entries(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    models, staging = Path("models"), Path("models/candidates/300k")
+    _staged(models, "local_sac", "old")
+    _staged(models, "ddpg", "old")
+    _staged(models / "seeds", "local_sac_seed1", "old")
+    _staged(staging, "local_sac", "new")
+    _staged(staging / "seeds", "local_sac_seed1", "new")
+    (staging / "sac_only.zip").write_text("new")  # an entry without its policy file:
+    data = json.loads((staging / "manifest.json").read_text())
+    data["models"]["sac_only"] = {"file": "sac_only.zip"}
+    (staging / "manifest.json").write_text(json.dumps(data))
+    assert cli.main(["promote", str(staging), "--models", str(models)]) == 2
+    err = capsys.readouterr().err
+    assert "sac_only.npz: missing" in err and err.count("\n") == 1
+    assert (models / "local_sac.zip").read_text() == "old"  # nothing written
+    del data["models"]["sac_only"]
+    (staging / "manifest.json").write_text(json.dumps(data))
+
+    assert cli.main(["promote", str(staging), "--models", str(models)]) == 0
+    assert "local_sac, seeds/local_sac_seed1" in capsys.readouterr().out
+    for folder, name in ((models, "local_sac"), (models / "seeds", "local_sac_seed1")):
+        assert all((folder / f"{name}{s}").read_text() == "new"
+                   for s in (".zip", ".npz", "_image.npz"))
+        assert [p.name for p in (folder / f"{name}.ckpt").iterdir()] == ["new.csv"]
+        entry = json.loads((folder / "manifest.json").read_text())["models"][name]
+        assert entry["tag"] == "new" and entry["file"] == f"{name}.zip"
+        assert entry["learning_curve"] == str(folder / f"{name}.ckpt" / "new.csv")
+        assert entry["validation"]["file"] == str(folder / "v.csv")
+    kept = json.loads((models / "manifest.json").read_text())["models"]["ddpg"]
+    assert kept["tag"] == "old" and (models / "ddpg.zip").read_text() == "old"
+    assert cli.main(["promote", "nowhere", "--models", str(models)]) == 2
+    assert "nowhere/manifest.json: missing" in capsys.readouterr().err
+
+
 def test_stop_at_ends_the_run_early_on_the_whole_schedule(tmp_path):
     # stop_at = 100 of total_steps = 200: the run's model is its 100-step one, while PER's β
     # (annealed over the schedule) is only part-way, as at 100 steps of a 200-step run

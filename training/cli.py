@@ -1,4 +1,4 @@
-"""The ``armreflex train lstm|local|global|ddpg|export`` commands.
+"""The ``armreflex train lstm|local|global|ddpg|export|ship|promote`` commands.
 
 :func:`add_train_parser` registers them on the main CLI's subparsers. It
 imports nothing heavy: SB3, torch and the envs are imported inside the
@@ -23,6 +23,7 @@ Examples::
     armreflex train lstm --out models/lstm.pt
     armreflex train local --seeds 0,1,2 --ray                # three seeds as Ray tasks
     armreflex train export runs/x/local_sac.ckpt/model_100000.zip --out /tmp/cand/local_sac.npz
+    armreflex train promote models/candidates/300k           # a staged set over models/
 
 A sweep (``--seeds``) trains one model per seed, ``<out stem>_seed<K>.zip``
 (and its ``.npz``), each recorded in the manifest. Locally the runs go one
@@ -136,6 +137,12 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
                    help="also ship the run's last checkpoint and replay buffer "
                         "(default: logs only)")
     p.set_defaults(func=run_ship, train_target="ship")
+    p = sub.add_parser("promote", help="install a staging folder's models (and seeds/) over "
+                                       "the models folder, with their manifest entries")
+    p.add_argument("staging", type=Path, help="staging folder, e.g. models/candidates/300k")
+    p.add_argument("--models", type=Path, default=None,
+                   help="models folder to install into (default: the resolved models folder)")
+    p.set_defaults(func=run_promote, train_target="promote")
     return train
 
 
@@ -155,6 +162,19 @@ def run_ship(args: argparse.Namespace) -> int:
     except (ValueError, FileNotFoundError) as exc:
         return _error(str(exc))
     _summary(entry, "shipped")
+    return 0
+
+
+def run_promote(args: argparse.Namespace) -> int:
+    """Handler of ``armreflex train promote``; returns the process exit code."""
+    try:
+        from armreflex.training.ship import promote
+
+        names = promote(args.staging, models_dir(args.models))
+    except (ValueError, OSError) as exc:
+        return _error(str(exc))
+    print(f"promoted {len(names)} models: {', '.join(names)}; quantise their images with "
+          "scripts/quantize_all.sh")
     return 0
 
 

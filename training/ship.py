@@ -15,6 +15,7 @@ written, and every file goes through ``write_atomic``.
 from __future__ import annotations
 
 import csv
+import json
 import logging
 import shutil
 from pathlib import Path
@@ -133,3 +134,92 @@ def ship_milestone(ckpt_dir: str | Path, learning_steps: int, config_path: str |
     update_manifest(out.parent / "manifest.json", out.stem, entry)
     log.info("%s: shipped %s as %s (%d learning steps)", run["name"], src, out, learning_steps)
     return entry
+
+
+PROMOTED_SUFFIXES = (".zip", ".npz", "_image.npz", "_image.json")
+"""The files of a model ``<name>`` that :func:`promote` copies (with ``<name>.ckpt/``)."""
+
+
+def _repoint(value: Any, src: Path, dst: Path) -> Any:
+    """``value`` with every path string under ``src`` rewritten to the same path under ``dst``."""
+    if isinstance(value, dict):
+        return {k: _repoint(v, src, dst) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_repoint(v, src, dst) for v in value]
+    if isinstance(value, str) and "/" in value:
+        p = Path(value).resolve()
+        if p.is_relative_to(src.resolve()):
+            moved = dst.resolve() / p.relative_to(src.resolve())
+            return str(moved.relative_to(Path.cwd()) if moved.is_relative_to(Path.cwd())
+                       else moved)  # relative to the working folder, as a run writes them
+    return value
+
+
+def promote(staging: str | Path, models: str | Path) -> list[str]:
+    """Install every model of a staging folder over the models folder, with its entry.
+
+    A staging folder has a models folder's layout (``<name>.zip``, ``<name>.npz``,
+    ``<name>_image.*``, the logs in ``<name>.ckpt/``, ``manifest.json``, and the same
+    again in ``seeds/``): models trained, or milestones shipped, into it while the
+    models folder still holds the set every table describes. For each entry of the
+    staging manifests the files are copied over the models folder's (``<name>.ckpt/``
+    replaced whole) and the entry is set in the models folder's manifest with its
+    paths under the staging folder rewritten to the models folder. Entries the
+    staging folder does not hold are kept. Every model file is checked before
+    anything is written.
+
+    Parameters
+    ----------
+    staging : path-like
+        The staging folder, e.g. ``models/candidates/300k``.
+    models : path-like
+        The models folder to install into.
+
+    Returns
+    -------
+    list of str
+        The names installed, ``seeds/<name>`` for the seeds folder's.
+
+    Raises
+    ------
+    TrainConfigError
+        No staging manifest, an unreadable one, or an entry whose model or policy
+        file is missing (one line; nothing is written).
+    """
+    staging, models = Path(staging), Path(models)
+    plan: list[tuple[str, str, dict[str, Any]]] = []
+    for sub in ("", "seeds"):
+        src, dst = staging / sub, models / sub
+        manifest = src / "manifest.json"
+        if not manifest.is_file():
+            if sub:
+                continue
+            raise TrainConfigError(f"{manifest}: missing (not a staging folder)")
+        try:
+            entries = json.loads(manifest.read_text())["models"]
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise TrainConfigError(f"{manifest}: unreadable manifest ({exc})") from None
+        for name, entry in entries.items():
+            for suffix in (".zip", ".npz"):
+                if not (src / f"{name}{suffix}").is_file():
+                    raise TrainConfigError(f"{src / (name + suffix)}: missing (manifest entry "
+                                           f"{name!r})")
+            plan.append((sub, name, entry))
+    done = []
+    for sub, name, entry in plan:
+        src, dst = staging / sub, models / sub
+        dst.mkdir(parents=True, exist_ok=True)
+        for suffix in PROMOTED_SUFFIXES:
+            if (src / f"{name}{suffix}").is_file():
+                write_atomic(dst / f"{name}{suffix}",
+                             lambda tmp, f=src / f"{name}{suffix}": shutil.copyfile(f, tmp))
+        if (src / f"{name}.ckpt").is_dir():
+            tmp = dst / f".{name}.ckpt.tmp"
+            shutil.rmtree(tmp, ignore_errors=True)
+            shutil.copytree(src / f"{name}.ckpt", tmp)
+            shutil.rmtree(dst / f"{name}.ckpt", ignore_errors=True)
+            tmp.rename(dst / f"{name}.ckpt")
+        update_manifest(dst / "manifest.json", name, _repoint(entry, src, dst))
+        done.append(f"{sub}/{name}" if sub else name)
+        log.info("promoted %s to %s", src / name, dst / name)
+    return done
