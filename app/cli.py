@@ -447,6 +447,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="accelerator image (.npz)")
     p.add_argument("--episodes", type=_non_negative_int, default=20,
                    help="closed-loop episodes for the float-vs-fixed comparison")
+    p.add_argument("--calibration-episodes", type=_non_negative_int, default=None,
+                   metavar="N", help="kinematic episodes whose observations set the formats "
+                   "(default: --episodes; at least 6); the image depends on them, the "
+                   "closed-loop check does not")
     p.add_argument("--seed", type=_seed, default=0, help="calibration and episode seed")
     p.set_defaults(func=_cmd_quantize)
 

@@ -136,3 +136,47 @@ def test_residual_of_reads_either_policy_form():
     assert qz.residual_of(Bare()) == (0.0, -1)
     np.testing.assert_array_equal(qz.input_scale(actor)[hint], 3276.8)
     np.testing.assert_array_equal(np.delete(qz.input_scale(actor), np.r_[hint]), 4096.0)
+
+
+def test_calibration_episodes_set_the_image_and_closed_loop_episodes_do_not(tmp_path, actor,
+                                                                             monkeypatch):
+    """``--calibration-episodes`` picks the calibration set apart from the closed-loop check:
+    an image calibrated on 6 episodes is the same with or without a closed-loop check, and
+    the same from an actor file in another folder."""
+    import json
+
+    from armreflex.app import cli
+
+    calls = []
+
+    def observations(actor, episodes, seed):  # distinct observations per episode count
+        calls.append(episodes)
+        return np.clip(np.random.default_rng(episodes).normal(0, 1, (50 * episodes, OBS_DIM)),
+                       -4, 4) * (1 + episodes / 10)
+
+    def closed_loop(model, actor, image, episodes, seed):
+        return {"episodes": episodes, "success_difference": 0.0,
+                "float": {"success_rate": 1.0}, "fixed": {"success_rate": 1.0}}
+
+    monkeypatch.setattr(qz, "calibration_observations", observations)
+    monkeypatch.setattr(qz, "closed_loop", closed_loop)
+    actor.save(tmp_path / "local_sac.npz")
+    shas = {}
+    for name, extra in (("a", ["--episodes", "0"]),
+                        ("b", ["--episodes", "20", "--calibration-episodes", "6"]),
+                        ("c", ["--episodes", "20"])):
+        calls.clear()
+        out = tmp_path / f"{name}_image.npz"
+        assert cli.main(["quantize", str(tmp_path / "local_sac.npz"), "--out", str(out),
+                         *extra]) == 0
+        report = json.loads(out.with_suffix(".json").read_text())
+        shas[name] = report["sha256"]
+        assert calls[0] == report["calibration_episodes"]
+        assert ("closed_loop" in report) == (name != "a")
+    assert shas["a"] == shas["b"] != shas["c"]  # c calibrates on its 20 episodes
+    other = tmp_path / "elsewhere"  # the same actor in another folder: the same image
+    other.mkdir()
+    (other / "local_sac.npz").write_bytes((tmp_path / "local_sac.npz").read_bytes())
+    assert cli.main(["quantize", str(other / "local_sac.npz"), "--out",
+                     str(other / "img.npz"), "--episodes", "0"]) == 0
+    assert json.loads((other / "img.json").read_text())["sha256"] == shas["a"]

@@ -22,6 +22,7 @@ The image and a JSON report beside it (``<image>.json``) are written atomically.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import logging
 import time
 from pathlib import Path
@@ -71,6 +72,18 @@ def load_float_actor(model: str | Path) -> MLPPolicy:
         raise QuantizeError(f"{npz}: head {actor.head!r} is not a continuous tanh actor "
                             "(nor a residual one)")
     return actor
+
+
+def actor_description(model: str | Path) -> str:
+    """An image's description of its actor: file name and content hash, not the folder.
+
+    So an actor quantised from another folder (a staging folder, a fresh clone)
+    gives the same image bytes, and the bench's cells of that image stay valid.
+    """
+    path = Path(model)
+    npz = path if path.suffix == ".npz" else path.with_suffix(".npz")
+    digest = hashlib.sha256(npz.read_bytes()).hexdigest()[:16]
+    return f"quantised from {npz.name} (sha256 {digest})"
 
 
 def residual_of(actor: MLPPolicy) -> tuple[float, int]:
@@ -182,14 +195,17 @@ def main(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     actor = load_float_actor(args.model)
-    print(f"calibrating on {max(6, args.episodes)} seeded kinematic episodes …")
-    calib = calibration_observations(actor, max(6, args.episodes), args.seed)
+    n_calib = max(6, args.episodes if args.calibration_episodes is None
+                  else args.calibration_episodes)
+    print(f"calibrating on {n_calib} seeded kinematic episodes …")
+    calib = calibration_observations(actor, n_calib, args.seed)
     held = calibration_observations(actor, 6, args.seed + 10_000)
-    image = quantize(actor, calib, f"quantised from {args.model}")
+    image = quantize(actor, calib, actor_description(args.model))
     out = image.save(args.out)
     report = {
         "model": str(args.model), "image": str(out), "sha256": image.sha256(),
         "layer_sizes": list(image.layer_sizes), "total_macs": image.total_macs,
+        "calibration_episodes": n_calib,
         "action_error_calibration": action_error(actor, image, calib),
         "action_error_heldout": action_error(actor, image, held),
     }
