@@ -199,6 +199,8 @@ def promote(staging: str | Path, models: str | Path) -> list[str]:
             entries = json.loads(manifest.read_text())["models"]
         except (json.JSONDecodeError, KeyError, TypeError) as exc:
             raise TrainConfigError(f"{manifest}: unreadable manifest ({exc})") from None
+        if not isinstance(entries, dict):
+            raise TrainConfigError(f"{manifest}: 'models' is not a table of entries")
         for name, entry in entries.items():
             for suffix in (".zip", ".npz"):
                 if not (src / f"{name}{suffix}").is_file():
