@@ -79,6 +79,16 @@ def actor_description(model: str | Path) -> str:
 
     So an actor quantised from another folder (a staging folder, a fresh clone)
     gives the same image bytes, and the bench's cells of that image stay valid.
+
+    Parameters
+    ----------
+    model : str or Path
+        The SB3 ``.zip`` or policy ``.npz`` given to ``armreflex quantize``.
+
+    Returns
+    -------
+    str
+        ``quantised from <name>.npz (sha256 <first 16 hex digits>)``.
     """
     path = Path(model)
     npz = path if path.suffix == ".npz" else path.with_suffix(".npz")
