@@ -59,10 +59,15 @@ class QuantizeError(ValueError):
     """The model file cannot be quantised."""
 
 
+def _actor_file(path: Path) -> Path:
+    """The policy ``.npz`` of a model: itself, or the one exported beside an SB3 ``.zip``."""
+    return path if path.suffix == ".npz" else path.with_suffix(".npz")
+
+
 def load_float_actor(model: str | Path) -> MLPPolicy:
     """The float actor of an SB3 ``.zip`` (via its exported ``.npz``) or a policy ``.npz``."""
     path = Path(model)
-    npz = path if path.suffix == ".npz" else path.with_suffix(".npz")
+    npz = _actor_file(path)
     if not path.exists():
         raise QuantizeError(f"{path}: no such model file")
     if not npz.is_file():
@@ -90,8 +95,7 @@ def actor_description(model: str | Path) -> str:
     str
         ``quantised from <name>.npz (sha256 <first 16 hex digits>)``.
     """
-    path = Path(model)
-    npz = path if path.suffix == ".npz" else path.with_suffix(".npz")
+    npz = _actor_file(Path(model))
     digest = hashlib.sha256(npz.read_bytes()).hexdigest()[:16]
     return f"quantised from {npz.name} (sha256 {digest})"
 
