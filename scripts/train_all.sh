@@ -20,10 +20,10 @@
 # and the PPO global layer (GLOBAL=1) are trained first when asked.
 #
 # Each SAC/DDPG run ends at its config's [run] stop_at (300k learning steps, the schedules
-# over STEPS = 400k). The shipped SAC local-layer models and DDPG are still each run's
-# SHIP_AT milestone (100k learning steps; the 300k set is being trained, see the README):
-# after a run ends, `armreflex train ship` installs its model_<SHIP_AT>.zip as
-# models/<name>.zip with its manifest entry (SHIP_AT=0 keeps each run's last model instead).
+# over STEPS = 400k). The shipped SAC local-layer models and DDPG are each run's SHIP_AT
+# milestone (300k learning steps, the run's end): after a run ends, `armreflex train ship`
+# installs its model_<SHIP_AT>.zip as models/<name>.zip with its manifest entry
+# (SHIP_AT=100000 reproduces the earlier 100k set; SHIP_AT=0 keeps each run's last model).
 set -u
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -33,7 +33,7 @@ STEPS=${STEPS:-400000}
 SEEDS=${SEEDS:-"0 1 2"}
 GLOBAL=${GLOBAL:-0}
 GLOBAL_STEPS=${GLOBAL_STEPS:-300000}
-SHIP_AT=${SHIP_AT:-100000}
+SHIP_AT=${SHIP_AT:-300000}
 CONFIGS=training/configs
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 

@@ -130,6 +130,7 @@ def test_off_policy_smoke_save_load_resume(tmp_path, algo, env, predictor, per):
                          "--out", str(shipped / f"{name}.zip"), "--eval-episodes", "1"]) == 0
         entry3 = json.loads((shipped / "manifest.json").read_text())["models"][name]
         assert entry3["learning_steps"] == 100 and entry3["steps"] == 140
+        assert "last checkpoint holds 300 learning steps" in entry3["note"]  # not "stopped"
         assert (shipped / f"{name}.ckpt" / "curve.csv").is_file()
         assert not (shipped / f"{name}.ckpt" / "model.zip").exists()  # not --resumable
         # its source is the config's run, not the file name: planners treat it as that run's

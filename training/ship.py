@@ -126,10 +126,11 @@ def ship_milestone(ckpt_dir: str | Path, learning_steps: int, config_path: str |
     entry = manifest_entry(cfg, out, policy_file, int(model.num_timesteps),
                            int(state.get("seed", run["seed"])), state, dest, wall, evaluated)
     entry["note"] = (f"The {learning_steps}-learning-step milestone (model_{learning_steps}"
-                     f".zip) of a run of this config stopped at {state.get('learning_steps')} "
-                     "learning steps; " + (f"{dest.name} holds that run's last checkpoint "
-                     "(resumable)." if resumable or in_place else f"its logs are in "
-                     f"{dest.name} (not resumable: no replay buffer shipped).")
+                     f".zip) of a run of this config whose last checkpoint holds "
+                     f"{state.get('learning_steps')} learning steps; "
+                     + (f"{dest.name} holds that run's last checkpoint (resumable)."
+                        if resumable or in_place else f"its logs are in "
+                        f"{dest.name} (not resumable: no replay buffer shipped).")
                      + (" " + run["note"] if run.get("note") else ""))
     update_manifest(out.parent / "manifest.json", out.stem, entry)
     log.info("%s: shipped %s as %s (%d learning steps)", run["name"], src, out, learning_steps)
