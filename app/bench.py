@@ -21,7 +21,8 @@ table carries:
 The headline cells (the floor and the full HRL on static, dynamic, the three
 hard scenes and warehouse, and the cells the targets compare HRL with:
 :data:`TARGET_COMPARISONS`) run ``--target-episodes`` episodes (at least
-``--episodes``); every other cell runs ``--episodes``. Cells are evaluated and
+``--episodes``), and so does HRL on the float backend on each headline scene, for the
+fixed-against-float check; every other cell runs ``--episodes``. Cells are evaluated and
 cached in blocks of :data:`BLOCK` consecutive seeds (``<out>/cells/``), keyed by
 the code and models involved, so a longer run reuses a shorter one's episodes and
 an interrupted bench resumes at its last block (``--prune`` deletes the blocks a
@@ -398,10 +399,10 @@ class Bench:
         checks.append(("dynamic-fast: HRL success > no-LSTM's "
                        f"({_pct(nolstm['success_rate'])}, n = {nolstm['n_episodes']})",
                        out["dynamic-fast"]["hrl"]["success_rate"] > nolstm["success_rate"]))
-        for scene in ("static", "dynamic"):
-            # the float run is the check's cost: --episodes of it, against the same seeds fixed
-            fl = self.agg("hrl", scene, "float", self.episodes)
-            fx = self.agg("hrl", scene, "fixed", self.episodes)
+        for scene in HEADLINE_SCENES:
+            # every headline cell against float on its own seeds (the headline count)
+            fl = self.agg("hrl", scene, "float", self.target_episodes)
+            fx = self.agg("hrl", scene, "fixed", self.target_episodes)
             pp = 100 * (fx["success_rate"] - fl["success_rate"])
             out[f"{scene}/fixed_minus_float_pp"] = pp
             checks.append((f"{scene}: fixed point within 1 point of float ({pp:+.1f} points, "

@@ -95,3 +95,24 @@ def test_a_retrained_actor_re_measures_hrl_but_not_the_floor(tmp_path, monkeypat
     after = {p: bench_mod._fingerprint(p, "static") for p in ("apf", "hrl")}
     assert after["apf"] == before["apf"]
     assert after["hrl"] != before["hrl"]
+
+
+def test_targets_check_fixed_against_float_on_every_headline_scene(tmp_path, monkeypatch):
+    """The float cells of the check are HRL's on each headline scene at the headline count."""
+    asked: list[tuple[str, str, str, int | None]] = []
+
+    def agg(self, planner, scene, backend="fixed", episodes=None):
+        asked.append((planner, scene, backend, episodes))
+        off = 0.02 if (backend, scene) == ("float", "cluttered") else 0.0  # 2 points apart
+        return {"success_rate": 0.5 + off, "collision_moving_rate": 0.1, "n_episodes": 8,
+                "success_rate_ci95": (0.4, 0.6), "path_length_m_mean_success": 1.0,
+                "energy_j_mean_success": 1.0}
+
+    monkeypatch.setattr(bench_mod.Bench, "agg", agg)
+    b = bench_mod.Bench(2, 1000, 1, tmp_path, target_episodes=8)
+    b.targets()
+    floats = {s for p, s, backend, n in asked if backend == "float" and p == "hrl" and n == 8}
+    assert floats == set(bench_mod.HEADLINE_SCENES)
+    verdict = {c["check"].split(":")[0]: c["met"] for c in b.data["targets"]["checks"]
+               if "float" in c["check"]}
+    assert verdict["cluttered"] is False and verdict["static"] is True
