@@ -253,9 +253,12 @@ class Bench:
                    key=lambda m: out[m]["success_rate"])
         if "hrl" in out and out[best]["success_rate"] > out["hrl"]["success_rate"]:
             kind = "baseline" if best in LEARNED_BASELINES else "hand-made planner"
+            b_lo, h_hi = out[best]["success_rate_ci95"][0], out["hrl"]["success_rate_ci95"][1]
+            apart = "outside" if b_lo > h_hi else "within"
             lines.append(f"The best {kind} here is {LABELS[best]} "
-                         f"({_pct(out[best]['success_rate'])}); the learned hierarchy "
-                         "**loses** to it on this scene.")
+                         f"({_pct(out[best]['success_rate'])}, n = {out[best]['n_episodes']}); "
+                         f"the learned hierarchy **loses** to it on this scene ({apart} the "
+                         f"95 % intervals; HRL n = {out['hrl']['n_episodes']}).")
         paper = PAPER_TABLE1 if scene == "static" else {}
         if paper:
             lines.append("Paper (Table 1, success / path / collisions / energy): " + "; ".join(

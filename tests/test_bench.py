@@ -116,3 +116,20 @@ def test_targets_check_fixed_against_float_on_every_headline_scene(tmp_path, mon
     verdict = {c["check"].split(":")[0]: c["met"] for c in b.data["targets"]["checks"]
                if "float" in c["check"]}
     assert verdict["cluttered"] is False and verdict["static"] is True
+
+
+def test_a_loss_to_a_baseline_says_whether_the_intervals_part(tmp_path) -> None:
+    """The verdict names the baseline HRL loses to, with n, and whether it is within noise."""
+    def cell(rate, ci, n):
+        return {"success_rate": rate, "success_rate_ci95": ci, "n_episodes": n,
+                "collision_moving_rate": 0.0}
+
+    b = bench_mod.Bench(20, 1000, 1, tmp_path)
+    close = {"apf": cell(0.98, (0.95, 0.99), 200), "hrl": cell(0.995, (0.972, 0.999), 200),
+             "ddpg": cell(1.0, (0.839, 1.0), 20)}
+    text = b._verdict("dynamic", close)[0]
+    assert "DDPG" in text and "**loses**" in text and "within the 95 % intervals" in text
+    far = {**close, "hrl": cell(0.735, (0.67, 0.791), 200),
+           "ddpg": cell(0.865, (0.811, 0.906), 200)}
+    assert "outside the 95 % intervals" in b._verdict("dynamic-fast", far)[0]
+    assert "loses" not in b._verdict("static", {**close, "ddpg": cell(0.9, (0.7, 0.97), 20)})[0]
