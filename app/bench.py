@@ -405,7 +405,7 @@ class Bench:
         for scene in HEADLINE_SCENES:
             # every headline cell against float on its own seeds (the headline count)
             fl = self.agg("hrl", scene, "float", self.target_episodes)
-            fx = self.agg("hrl", scene, "fixed", self.target_episodes)
+            fx = out[scene]["hrl"]  # the headline cell above: fixed, the same seeds
             pp = 100 * (fx["success_rate"] - fl["success_rate"])
             out[f"{scene}/fixed_minus_float_pp"] = pp
             checks.append((f"{scene}: fixed point within 1 point of float ({pp:+.1f} points, "
