@@ -73,9 +73,11 @@ HEADLINE_METHODS = ("apf", "hrl")
 """The rows of the headline cells: the prior-only floor and the full HRL."""
 GLOBAL_LAYER_SCENES = ("cluttered", "warehouse", "narrow")
 """Scenes where the global layer must earn its place: HRL beats SAC only there."""
+PREDICTION_SCENES = ("dynamic-fast", "goal-blocked")
+"""Scenes where the LSTM must earn its place: full HRL beats the no-LSTM variant there."""
 TARGET_COMPARISONS = (*(("sac-only", sc) for sc in GLOBAL_LAYER_SCENES), ("hrl", "narrow"),
                       ("apf", "narrow"), ("sac-only", "dynamic-fast"),
-                      ("hrl-nolstm", "dynamic-fast"))
+                      *(("hrl-nolstm", sc) for sc in PREDICTION_SCENES))
 """Cells the targets compare HRL with (it beats SAC only where the global layer should
 count, the no-LSTM variant where prediction should), HRL's own and the floor's cells where
 that scene is not a headline one, and SAC only on dynamic-fast (where a 20-episode cell put
@@ -398,10 +400,11 @@ class Bench:
             checks.append((f"{scene}: HRL success ({_pct(hrl['success_rate'])}) > SAC only's "
                            f"({_pct(single['success_rate'])}, n = {single['n_episodes']})",
                            hrl["success_rate"] > single["success_rate"]))
-        nolstm = self.agg("hrl-nolstm", "dynamic-fast")
-        checks.append(("dynamic-fast: HRL success > no-LSTM's "
-                       f"({_pct(nolstm['success_rate'])}, n = {nolstm['n_episodes']})",
-                       out["dynamic-fast"]["hrl"]["success_rate"] > nolstm["success_rate"]))
+        for scene in PREDICTION_SCENES:
+            nolstm = self.agg("hrl-nolstm", scene)
+            checks.append((f"{scene}: HRL success > no-LSTM's "
+                           f"({_pct(nolstm['success_rate'])}, n = {nolstm['n_episodes']})",
+                           out[scene]["hrl"]["success_rate"] > nolstm["success_rate"]))
         for scene in HEADLINE_SCENES:
             # every headline cell against float on its own seeds (the headline count)
             fl = self.agg("hrl", scene, "float", self.target_episodes)
@@ -489,25 +492,29 @@ class Bench:
     def prediction(self) -> None:
         """LSTM vs constant-velocity prediction error on held-out trajectories."""
         from armreflex.sw.predictor import LSTMPredictor
-        from armreflex.training.lstm import evaluate_heldout, load_config
+        from armreflex.training.lstm import evaluate_heldout, evaluate_scenes, load_config
 
-        res = evaluate_heldout(LSTMPredictor.load(), load_config().data)
-        rows = [
-            "### Obstacle prediction (0.5 s horizon, held-out trajectories)", "",
-            "| motion model | ADE LSTM (m) | ADE CV (m) | FDE LSTM (m) | FDE CV (m) "
-            "| rel. error LSTM | rel. error CV |", "|---|---|---|---|---|---|---|",
-        ]
-        for kind, r in res.items():
-            lstm, cv = r["lstm"], r["cv"]
-            rows.append(f"| {kind} | {lstm['ade_m']:.4f} | {cv['ade_m']:.4f} | "
-                        f"{lstm['fde_m']:.4f} | {cv['fde_m']:.4f} | "
-                        f"{lstm['rel_error_pct']:.1f} % | {cv['rel_error_pct']:.1f} % |")
+        lstm_model = LSTMPredictor.load()
+        res = evaluate_heldout(lstm_model, load_config().data)
+        scenes = evaluate_scenes(lstm_model)
+        head = ("| ADE LSTM (m) | ADE CV (m) | FDE LSTM (m) | FDE CV (m) "
+                "| rel. error LSTM | rel. error CV |")
+        rows = ["### Obstacle prediction (0.5 s horizon, held-out trajectories)", "",
+                f"| motion model {head}", "|---|---|---|---|---|---|---|"]
+        rows += [_prediction_row(kind, r) for kind, r in res.items()]
         rows += ["", "Relative error: 100·ΣFDE / Σ(true distance travelled over the horizon), "
                  "our reading of the paper's 4.2 % (its motion is not specified). "
                  "`reports/prediction.md` splits out the straight-line windows, where "
-                 "constant velocity is exact.", ""]
-        self.sections.append("\n".join(rows))
+                 "constant velocity is exact.", "",
+                 "On the scenes' own moving obstacles (40 sampled tasks per scene, the "
+                 "targeted `reach` and `dwell` aimed at an end effector going from start to "
+                 "goal at 0.1 m/s; no physics, no sensor: "
+                 "`armreflex.training.lstm.evaluate_scenes`):", "",
+                 f"| scene {head}", "|---|---|---|---|---|---|---|"]
+        rows += [_prediction_row(name, r) for name, r in scenes.items()]
+        self.sections.append("\n".join([*rows, ""]))
         self.data["prediction"] = res
+        self.data["prediction_scenes"] = scenes
 
     # -- plots and output --------------------------------------------------------------
 
@@ -630,6 +637,13 @@ def _prior_image_key(path: Path) -> bytes:
         return b"missing"
     image = load_image(path)
     return repr([(f, getattr(image, f)) for f in PRIOR_IMAGE_FIELDS]).encode()
+
+
+def _prediction_row(label: str, r: dict[str, dict[str, float]]) -> str:
+    """One row of the prediction table: ADE, FDE and relative error, LSTM beside CV."""
+    lstm, cv = r["lstm"], r["cv"]
+    return (f"| {label} | {lstm['ade_m']:.4f} | {cv['ade_m']:.4f} | {lstm['fde_m']:.4f} | "
+            f"{cv['fde_m']:.4f} | {lstm['rel_error_pct']:.1f} % | {cv['rel_error_pct']:.1f} % |")
 
 
 def _hw_latency() -> str:

@@ -417,7 +417,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hold decisions that miss their 40 ms wall-clock deadline, as on a "
                    "robot (default: count late decisions, never hold, so the rows do not "
                    "depend on the machine's load)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", "--quiet", dest="quiet", action="store_true",
+                   help="no progress bar (as `armreflex train --no-progress`)")
     _add_models_option(p)
     p.set_defaults(func=_cmd_eval)
 

@@ -37,12 +37,20 @@ def default_image(path: str | None) -> tuple[AcceleratorImage, str]:
     shipped = models_dir() / SHIPPED_IMAGE
     if shipped.exists():
         img = load_image(shipped)
-        return img, f"shipped image {shipped}{_layout_note(img)}"
+        return img, f"shipped image {_shown(shipped)}{_layout_note(img)}"
     img = random_image(OBS_DIM, SHIPPED_HIDDEN, RANDOM_SEED,
                        obs_layout_version=OBS_LAYOUT_VERSION)
     note = (f"no {shipped}: seeded random image "
             f"{OBS_DIM}-{'-'.join(map(str, SHIPPED_HIDDEN))}-6 (seed {RANDOM_SEED})")
     return img, note
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the working directory when it lies under it (reports stay portable)."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 def _layout_note(img: AcceleratorImage) -> str:

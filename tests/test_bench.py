@@ -65,6 +65,7 @@ def test_headline_cells_are_the_floor_and_hrl_on_the_headline_scenes(tmp_path) -
     assert b.episodes_for("sac-only", "narrow") == b.episodes_for("hrl", "narrow") == 200
     assert b.episodes_for("apf", "narrow") == 200
     assert b.episodes_for("hrl-nolstm", "dynamic-fast") == 200
+    assert b.episodes_for("hrl-nolstm", "goal-blocked") == 200
     assert b.episodes_for("sac-only", "static") == b.episodes_for("hrl-nolstm", "dynamic") == 20
 
 

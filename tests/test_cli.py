@@ -102,13 +102,14 @@ def test_malformed_scene_toml_is_refused(capsys, tmp_path):
     assert code == 2 and "broken.toml" in err and "Traceback" not in err
 
 
-def test_eval_writes_json_quietly(capsys, tmp_path):
+@pytest.mark.parametrize("flag", ["--quiet", "--no-progress"])
+def test_eval_writes_json_quietly(capsys, tmp_path, flag):
     out = tmp_path / "sub" / "res.json"
     code, stdout, err = _run(capsys, ["eval", "--planner", "astar-apf", "--scene", "static",
                                       "--episodes", "1", "--seed", "2", "--json", str(out),
-                                      "--quiet"])
+                                      flag])
     assert code == 0 and "astar-apf" in stdout
-    assert "ep/s" not in err and "astar-apf@static" not in err  # --quiet: no bar
+    assert "ep/s" not in err and "astar-apf@static" not in err  # no bar
     assert (out.stat().st_mode & 0o777) == 0o644
     data = json.loads(out.read_text())
     assert data["episodes"] == 1 and data["scene"] == "static"

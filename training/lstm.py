@@ -1,9 +1,12 @@
 """Training and evaluation of the LSTM obstacle predictor (``armreflex.sw.predictor``).
 
-Data. Trajectories of every motion model (``armreflex.sim.motion.sample_trajectories``:
-``linear_bounce``, ``turning``, ``stop_and_go``, ``conveyor``), sampled every
-0.1 s. A training example is a window of H + 5 consecutive positions drawn
-uniformly from all trajectories: H of history, 5 of future. Two
+Data. Trajectories of the motion models in ``[data] kinds``, sampled every
+0.1 s: the untargeted ones from ``armreflex.sim.motion.sample_trajectories``
+(``linear_bounce``, ``turning``, ``stop_and_go``, ``conveyor``; the shipped
+``lstm.toml``), the targeted ``reach`` and ``dwell`` aimed at a synthetic end
+effector (``armreflex.training.trajectories``; ``lstm_targeted.toml``). A
+training example is a window of H + 5 consecutive positions drawn uniformly
+from all trajectories: H of history, 5 of future. Two
 augmentations: a random rotation about the vertical axis (the motion models
 are isotropic in the horizontal plane, the workspace is not), and, with
 probability ``startup_pad_prob``, the start-up padding of
@@ -25,7 +28,7 @@ hedges towards them on every ordinary window, while the norm's minimiser
 model lost to constant velocity on straight lines (FDE ratio 1.05), the
 L2-trained one beat it (0.89) and did better on every other motion model.
 
-Seeds. The training trajectories of kind ``k`` (index in ``MOTION_KINDS``)
+Seeds. The training trajectories of kind ``k`` (index in ``ALL_KINDS``)
 use ``seed * 16 + k``. The held-out set uses fixed seeds
 ``EVAL_SEED_BASE + k`` (2·10⁹ + k), disjoint from every training seed with
 ``0 ≤ seed < 10⁸``, so the report compares every run on the same data.
@@ -63,14 +66,14 @@ import math
 import sys
 import time
 import tomllib
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from armreflex.common.files import write_atomic, write_json
-from armreflex.sim.motion import MOTION_KINDS, sample_trajectories
+from armreflex.sim.motion import ALL_KINDS, MOTION_KINDS, TARGETED_KINDS, sample_trajectories
 from armreflex.sw.predictor import (
     HORIZON_STEPS,
     PREDICTION_DT_S,
@@ -80,6 +83,7 @@ from armreflex.sw.predictor import (
     LSTMPredictor,
     Predictor,
 )
+from armreflex.training.trajectories import scene_trajectories, targeted_trajectories
 
 log = logging.getLogger(__name__)
 
@@ -104,6 +108,7 @@ class DataConfig:
     eval_duration_s: float = 20.0
     eval_stride: int = 5
     speed_mps: tuple[float, float] = (0.1, 0.5)
+    arm_speed_mps: tuple[float, float] = (0.05, 0.2)
 
 
 @dataclass(frozen=True)
@@ -190,9 +195,12 @@ def load_config(path: str | Path | None = None) -> LSTMTrainConfig:
         data=_table(DataConfig, raw.get("data", {}), f"{path} [data]"),
         train=_table(TrainConfig, raw.get("train", {}), f"{path} [train]"),
     )
-    bad = [k for k in cfg.data.kinds if k not in MOTION_KINDS]
+    bad = [k for k in cfg.data.kinds if k not in ALL_KINDS]
     if bad:
-        raise LSTMTrainError(f"{path} [data].kinds: unknown {bad}; known {list(MOTION_KINDS)}")
+        raise LSTMTrainError(f"{path} [data].kinds: unknown {bad}; known {list(ALL_KINDS)}")
+    if cfg.data.arm_speed_mps[0] < 0 or cfg.data.arm_speed_mps[1] < cfg.data.arm_speed_mps[0]:
+        raise LSTMTrainError(f"{path} [data].arm_speed_mps={list(cfg.data.arm_speed_mps)}: "
+                             "expected 0 <= low <= high")
     t = cfg.train
     if t.steps < 0 or t.batch_size < 1 or t.checkpoint_every < 1 or t.threads < 1:
         raise LSTMTrainError(f"{path} [train]: steps>=0, batch_size, checkpoint_every, threads>=1")
@@ -207,26 +215,38 @@ def load_config(path: str | Path | None = None) -> LSTMTrainConfig:
 
 # -- data ---------------------------------------------------------------------
 def _kind_index(kind: str) -> int:
-    return MOTION_KINDS.index(kind)
+    return ALL_KINDS.index(kind)
+
+
+def _trajectories(kind: str, n: int, duration_s: float, seed: int, d: DataConfig) -> np.ndarray:
+    """Trajectories of any motion model in ``d.kinds`` (targeted ones via a synthetic arm)."""
+    if kind in TARGETED_KINDS:
+        return targeted_trajectories(kind, n, duration_s, PREDICTION_DT_S, seed,
+                                     speed_mps=d.speed_mps, arm_speed_mps=d.arm_speed_mps)
+    return sample_trajectories(kind, n, duration_s, PREDICTION_DT_S, seed,
+                               speed_mps=d.speed_mps)
 
 
 def training_trajectories(cfg: LSTMTrainConfig, seed: int) -> np.ndarray:
     """(n_kinds · n_train_per_kind, T, 3) training trajectories for ``seed``."""
     d = cfg.data
     return np.concatenate([
-        sample_trajectories(k, d.n_train_per_kind, d.train_duration_s, cfg.model.dt_s,
-                            seed * 16 + _kind_index(k), speed_mps=d.speed_mps)
+        _trajectories(k, d.n_train_per_kind, d.train_duration_s, seed * 16 + _kind_index(k), d)
         for k in d.kinds
     ])
 
 
 def heldout_windows(
     kind: str, n: int, duration_s: float, stride: int, history_len: int,
-    speed_mps: tuple[float, float] = (0.1, 0.5),
+    speed_mps: tuple[float, float] = (0.1, 0.5), data: DataConfig | None = None,
 ) -> np.ndarray:
-    """Held-out evaluation windows (W, H + 5, 3) of one motion model (fixed seeds)."""
-    traj = sample_trajectories(kind, n, duration_s, PREDICTION_DT_S,
-                               EVAL_SEED_BASE + _kind_index(kind), speed_mps=speed_mps)
+    """Held-out evaluation windows (W, H + 5, 3) of one motion model (fixed seeds).
+
+    ``data`` (optional) supplies the synthetic arm's speed range for the
+    targeted kinds; ``speed_mps`` always sets the obstacle speeds.
+    """
+    d = replace(data or DataConfig(), speed_mps=tuple(speed_mps))
+    traj = _trajectories(kind, n, duration_s, EVAL_SEED_BASE + _kind_index(kind), d)
     return make_windows(traj, history_len + HORIZON_STEPS, stride)
 
 
@@ -313,7 +333,7 @@ def evaluate_heldout(lstm: LSTMPredictor, data: DataConfig) -> dict[str, dict[st
     out: dict[str, dict[str, Any]] = {}
     for kind in data.kinds:
         w = heldout_windows(kind, data.n_eval_per_kind, data.eval_duration_s, data.eval_stride,
-                            H, data.speed_mps)
+                            H, data.speed_mps, data)
         out[kind] = {"lstm": evaluate_predictor(lstm, w, H), "cv": evaluate_predictor(cv, w, H)}
         m = straight_mask(w, H)
         if m.any():
@@ -322,6 +342,42 @@ def evaluate_heldout(lstm: LSTMPredictor, data: DataConfig) -> dict[str, dict[st
                 "lstm": evaluate_predictor(lstm, w[m], H),
                 "cv": evaluate_predictor(cv, w[m], H),
             }
+    return out
+
+
+SCENE_EVAL_SEED = 3_000_000_000
+"""First task seed of :func:`evaluate_scenes` (disjoint from training's and the bench's)."""
+
+SCORED_SCENES = ("dynamic", "dynamic-fast", "goal-blocked", "cluttered", "warehouse")
+"""The scenes whose own obstacle motions :func:`evaluate_scenes` scores by default."""
+
+
+def evaluate_scenes(
+    predictor: Predictor,
+    scenes: tuple[str, ...] = SCORED_SCENES,
+    n_episodes: int = 40,
+    duration_s: float = 20.0,
+    stride: int = 3,
+) -> dict[str, dict[str, Any]]:
+    """``{scene: {"lstm": metrics, "cv": metrics}}`` on each scene's own obstacle motions.
+
+    The motions of ``n_episodes`` sampled tasks per scene (task seeds from
+    :data:`SCENE_EVAL_SEED`), aimed at a synthetic arm going from start to
+    goal (:func:`armreflex.training.trajectories.scene_trajectories`): the
+    motions the bench's planners meet, the targeted ``reach`` and ``dwell``
+    included, without the physics or the sensor.
+    """
+    from armreflex.sim.scene import load_scene
+
+    H = getattr(predictor, "history_len", 20)
+    cv = ConstantVelocityPredictor()
+    out: dict[str, dict[str, Any]] = {}
+    for name in scenes:
+        traj = scene_trajectories(load_scene(name), n_episodes, duration_s, PREDICTION_DT_S,
+                                  SCENE_EVAL_SEED)
+        w = make_windows(traj, H + HORIZON_STEPS, stride)
+        out[name] = {"lstm": evaluate_predictor(predictor, w, H),
+                     "cv": evaluate_predictor(cv, w, H)}
     return out
 
 
@@ -663,6 +719,21 @@ def write_prediction_report(manifest: dict[str, Any], report_dir: Path) -> None:
     write_atomic(report_dir / "prediction.md", "\n".join(lines))
 
 
+def _print_scene_scores(model: str, scenes: tuple[str, ...]) -> int:
+    """Print :func:`evaluate_scenes` of ``model`` as one line per scene; the exit status."""
+    try:
+        res = evaluate_scenes(LSTMPredictor.load(model), scenes)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{model}: 0.5 s error on each scene's own obstacle motions (evaluate_scenes)")
+    for name, r in res.items():
+        lo, cv = r["lstm"], r["cv"]
+        print(f"{name:14s} ADE lstm {lo['ade_m']:.4f} m  cv {cv['ade_m']:.4f} m   "
+              f"FDE lstm {lo['fde_m']:.4f} m  cv {cv['fde_m']:.4f} m  ({lo['n_windows']} windows)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m armreflex.training.lstm``: train, evaluate, write model, manifest, report."""
     ap = argparse.ArgumentParser(prog="python -m armreflex.training.lstm", description=__doc__
@@ -675,8 +746,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--evaluate-only", action="store_true",
                     help="re-evaluate the model at --out; update its manifest and the report")
+    ap.add_argument("--scenes", nargs="+", metavar="SCENE", default=None,
+                    help="only score the model at --out (and constant velocity) on these "
+                    "scenes' own obstacle motions (evaluate_scenes); nothing is trained or "
+                    "written")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if args.scenes is not None:
+        return _print_scene_scores(args.out, tuple(args.scenes))
     try:
         if args.evaluate_only:
             manifest = reevaluate(args.config, args.out, report_dir=args.report_dir)
