@@ -490,7 +490,7 @@ class Bench:
         _welding_heatmap(self.out / "welding_heatmap.png", self.seed, min(self.episodes, 10))
 
     def prediction(self) -> None:
-        """LSTM vs constant-velocity prediction error on held-out trajectories."""
+        """LSTM vs constant-velocity prediction error: held-out trajectories, the scenes' own."""
         from armreflex.sw.predictor import LSTMPredictor
         from armreflex.training.lstm import evaluate_heldout, evaluate_scenes, load_config
 
