@@ -138,6 +138,19 @@ def scene_trajectories(
     its active obstacles are rolled out with the arm going in a straight line
     from the start's end effector to the goal at ``arm_speed_mps``.
 
+    Parameters
+    ----------
+    scene : Scene
+        A loaded scene (:func:`~armreflex.sim.scene.load_scene`).
+    n_episodes : int
+        Sampled tasks.
+    duration_s, dt : float
+        Length of each roll-out and sample period, s.
+    seed : int
+        First task seed.
+    arm_speed_mps : float
+        Speed of the synthetic end effector, m/s.
+
     Returns
     -------
     ndarray, shape (K, T, 3)
