@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import shutil
 import sys
 from pathlib import Path
 from typing import Any
 
-from armreflex.common.files import MODELS_ENV, write_json
+from armreflex.app.evaluate import evaluate, models_override
+from armreflex.common.files import write_json
 from armreflex.hw_model.image import load_image
 
 IMAGE = "local_sac_image.npz"
@@ -78,19 +78,17 @@ def main() -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"interlock in {dst / IMAGE}: {interlock}")
-    os.environ[MODELS_ENV] = str(dst.resolve())
-    from armreflex.app.evaluate import evaluate
-
     rows: dict[str, Any] = {}
     try:
-        for scene in args.scenes:
-            for planner in args.planners:
-                agg = evaluate(planner, scene, episodes=args.episodes, seed=args.seed,
-                               backend="fixed", workers=args.workers)["aggregate"]
-                rows[f"{planner}@{scene}"] = agg
-                print(f"{scene} {planner}: success {100 * agg['success_rate']:.1f} %, "
-                      f"moving-arm collisions {100 * agg['collision_moving_rate']:.1f} % "
-                      f"(n = {agg['n_episodes']})", flush=True)
+        with models_override(dst):
+            for scene in args.scenes:
+                for planner in args.planners:
+                    agg = evaluate(planner, scene, episodes=args.episodes, seed=args.seed,
+                                   backend="fixed", workers=args.workers)["aggregate"]
+                    rows[f"{planner}@{scene}"] = agg
+                    print(f"{scene} {planner}: success {100 * agg['success_rate']:.1f} %, "
+                          f"moving-arm collisions {100 * agg['collision_moving_rate']:.1f} % "
+                          f"(n = {agg['n_episodes']})", flush=True)
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
