@@ -8,9 +8,12 @@ directly does better there (``scripts/direct_floor.py``). The variant evaluated 
 the plan's start to the goal is free on the clearance grid (the shortened path is that
 one segment), at the first plan and at every replan, and the layer's waypoints
 otherwise. Each planner runs with the deployed layer and with the variant on the same
-seeds. The variant is patched into the controller in this process and its (forked)
-workers only: the shipped planners, their training and the bench are unchanged, and
-the local layers evaluated were trained on the deployed layer's waypoints.
+seeds. The variant (:class:`armreflex.training.where_needed.WhereNeeded`) is patched
+into the controller in this process and its (forked) workers only: the shipped
+planners and the bench are unchanged. The shipped local layers were trained on the
+deployed layer's waypoints; ``--models`` evaluates another models folder, e.g. one with
+a local layer trained behind the variant (``training/configs/local_where_needed.toml``,
+``scripts/where_needed_trained.sh``).
 
     .venv/bin/python scripts/waypoints_where_needed.py --planners apf hrl \
         --scenes dynamic-fast warehouse cluttered --episodes 100 --seed 100000 \
@@ -20,31 +23,18 @@ the local layers evaluated were trained on the deployed layer's waypoints.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import sys
+from pathlib import Path
 from typing import Any
 
-import numpy as np
-from armreflex.app.evaluate import evaluate
+from armreflex.app.evaluate import evaluate, models_override
 from armreflex.common.files import write_json
 from armreflex.sw import controller
-from armreflex.sw.global_plan import GlobalLayer, shorten_path
+from armreflex.training.where_needed import WhereNeeded
 
-
-class WhereNeeded(GlobalLayer):
-    """The deployed global layer, but the goal alone where the start–goal segment is free."""
-
-    def waypoints(self, world: Any, start: np.ndarray) -> np.ndarray:
-        """The layer's waypoints, or the goal alone when a free segment reaches it, m (W, 3)."""
-        wps = super().waypoints(world, start)
-        clearance = self.clearance_map(world)
-        if self.policy is None or clearance is None:
-            return wps
-        fine, free = clearance
-        path = shorten_path(np.array([np.asarray(start, dtype=np.float64), *wps]), fine, free,
-                            margin_m=self.inflate_m + fine.resolution_m)
-        if len(path) > 2:
-            return wps
-        return wps[-1:].copy()
+VARIANTS = ("deployed", "where-needed")
 
 
 def main() -> int:
@@ -52,34 +42,58 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--planners", nargs="+", default=["apf", "hrl"])
     p.add_argument("--scenes", nargs="+", default=["dynamic-fast", "warehouse", "cluttered"])
+    p.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS),
+                   help="global layers to run (default: both)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=100000)
     p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--models", default=None,
+                   help="models folder to evaluate (default: the shipped one)")
     p.add_argument("--json", default=None, help="write the aggregates here")
+    p.add_argument("--eval-dir", default=None,
+                   help="write each row as an `armreflex eval --json` file here, "
+                        "PLANNER_VARIANT_SCENE.json; a row whose file exists is read, not rerun")
     args = p.parse_args()
     deployed = controller.GlobalLayer
+    layers = {"deployed": deployed, "where-needed": WhereNeeded}
     rows: dict[str, Any] = {}
     try:
-        for scene in args.scenes:
-            for planner in args.planners:
-                for variant, layer in (("deployed", deployed), ("where-needed", WhereNeeded)):
-                    controller.GlobalLayer = layer
-                    agg = evaluate(planner, scene, episodes=args.episodes, seed=args.seed,
-                                   backend="fixed", workers=args.workers)["aggregate"]
-                    rows.setdefault(scene, {}).setdefault(planner, {})[variant] = agg
-                    print(f"{scene} {planner} {variant}: success "
-                          f"{100 * agg['success_rate']:.1f} %, moving-arm collisions "
-                          f"{100 * agg['collision_moving_rate']:.1f} %, path "
-                          f"{agg['path_length_m_mean_success']:.2f} m, energy "
-                          f"{agg['energy_j_mean_success']:.0f} J (n = {agg['n_episodes']})")
+        with models_override(args.models) if args.models else contextlib.nullcontext():
+            for scene in args.scenes:
+                for planner in args.planners:
+                    for variant in args.variants:
+                        controller.GlobalLayer = layers[variant]
+                        agg = _row(planner, scene, variant, args)
+                        rows.setdefault(scene, {}).setdefault(planner, {})[variant] = agg
+                        print(f"{scene} {planner} {variant}: success "
+                              f"{100 * agg['success_rate']:.1f} %, moving-arm collisions "
+                              f"{100 * agg['collision_moving_rate']:.1f} %, path "
+                              f"{agg['path_length_m_mean_success']:.2f} m, energy "
+                              f"{agg['energy_j_mean_success']:.0f} J "
+                              f"(n = {agg['n_episodes']})", flush=True)
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     finally:
         controller.GlobalLayer = deployed
     if args.json:
-        write_json(args.json, {"seed": args.seed, "episodes": args.episodes, "scenes": rows})
+        write_json(args.json, {"seed": args.seed, "episodes": args.episodes,
+                               "models": args.models or "models", "scenes": rows})
     return 0
+
+
+def _row(planner: str, scene: str, variant: str, args: argparse.Namespace) -> dict[str, Any]:
+    """One row's aggregate: evaluated, or read from ``--eval-dir`` where it was written."""
+    path = Path(args.eval_dir) / f"{planner}_{variant}_{scene}.json" if args.eval_dir else None
+    if path is not None and path.is_file():
+        done = json.loads(path.read_text())
+        if (done.get("seed"), done["aggregate"]["n_episodes"]) == (args.seed, args.episodes):
+            return done["aggregate"]
+    res = evaluate(planner, scene, episodes=args.episodes, seed=args.seed, backend="fixed",
+                   workers=args.workers)
+    if path is not None:
+        write_json(path, res)
+    return res["aggregate"]
 
 
 if __name__ == "__main__":

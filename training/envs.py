@@ -115,7 +115,7 @@ log = logging.getLogger(__name__)
 
 
 ALL_SCENES = ("static", "dynamic", "assembly", "warehouse", "narrow", "welding")
-WAYPOINT_MODES = ("line", "astar", "goal", "global")
+WAYPOINT_MODES = ("line", "astar", "goal", "global", "global-where-needed")
 ACTION_MODES = ("direct", "residual")
 PREDICTION_HORIZON_S = 0.5
 
@@ -176,14 +176,16 @@ class LocalEnvConfig:
         in :func:`~armreflex.common.files.models_dir`.
     weights : {"fuzzy", "fixed"}
         Reward weights of eq. 2: the fuzzy controller or the fixed ablation.
-    waypoints : {"line", "astar", "goal", "global"}
+    waypoints : {"line", "astar", "goal", "global", "global-where-needed"}
         How the waypoints are laid: straight-line subdivision, A* over the
-        static occupancy grid, the goal only (end-to-end), or the deployed
+        static occupancy grid, the goal only (end-to-end), the deployed
         global layer (:class:`armreflex.sw.global_plan.GlobalLayer` with the
         shipped PPO policy, its A* fallback and its periodic replans): the
-        waypoints the HRL controller will give the local layer.
+        waypoints the HRL controller will give the local layer, or that
+        layer handing over the goal alone where the map is open (the
+        experiment :class:`armreflex.training.where_needed.WhereNeeded`).
     global_policy : str
-        The global policy for ``waypoints = "global"``; empty: ``global_ppo.npz``
+        The global policy for the ``global`` modes; empty: ``global_ppo.npz``
         in :func:`~armreflex.common.files.models_dir`.
     stall_s : float
         The task's stall advance, s (0 = off; the deployed controller uses
@@ -350,7 +352,8 @@ class LocalAvoidEnv(gym.Env):
             raise EnvConfigError(f"env.{exc}") from None
         self.task = ReachTask(eps_m=config.waypoint_eps_m, goal_tolerance_m=config.goal_tol_m,
                               stall_s=config.stall_s or None)
-        self._global = self._global_layer() if config.waypoints == "global" else None
+        self._global = (self._global_layer() if config.waypoints.startswith("global")
+                        else None)
         self._obs = np.zeros(obsmod.OBS_DIM, dtype=np.float32)
         self._scene = ""
         self._steps = 0
@@ -369,9 +372,14 @@ class LocalAvoidEnv(gym.Env):
 
         path = self.config.global_policy or str(models_dir() / "global_ppo.npz")
         try:
-            return GlobalLayer(MLPPolicy.load(path))
+            policy = MLPPolicy.load(path)
         except PolicyFileError as exc:
             raise EnvConfigError(f"env.global_policy: {exc}") from None
+        if self.config.waypoints == "global-where-needed":
+            from armreflex.training.where_needed import WhereNeeded
+
+            return WhereNeeded(policy)
+        return GlobalLayer(policy)
 
     def _lay_waypoints(self, start: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
         spacing = self.config.waypoint_spacing_m

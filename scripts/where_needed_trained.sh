@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# Local layers trained behind the where-needed global layer (the goal alone where the
+# start-goal segment is free, the deployed layer's waypoints otherwise), evaluated behind
+# it: an experiment beside the shipped models (the shipped files in models/ are not touched).
+#
+#   scripts/where_needed_trained.sh train [full|nolstm]  # local_sac under local_where_needed.toml,
+#                          # or its no-LSTM ablation under local_nolstm_where_needed.toml (seed 0,
+#                          # to 300k; ~46 min alone here)
+#   scripts/where_needed_trained.sh ship [full|nolstm]   # its 300k milestone, quantised, into
+#                                                        # models/experiments/where_needed/ (committed)
+#   scripts/where_needed_trained.sh eval [full|nolstm]   # the bench's seeds from what `ship` wrote
+#                                                        # (a fresh clone can start here)
+#   scripts/where_needed_trained.sh all [full|nolstm]    # the three in turn; a step whose output
+#                                                        # exists is kept
+# (default: full)
+#
+# Work folders under OUT (default out/where_needed):
+#   run/                the full layer's run, local_sac.* (checkpoint, milestones, validation.csv);
+#                       the no-LSTM layer's is ${OUT}_nolstm/run/local_sac_nolstm.*
+#   models_retrained/   models/ with the retrained layers of models/experiments/where_needed/
+#   eval/               one `armreflex eval --json` file per row (one already there is kept):
+#                       the floor's, and under retrained/ the retrained layers'
+# `eval` scores the floor and the variant's planner (hrl, hrl-nolstm) with its retrained
+# layer, both behind the where-needed layer (scripts/waypoints_where_needed.py), on SCENES
+# (default: seven), the bench's seeds 1000-1199 (EPISODES=200), fixed backend, 2 workers.
+# The deployed layer's rows are the bench's cells.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BIN=.venv/bin
+OUT=${OUT:-out/where_needed}
+EXP=models/experiments/where_needed
+EPISODES=${EPISODES:-200}
+SCENES=${SCENES:-dynamic-fast goal-blocked cluttered warehouse static dynamic narrow}
+export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
+VARIANT=${2:-full}
+case $VARIANT in
+    full) NAME=local_sac CONFIG=training/configs/local_where_needed.toml PLANNER=hrl
+          RUN=$OUT/run ;;
+    nolstm) NAME=local_sac_nolstm CONFIG=training/configs/local_nolstm_where_needed.toml
+            PLANNER=hrl-nolstm RUN=${OUT}_nolstm/run ;;
+    *) echo "error: variant $VARIANT: expected full or nolstm" >&2; exit 2 ;;
+esac
+
+step_train() {
+    [ -f "$RUN/$NAME.ckpt/model_300000.zip" ] && { echo "kept $RUN"; return; }
+    local resume=()
+    [ -f "$RUN/$NAME.ckpt/model.zip" ] && resume=(--resume)
+    "$BIN"/python -m armreflex.training.cli local --config "$CONFIG" --seed 0 --steps 400000 \
+        --out "$RUN/$NAME.zip" --no-progress "${resume[@]}"
+}
+
+step_ship() {
+    local ckpt=$RUN/$NAME.ckpt
+    [ -f "$ckpt/model_300000.zip" ] || { echo "error: $ckpt/model_300000.zip: run '$0 train $VARIANT' first" >&2; exit 2; }
+    mkdir -p "$EXP"
+    cp "$ckpt/validation.csv" "$EXP/${NAME}_validation.csv"
+    cp "$RUN/manifest.json" "$EXP/${NAME}_run_manifest.json"  # the run's config, steps, wall time
+    "$BIN"/armreflex train export "$ckpt/model_300000.zip" --config "$CONFIG" \
+        --out "$EXP/$NAME.npz"
+    "$BIN"/armreflex quantize "$EXP/$NAME.npz" --out "$EXP/${NAME}_image.npz" --episodes 20
+}
+
+step_eval() {
+    [ -f "$EXP/${NAME}_image.npz" ] || { echo "error: $EXP/${NAME}_image.npz: run '$0 ship $VARIANT' first" >&2; exit 2; }
+    mkdir -p "$OUT/models_retrained"
+    cp models/*.npz models/*.zip models/*.json models/lstm.pt "$OUT/models_retrained"/
+    cp "$EXP/$NAME.npz" "$EXP/${NAME}_image.npz" "$EXP/${NAME}_image.json" \
+        "$OUT/models_retrained"/
+    # shellcheck disable=SC2086  # SCENES is a list
+    "$BIN"/python scripts/waypoints_where_needed.py --planners apf --variants where-needed \
+        --scenes $SCENES --episodes "$EPISODES" --seed 1000 --workers 2 --eval-dir "$OUT/eval" \
+        --json "$OUT/floor.json"
+    # shellcheck disable=SC2086
+    "$BIN"/python scripts/waypoints_where_needed.py --planners "$PLANNER" --variants where-needed \
+        --scenes $SCENES --episodes "$EPISODES" --seed 1000 --workers 2 \
+        --models "$OUT/models_retrained" --eval-dir "$OUT/eval/retrained" \
+        --json "$OUT/retrained_$NAME.json"
+}
+
+case ${1:-} in
+    train) step_train ;;
+    ship) step_ship ;;
+    eval) step_eval ;;
+    all) step_train; step_ship; step_eval ;;
+    *) echo "usage: $0 train|ship|eval|all [full|nolstm]" >&2; exit 2 ;;
+esac
