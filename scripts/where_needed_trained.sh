@@ -7,17 +7,19 @@
 #                          # or its no-LSTM ablation under local_nolstm_where_needed.toml (seed 0,
 #                          # to 300k; ~46 min alone here)
 #   scripts/where_needed_trained.sh ship [full|nolstm]   # its 300k milestone, quantised, into
-#                                                        # models/experiments/where_needed/ (committed)
+#                                                        # models/experiments/where_needed/ (committed),
+#                                                        # its 100k and 200k ones into milestone_N/
 #   scripts/where_needed_trained.sh eval [full|nolstm]   # the bench's seeds from what `ship` wrote
 #                                                        # (a fresh clone can start here)
-#   scripts/where_needed_trained.sh all [full|nolstm]    # the three in turn; a step whose output
-#                                                        # exists is kept
+#   scripts/where_needed_trained.sh milestones [full|nolstm]  # its 100k and 200k milestones, as eval
+#   scripts/where_needed_trained.sh all [full|nolstm]    # train, ship, eval in turn (train keeps a
+#                                                        # finished run, eval the rows written)
 # (default: full)
 #
 # Work folders under OUT (default out/where_needed):
 #   run/                the full layer's run, local_sac.* (checkpoint, milestones, validation.csv);
 #                       the no-LSTM layer's is ${OUT}_nolstm/run/local_sac_nolstm.*
-#   models_retrained/   models/ with the retrained layers of models/experiments/where_needed/
+#   models_retrained/   models/ with the variant's retrained layer (models_milestone_N/: a milestone)
 #   eval/               one `armreflex eval --json` file per row (one already there is kept):
 #                       the floor's, and under retrained/ the retrained layers'
 # `eval` scores the floor and the variant's planner (hrl, hrl-nolstm) with its retrained
@@ -55,17 +57,25 @@ step_ship() {
     mkdir -p "$EXP"
     cp "$ckpt/validation.csv" "$EXP/${NAME}_validation.csv"
     cp "$RUN/manifest.json" "$EXP/${NAME}_run_manifest.json"  # the run's config, steps, wall time
-    "$BIN"/armreflex train export "$ckpt/model_300000.zip" --config "$CONFIG" \
-        --out "$EXP/$NAME.npz"
-    "$BIN"/armreflex quantize "$EXP/$NAME.npz" --out "$EXP/${NAME}_image.npz" --episodes 20
+    local n dst
+    for n in 300000 100000 200000; do  # the 300k stop is the layer; the others its milestones
+        dst=$EXP; [ "$n" = 300000 ] || dst=$EXP/milestone_$n
+        mkdir -p "$dst"
+        "$BIN"/armreflex train export "$ckpt/model_$n.zip" --config "$CONFIG" \
+            --out "$dst/$NAME.npz"
+        "$BIN"/armreflex quantize "$dst/$NAME.npz" --out "$dst/${NAME}_image.npz" --episodes 20
+    done
+}
+
+models_with() {  # models_with SRC DST : a copy of models/ (top level) with SRC's NAME layer
+    mkdir -p "$2"
+    cp models/*.npz models/*.zip models/*.json models/lstm.pt "$2"/
+    cp "$1/$NAME.npz" "$1/${NAME}_image.npz" "$1/${NAME}_image.json" "$2"/
 }
 
 step_eval() {
     [ -f "$EXP/${NAME}_image.npz" ] || { echo "error: $EXP/${NAME}_image.npz: run '$0 ship $VARIANT' first" >&2; exit 2; }
-    mkdir -p "$OUT/models_retrained"
-    cp models/*.npz models/*.zip models/*.json models/lstm.pt "$OUT/models_retrained"/
-    cp "$EXP/$NAME.npz" "$EXP/${NAME}_image.npz" "$EXP/${NAME}_image.json" \
-        "$OUT/models_retrained"/
+    models_with "$EXP" "$OUT/models_retrained"
     # shellcheck disable=SC2086  # SCENES is a list
     "$BIN"/python scripts/waypoints_where_needed.py --planners apf --variants where-needed \
         --scenes $SCENES --episodes "$EPISODES" --seed 1000 --workers 2 --eval-dir "$OUT/eval" \
@@ -77,10 +87,24 @@ step_eval() {
         --json "$OUT/retrained_$NAME.json"
 }
 
+step_milestones() {  # the 100k and 200k milestones, as `eval` (SCENES as there)
+    local n
+    for n in 100000 200000; do
+        [ -f "$EXP/milestone_$n/${NAME}_image.npz" ] || { echo "error: $EXP/milestone_$n: run '$0 ship $VARIANT' first" >&2; exit 2; }
+        models_with "$EXP/milestone_$n" "$OUT/models_milestone_$n"
+        # shellcheck disable=SC2086
+        "$BIN"/python scripts/waypoints_where_needed.py --planners "$PLANNER" \
+            --variants where-needed --scenes $SCENES --episodes "$EPISODES" --seed 1000 \
+            --workers 2 --models "$OUT/models_milestone_$n" --eval-dir "$OUT/eval/milestone_$n" \
+            --json "$OUT/milestone_${n}_$NAME.json"
+    done
+}
+
 case ${1:-} in
     train) step_train ;;
     ship) step_ship ;;
     eval) step_eval ;;
+    milestones) step_milestones ;;
     all) step_train; step_ship; step_eval ;;
-    *) echo "usage: $0 train|ship|eval|all [full|nolstm]" >&2; exit 2 ;;
+    *) echo "usage: $0 train|ship|eval|milestones|all [full|nolstm]" >&2; exit 2 ;;
 esac

@@ -110,6 +110,7 @@ from armreflex.sw.local_obs import PREDICTORS, WEIGHT_MODES, LocalObserver, Obse
 from armreflex.sw.policy_io import residual_action
 from armreflex.training import rewards as rw
 from armreflex.training.registration import register_envs
+from armreflex.training.where_needed import WhereNeeded
 
 log = logging.getLogger(__name__)
 
@@ -376,8 +377,6 @@ class LocalAvoidEnv(gym.Env):
         except PolicyFileError as exc:
             raise EnvConfigError(f"env.global_policy: {exc}") from None
         if self.config.waypoints == "global-where-needed":
-            from armreflex.training.where_needed import WhereNeeded
-
             return WhereNeeded(policy)
         return GlobalLayer(policy)
 
