@@ -86,8 +86,13 @@ def _row(planner: str, scene: str, variant: str, args: argparse.Namespace) -> di
     """One row's aggregate: evaluated, or read from ``--eval-dir`` where it was written."""
     path = Path(args.eval_dir) / f"{planner}_{variant}_{scene}.json" if args.eval_dir else None
     if path is not None and path.is_file():
-        done = json.loads(path.read_text())
-        if (done.get("seed"), done["aggregate"]["n_episodes"]) == (args.seed, args.episodes):
+        try:
+            done = json.loads(path.read_text())
+            kept = (done["seed"], done["aggregate"]["n_episodes"]) == (args.seed, args.episodes)
+        except (ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"{path}: not an `armreflex eval --json` file ({e}); "
+                             "delete it to rerun the row") from None
+        if kept:
             return done["aggregate"]
     res = evaluate(planner, scene, episodes=args.episodes, seed=args.seed, backend="fixed",
                    workers=args.workers)
