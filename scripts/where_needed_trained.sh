@@ -19,7 +19,8 @@
 # Work folders under OUT (default out/where_needed):
 #   run/                the full layer's run, local_sac.* (checkpoint, milestones, validation.csv);
 #                       the no-LSTM layer's is ${OUT}_nolstm/run/local_sac_nolstm.*
-#   models_retrained/   models/ with the variant's retrained layer (models_milestone_N/: a milestone)
+#   models_<name>/      models/ with the variant's retrained layer (models_<name>_milestone_N/: its
+#                       milestone N)
 #   eval/               one `armreflex eval --json` file per row (one already there is kept):
 #                       the floor's, and under retrained/ the retrained layers'
 # `eval` scores the floor and the variant's planner (hrl, hrl-nolstm) with its retrained
@@ -75,7 +76,7 @@ models_with() {  # models_with SRC DST : a copy of models/ (top level) with SRC'
 
 step_eval() {
     [ -f "$EXP/${NAME}_image.npz" ] || { echo "error: $EXP/${NAME}_image.npz: run '$0 ship $VARIANT' first" >&2; exit 2; }
-    models_with "$EXP" "$OUT/models_retrained"
+    models_with "$EXP" "$OUT/models_$NAME"
     # shellcheck disable=SC2086  # SCENES is a list
     "$BIN"/python scripts/waypoints_where_needed.py --planners apf --variants where-needed \
         --scenes $SCENES --episodes "$EPISODES" --seed 1000 --workers 2 --eval-dir "$OUT/eval" \
@@ -83,7 +84,7 @@ step_eval() {
     # shellcheck disable=SC2086
     "$BIN"/python scripts/waypoints_where_needed.py --planners "$PLANNER" --variants where-needed \
         --scenes $SCENES --episodes "$EPISODES" --seed 1000 --workers 2 \
-        --models "$OUT/models_retrained" --eval-dir "$OUT/eval/retrained" \
+        --models "$OUT/models_$NAME" --eval-dir "$OUT/eval/retrained" \
         --json "$OUT/retrained_$NAME.json"
 }
 
@@ -91,11 +92,11 @@ step_milestones() {  # the 100k and 200k milestones, as `eval` (SCENES as there)
     local n
     for n in 100000 200000; do
         [ -f "$EXP/milestone_$n/${NAME}_image.npz" ] || { echo "error: $EXP/milestone_$n: run '$0 ship $VARIANT' first" >&2; exit 2; }
-        models_with "$EXP/milestone_$n" "$OUT/models_milestone_$n"
+        models_with "$EXP/milestone_$n" "$OUT/models_${NAME}_milestone_$n"
         # shellcheck disable=SC2086
         "$BIN"/python scripts/waypoints_where_needed.py --planners "$PLANNER" \
             --variants where-needed --scenes $SCENES --episodes "$EPISODES" --seed 1000 \
-            --workers 2 --models "$OUT/models_milestone_$n" --eval-dir "$OUT/eval/milestone_$n" \
+            --workers 2 --models "$OUT/models_${NAME}_milestone_$n" --eval-dir "$OUT/eval/milestone_$n" \
             --json "$OUT/milestone_${n}_$NAME.json"
     done
 }
