@@ -15,6 +15,13 @@ deployed layer's waypoints; ``--models`` evaluates another models folder, e.g. o
 a local layer trained behind the variant (``training/configs/local_where_needed.toml``,
 ``scripts/where_needed_trained.sh``).
 
+``--goal-handover R`` adds a second experiment, also patched in this process only: once
+the arm is on the last waypoint, within R of the goal, and its best goal distance has not
+improved by 1 mm for ``--handover-hold-s``, the prior (the APF step, through the same
+interlock: :class:`armreflex.sw.prior.PriorBackend`) acts for the rest of the episode.
+It aims at the learned layers' last-centimetres stall (the residual cancelling the hint
+next to the goal); each row counts its handovers (``goal_handovers``).
+
     .venv/bin/python scripts/waypoints_where_needed.py --planners apf hrl \
         --scenes dynamic-fast warehouse cluttered --episodes 100 --seed 100000 \
         --json reports/learning/waypoints_where_needed.json
@@ -35,6 +42,42 @@ from armreflex.sw import controller
 from armreflex.training.where_needed import WhereNeeded
 
 VARIANTS = ("deployed", "where-needed")
+IMPROVE_M = 0.001  # --goal-handover: a goal distance this much below the best is progress
+
+
+def patch_goal_handover(radius_m: float, hold_s: float) -> None:
+    """Make every :class:`~armreflex.sw.controller.HRLController` of this process hand the
+    last centimetres to the prior (see the module docstring)."""
+    from armreflex.sw.prior import PriorBackend
+
+    base_reset = controller.HRLController.reset
+    base_act = controller.HRLController.act
+    base_stats = controller.HRLController.episode_stats
+
+    def reset(self: Any, world: Any) -> None:
+        base_reset(self, world)
+        self._handover = {"best_m": float("inf"), "best_t": 0.0, "on": False}
+
+    def act(self: Any, world: Any) -> Any:
+        dq = base_act(self, world)
+        h = self._handover
+        if not h["on"] and self.task.index == len(self.task.waypoints) - 1:
+            dist, t = float(self.last_state.dist_goal), float(world.time_s)
+            if dist < h["best_m"] - IMPROVE_M:
+                h["best_m"], h["best_t"] = dist, t
+            elif dist <= radius_m and t - h["best_t"] >= hold_s:
+                h["on"] = True
+                self._prior = getattr(self, "_prior", None) or PriorBackend(self.image)
+        if h["on"]:
+            dq = self._prior.decide(self.last_obs, self.last_safety).dq_rad
+        return dq
+
+    def episode_stats(self: Any) -> dict[str, int]:
+        return {**base_stats(self), "goal_handovers": int(self._handover["on"])}
+
+    controller.HRLController.reset = reset
+    controller.HRLController.act = act
+    controller.HRLController.episode_stats = episode_stats
 
 
 def main() -> int:
@@ -49,11 +92,22 @@ def main() -> int:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--models", default=None,
                    help="models folder to evaluate (default: the shipped one)")
+    p.add_argument("--goal-handover", type=float, default=None, metavar="R",
+                   help="hand the last R metres to the prior on a stall (default: off)")
+    p.add_argument("--handover-hold-s", type=float, default=0.8,
+                   help="--goal-handover: seconds without 1 mm of progress (default: 0.8, "
+                        "the controller's stall advance)")
     p.add_argument("--json", default=None, help="write the aggregates here")
     p.add_argument("--eval-dir", default=None,
                    help="write each row as an `armreflex eval --json` file here, "
                         "PLANNER_VARIANT_SCENE.json; a row whose file exists is read, not rerun")
     args = p.parse_args()
+    if args.goal_handover is not None:
+        if args.goal_handover <= 0 or args.handover_hold_s <= 0:
+            print(f"error: --goal-handover {args.goal_handover}, --handover-hold-s "
+                  f"{args.handover_hold_s}: must be > 0", file=sys.stderr)
+            return 2
+        patch_goal_handover(args.goal_handover, args.handover_hold_s)
     deployed = controller.GlobalLayer
     layers = {"deployed": deployed, "where-needed": WhereNeeded}
     rows: dict[str, Any] = {}
@@ -70,7 +124,9 @@ def main() -> int:
                               f"{100 * agg['collision_moving_rate']:.1f} %, path "
                               f"{agg['path_length_m_mean_success']:.2f} m, energy "
                               f"{agg['energy_j_mean_success']:.0f} J "
-                              f"(n = {agg['n_episodes']})", flush=True)
+                              f"(n = {agg['n_episodes']})"
+                              + (f", {agg['goal_handovers']} handed over"
+                                 if "goal_handovers" in agg else ""), flush=True)
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -78,13 +134,20 @@ def main() -> int:
         controller.GlobalLayer = deployed
     if args.json:
         write_json(args.json, {"seed": args.seed, "episodes": args.episodes,
-                               "models": args.models or "models", "scenes": rows})
+                               "models": args.models or "models",
+                               "goal_handover_m": args.goal_handover,
+                               "handover_hold_s": args.handover_hold_s, "scenes": rows})
     return 0
 
 
 def _row(planner: str, scene: str, variant: str, args: argparse.Namespace) -> dict[str, Any]:
-    """One row's aggregate: evaluated, or read from ``--eval-dir`` where it was written."""
-    path = Path(args.eval_dir) / f"{planner}_{variant}_{scene}.json" if args.eval_dir else None
+    """One row's aggregate: evaluated, or read from ``--eval-dir`` where it was written.
+
+    With ``--goal-handover`` the aggregate also counts the episodes handed to the prior.
+    """
+    tag = variant if args.goal_handover is None else f"{variant}_handover{args.goal_handover:g}"
+    path = Path(args.eval_dir) / f"{planner}_{tag}_{scene}.json" if args.eval_dir else None
+    res = None
     if path is not None and path.is_file():
         try:
             done = json.loads(path.read_text())
@@ -92,13 +155,16 @@ def _row(planner: str, scene: str, variant: str, args: argparse.Namespace) -> di
         except (ValueError, KeyError, TypeError) as e:
             raise ValueError(f"{path}: not an `armreflex eval --json` file ({e}); "
                              "delete it to rerun the row") from None
-        if kept:
-            return done["aggregate"]
-    res = evaluate(planner, scene, episodes=args.episodes, seed=args.seed, backend="fixed",
-                   workers=args.workers)
-    if path is not None:
-        write_json(path, res)
-    return res["aggregate"]
+        res = done if kept else None
+    if res is None:
+        res = evaluate(planner, scene, episodes=args.episodes, seed=args.seed,
+                       backend="fixed", workers=args.workers)
+        if path is not None:
+            write_json(path, res)
+    agg = dict(res["aggregate"])
+    if args.goal_handover is not None:
+        agg["goal_handovers"] = sum(int(e.get("goal_handovers", 0)) for e in res["per_episode"])
+    return agg
 
 
 if __name__ == "__main__":
