@@ -14,7 +14,8 @@
 #   scripts/where_needed_trained.sh milestones [full|nolstm]  # its 100k and 200k milestones, as eval
 #   scripts/where_needed_trained.sh all [full|nolstm]    # train, ship, eval in turn (train keeps a
 #                                                        # finished run, eval the rows written)
-# (default: full)
+# (default: full). SEED=K (default 0) trains and evaluates seed K instead: runs under
+# ${OUT}_seedK (${OUT}_nolstm_seedK), files in models/experiments/where_needed/seedK/, rows in eval/retrained_seedK/.
 #
 # Work folders under OUT (default out/where_needed):
 #   run/                the full layer's run, local_sac.* (checkpoint, milestones, validation.csv);
@@ -36,11 +37,15 @@ EPISODES=${EPISODES:-200}
 SCENES=${SCENES:-dynamic-fast goal-blocked cluttered warehouse static dynamic narrow}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 VARIANT=${2:-full}
+SEED=${SEED:-0}
+[[ $SEED =~ ^[0-9]+$ ]] || { echo "error: SEED=$SEED: expected a non-negative integer" >&2; exit 2; }
+SUFFIX=""; [ "$SEED" = 0 ] || SUFFIX=_seed$SEED
+[ -z "$SUFFIX" ] || EXP=$EXP/seed$SEED
 case $VARIANT in
     full) NAME=local_sac CONFIG=training/configs/local_where_needed.toml PLANNER=hrl
-          RUN=$OUT/run ;;
+          RUN=$OUT$SUFFIX/run ;;
     nolstm) NAME=local_sac_nolstm CONFIG=training/configs/local_nolstm_where_needed.toml
-            PLANNER=hrl-nolstm RUN=${OUT}_nolstm/run ;;
+            PLANNER=hrl-nolstm RUN=${OUT}_nolstm$SUFFIX/run ;;
     *) echo "error: variant $VARIANT: expected full or nolstm" >&2; exit 2 ;;
 esac
 
@@ -48,7 +53,7 @@ step_train() {
     [ -f "$RUN/$NAME.ckpt/model_300000.zip" ] && { echo "kept $RUN"; return; }
     local resume=()
     [ -f "$RUN/$NAME.ckpt/model.zip" ] && resume=(--resume)
-    "$BIN"/python -m armreflex.training.cli local --config "$CONFIG" --seed 0 --steps 400000 \
+    "$BIN"/python -m armreflex.training.cli local --config "$CONFIG" --seed "$SEED" --steps 400000 \
         --out "$RUN/$NAME.zip" --no-progress "${resume[@]}"
 }
 
@@ -76,7 +81,7 @@ models_with() {  # models_with SRC DST : a copy of models/ (top level) with SRC'
 
 step_eval() {
     [ -f "$EXP/${NAME}_image.npz" ] || { echo "error: $EXP/${NAME}_image.npz: run '$0 ship $VARIANT' first" >&2; exit 2; }
-    models_with "$EXP" "$OUT/models_$NAME"
+    models_with "$EXP" "$OUT/models_$NAME$SUFFIX"
     # shellcheck disable=SC2086  # SCENES is a list
     "$BIN"/python scripts/waypoints_where_needed.py --planners apf --variants where-needed \
         --scenes $SCENES --episodes "$EPISODES" --seed 1000 --workers 2 --eval-dir "$OUT/eval" \
@@ -84,20 +89,20 @@ step_eval() {
     # shellcheck disable=SC2086
     "$BIN"/python scripts/waypoints_where_needed.py --planners "$PLANNER" --variants where-needed \
         --scenes $SCENES --episodes "$EPISODES" --seed 1000 --workers 2 \
-        --models "$OUT/models_$NAME" --eval-dir "$OUT/eval/retrained" \
-        --json "$OUT/retrained_$NAME.json"
+        --models "$OUT/models_$NAME$SUFFIX" --eval-dir "$OUT/eval/retrained$SUFFIX" \
+        --json "$OUT/retrained_$NAME$SUFFIX.json"
 }
 
 step_milestones() {  # the 100k and 200k milestones, as `eval` (SCENES as there)
     local n
     for n in 100000 200000; do
         [ -f "$EXP/milestone_$n/${NAME}_image.npz" ] || { echo "error: $EXP/milestone_$n: run '$0 ship $VARIANT' first" >&2; exit 2; }
-        models_with "$EXP/milestone_$n" "$OUT/models_${NAME}_milestone_$n"
+        models_with "$EXP/milestone_$n" "$OUT/models_$NAME${SUFFIX}_milestone_$n"
         # shellcheck disable=SC2086
         "$BIN"/python scripts/waypoints_where_needed.py --planners "$PLANNER" \
             --variants where-needed --scenes $SCENES --episodes "$EPISODES" --seed 1000 \
-            --workers 2 --models "$OUT/models_${NAME}_milestone_$n" --eval-dir "$OUT/eval/milestone_$n" \
-            --json "$OUT/milestone_${n}_$NAME.json"
+            --workers 2 --models "$OUT/models_$NAME${SUFFIX}_milestone_$n" \
+            --eval-dir "$OUT/eval/milestone_$n$SUFFIX" --json "$OUT/milestone_${n}_$NAME$SUFFIX.json"
     done
 }
 
