@@ -100,7 +100,9 @@ def main() -> int:
     p.add_argument("--json", default=None, help="write the aggregates here")
     p.add_argument("--eval-dir", default=None,
                    help="write each row as an `armreflex eval --json` file here, "
-                        "PLANNER_VARIANT_SCENE.json; a row whose file exists is read, not rerun")
+                        "PLANNER_VARIANT[_handoverR]_SCENE.json; a row whose file exists "
+                        "(same seed and episodes) is read, not rerun: one folder per models "
+                        "folder")
     args = p.parse_args()
     if args.goal_handover is not None:
         if args.goal_handover <= 0 or args.handover_hold_s <= 0:
