@@ -79,6 +79,13 @@ models_with() {  # models_with SRC DST : a copy of models/ (top level) with SRC'
     cp "$1/$NAME.npz" "$1/${NAME}_image.npz" "$1/${NAME}_image.json" "$2"/
 }
 
+eval_behind() {  # eval_behind MODELS EVAL_DIR JSON : the variant's planner behind the layer
+    # shellcheck disable=SC2086  # SCENES is a list
+    "$BIN"/python scripts/waypoints_where_needed.py --planners "$PLANNER" --variants where-needed \
+        --scenes $SCENES --episodes "$EPISODES" --seed 1000 --workers 2 \
+        --models "$1" --eval-dir "$2" --json "$3"
+}
+
 step_eval() {
     [ -f "$EXP/${NAME}_image.npz" ] || { echo "error: $EXP/${NAME}_image.npz: run '$0 ship $VARIANT' first" >&2; exit 2; }
     models_with "$EXP" "$OUT/models_$NAME$SUFFIX"
@@ -86,11 +93,8 @@ step_eval() {
     "$BIN"/python scripts/waypoints_where_needed.py --planners apf --variants where-needed \
         --scenes $SCENES --episodes "$EPISODES" --seed 1000 --workers 2 --eval-dir "$OUT/eval" \
         --json "$OUT/floor.json"
-    # shellcheck disable=SC2086
-    "$BIN"/python scripts/waypoints_where_needed.py --planners "$PLANNER" --variants where-needed \
-        --scenes $SCENES --episodes "$EPISODES" --seed 1000 --workers 2 \
-        --models "$OUT/models_$NAME$SUFFIX" --eval-dir "$OUT/eval/retrained$SUFFIX" \
-        --json "$OUT/retrained_$NAME$SUFFIX.json"
+    eval_behind "$OUT/models_$NAME$SUFFIX" "$OUT/eval/retrained$SUFFIX" \
+        "$OUT/retrained_$NAME$SUFFIX.json"
 }
 
 step_milestones() {  # the 100k and 200k milestones, as `eval` (SCENES as there)
@@ -98,11 +102,8 @@ step_milestones() {  # the 100k and 200k milestones, as `eval` (SCENES as there)
     for n in 100000 200000; do
         [ -f "$EXP/milestone_$n/${NAME}_image.npz" ] || { echo "error: $EXP/milestone_$n: run '$0 ship $VARIANT' first" >&2; exit 2; }
         models_with "$EXP/milestone_$n" "$OUT/models_$NAME${SUFFIX}_milestone_$n"
-        # shellcheck disable=SC2086
-        "$BIN"/python scripts/waypoints_where_needed.py --planners "$PLANNER" \
-            --variants where-needed --scenes $SCENES --episodes "$EPISODES" --seed 1000 \
-            --workers 2 --models "$OUT/models_$NAME${SUFFIX}_milestone_$n" \
-            --eval-dir "$OUT/eval/milestone_$n$SUFFIX" --json "$OUT/milestone_${n}_$NAME$SUFFIX.json"
+        eval_behind "$OUT/models_$NAME${SUFFIX}_milestone_$n" "$OUT/eval/milestone_$n$SUFFIX" \
+            "$OUT/milestone_${n}_$NAME$SUFFIX.json"
     done
 }
 
