@@ -96,7 +96,7 @@ FLOOR = "apf"
 BACKENDLESS = ("apf", "astar-apf", "ompl")
 """Planners without a learned actor: the accelerator backend does not apply."""
 COUNTERS = (("late_decisions", "late"), ("holds", "holds"), ("interlock_stops", "stops"),
-            ("replans", "replans"))
+            ("replans", "replans"), ("goal_handovers", "handovers"))
 """Per-episode counters summed in the tables (key in the row, column label)."""
 
 

@@ -1,26 +1,23 @@
-"""A global layer that lays waypoints only where the static map needs them: an experiment.
+"""The global layer with and without its where-needed step, and the goal handover: an experiment.
 
-The deployed global layer (:class:`armreflex.sw.global_plan.GlobalLayer`) hands the
-local layer its shortened PPO roll-out, resampled every 0.1 m, on every scene. On an
-open map that is a straight line of close waypoints, and the floor given the goal
-directly does better there (``scripts/direct_floor.py``). The variant evaluated here
-(:class:`WhereNeeded`) hands over the goal alone whenever the straight segment from
-the plan's start to the goal is free on the clearance grid (the shortened path is that
-one segment), at the first plan and at every replan, and the layer's waypoints
-otherwise. Each planner runs with the deployed layer and with the variant on the same
-seeds. The variant (:class:`armreflex.training.where_needed.WhereNeeded`) is patched
-into the controller in this process and its (forked) workers only: the shipped
-planners and the bench are unchanged. The shipped local layers were trained on the
-deployed layer's waypoints; ``--models`` evaluates another models folder, e.g. one with
-a local layer trained behind the variant (``training/configs/local_where_needed.toml``,
-``scripts/where_needed_trained.sh``).
+The deployed global layer (:class:`armreflex.sw.global_plan.GlobalLayer`) hands the local
+layer the goal alone whenever the straight segment from the plan's start to the goal is
+free on the clearance grid, at the first plan and at every replan, and its shortened PPO
+roll-out, resampled every 0.1 m, otherwise (its ``where_needed`` step). Before that step
+it handed over the roll-out on every scene: on an open map a straight line of close
+waypoints, where the floor given the goal directly did better (``scripts/direct_floor.py``).
+This script runs each planner behind both layers on the same seeds: ``dense``
+(``where_needed=False``, the layer before the step; named ``deployed`` in the rows written
+before it was adopted, e.g. ``reports/learning/waypoints_where_needed.json``) and
+``where-needed`` (the deployed one). The layer is chosen in this process and its (forked)
+workers only. ``--models`` evaluates another models folder, e.g. one with a local layer
+trained behind the where-needed layer (``scripts/where_needed_trained.sh``).
 
-``--goal-handover R`` adds a second experiment, also patched in this process only: once
-the arm is on the last waypoint, within R of the goal, and its best goal distance has not
-improved by 1 mm for ``--handover-hold-s``, the prior (the APF step, through the same
-interlock: :class:`armreflex.sw.prior.PriorBackend`) acts for the rest of the episode.
-It aims at the learned layers' last-centimetres stall (the residual cancelling the hint
-next to the goal); each row counts its handovers (``goal_handovers``).
+The controller's goal handover (:class:`armreflex.sw.controller.HRLController`, step 4 of
+its module docstring: on the last waypoint, within R of the goal, no millimetre of progress
+for the hold time, the APF step acts for the rest of the episode) is off here unless
+``--goal-handover R`` turns it on, as in the rows written before it was adopted; each row
+then counts its handovers (``goal_handovers``).
 
     .venv/bin/python scripts/waypoints_where_needed.py --planners apf hrl \
         --scenes dynamic-fast warehouse cluttered --episodes 100 --seed 100000 \
@@ -31,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
 import sys
 from pathlib import Path
@@ -39,49 +37,26 @@ from typing import Any
 from armreflex.app.evaluate import evaluate, models_override
 from armreflex.common.files import write_json
 from armreflex.sw import controller
-from armreflex.training.where_needed import WhereNeeded
+from armreflex.sw.global_plan import GlobalLayer
 
-VARIANTS = ("deployed", "where-needed")
-IMPROVE_M = 0.001  # --goal-handover: a goal distance this much below the best is progress
+VARIANTS = ("dense", "where-needed")
 
 
-def patch_goal_handover(radius_m: float, hold_s: float) -> None:
-    """Make every :class:`~armreflex.sw.controller.HRLController` of this process hand the
-    last centimetres to the prior (see the module docstring)."""
-    from armreflex.sw.prior import PriorBackend
+def set_goal_handover(radius_m: float | None, hold_s: float) -> None:
+    """Make every :class:`~armreflex.sw.controller.HRLController` of this process use this
+    goal handover (None: off) unless its caller names one."""
+    base_init = controller.HRLController.__init__
 
-    base_reset = controller.HRLController.reset
-    base_act = controller.HRLController.act
-    base_stats = controller.HRLController.episode_stats
+    def init(self: Any, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("goal_handover_m", radius_m)
+        kwargs.setdefault("handover_hold_s", hold_s)
+        base_init(self, *args, **kwargs)
 
-    def reset(self: Any, world: Any) -> None:
-        base_reset(self, world)
-        self._handover = {"best_m": float("inf"), "best_t": 0.0, "on": False}
-
-    def act(self: Any, world: Any) -> Any:
-        dq = base_act(self, world)
-        h = self._handover
-        if not h["on"] and self.task.index == len(self.task.waypoints) - 1:
-            dist, t = float(self.last_state.dist_goal), float(world.time_s)
-            if dist < h["best_m"] - IMPROVE_M:
-                h["best_m"], h["best_t"] = dist, t
-            elif dist <= radius_m and t - h["best_t"] >= hold_s:
-                h["on"] = True
-                self._prior = getattr(self, "_prior", None) or PriorBackend(self.image)
-        if h["on"]:
-            dq = self._prior.decide(self.last_obs, self.last_safety).dq_rad
-        return dq
-
-    def episode_stats(self: Any) -> dict[str, int]:
-        return {**base_stats(self), "goal_handovers": int(self._handover["on"])}
-
-    controller.HRLController.reset = reset
-    controller.HRLController.act = act
-    controller.HRLController.episode_stats = episode_stats
+    controller.HRLController.__init__ = init  # type: ignore[method-assign]
 
 
 def main() -> int:
-    """Evaluate each planner on each scene with the deployed layer and with :class:`WhereNeeded`."""
+    """Evaluate each planner on each scene behind the dense and the where-needed layer."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--planners", nargs="+", default=["apf", "hrl"])
     p.add_argument("--scenes", nargs="+", default=["dynamic-fast", "warehouse", "cluttered"])
@@ -109,9 +84,10 @@ def main() -> int:
             print(f"error: --goal-handover {args.goal_handover}, --handover-hold-s "
                   f"{args.handover_hold_s}: must be > 0", file=sys.stderr)
             return 2
-        patch_goal_handover(args.goal_handover, args.handover_hold_s)
+    set_goal_handover(args.goal_handover, args.handover_hold_s)
     deployed = controller.GlobalLayer
-    layers = {"deployed": deployed, "where-needed": WhereNeeded}
+    layers = {"dense": functools.partial(GlobalLayer, where_needed=False),
+              "where-needed": functools.partial(GlobalLayer, where_needed=True)}
     rows: dict[str, Any] = {}
     try:
         with models_override(args.models) if args.models else contextlib.nullcontext():

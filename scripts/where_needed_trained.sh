@@ -1,18 +1,24 @@
 #!/usr/bin/env bash
 # Local layers trained behind the where-needed global layer (the goal alone where the
-# start-goal segment is free, the deployed layer's waypoints otherwise), evaluated behind
-# it: an experiment beside the shipped models (the shipped files in models/ are not touched).
+# start-goal segment is free, the shortened PPO waypoints otherwise), evaluated behind it:
+# the experiment that led to deploying that layer and the goal handover. It works beside the
+# shipped models (models/ is not touched); its full runs (seeds 0, 1, 2), no-LSTM and
+# fixed-weight runs are what models/ now ships (`armreflex train ship` of each run's 300k
+# milestone, `armreflex train promote`; README, "Waypoints where needed"). Its `eval` rows
+# have the controller's goal handover off unless scripts/waypoints_where_needed.py is
+# given --goal-handover (as the committed *_handover0.05_* rows).
 #
-#   scripts/where_needed_trained.sh train [full|nolstm]  # local_sac under local_where_needed.toml,
-#                          # or its no-LSTM ablation under local_nolstm_where_needed.toml (seed 0,
+#   scripts/where_needed_trained.sh train [full|nolstm|fixed]  # local_sac under local_where_needed.toml,
+#                          # or its no-LSTM (fixed-weight) ablation under
+#                          # local_nolstm_where_needed.toml (local_fixed_where_needed.toml) (seed 0,
 #                          # to 300k; ~46 min alone here)
-#   scripts/where_needed_trained.sh ship [full|nolstm]   # its 300k milestone, quantised, into
+#   scripts/where_needed_trained.sh ship [full|nolstm|fixed]   # its 300k milestone, quantised, into
 #                                                        # models/experiments/where_needed/ (committed),
 #                                                        # its 100k and 200k ones into milestone_N/
-#   scripts/where_needed_trained.sh eval [full|nolstm]   # the bench's seeds from what `ship` wrote
+#   scripts/where_needed_trained.sh eval [full|nolstm|fixed]   # the bench's seeds from what `ship` wrote
 #                                                        # (a fresh clone can start here)
-#   scripts/where_needed_trained.sh milestones [full|nolstm]  # its 100k and 200k milestones, as eval
-#   scripts/where_needed_trained.sh all [full|nolstm]    # train, ship, eval in turn (train keeps a
+#   scripts/where_needed_trained.sh milestones [full|nolstm|fixed]  # its 100k and 200k milestones, as eval
+#   scripts/where_needed_trained.sh all [full|nolstm|fixed]    # train, ship, eval in turn (train keeps a
 #                                                        # finished run, eval the rows written)
 # (default: full). SEED=K (default 0) trains and evaluates seed K instead: runs under
 # ${OUT}_seedK (${OUT}_nolstm_seedK), files in models/experiments/where_needed/seedK/, rows in eval/retrained_seedK/.
@@ -46,7 +52,9 @@ case $VARIANT in
           RUN=$OUT$SUFFIX/run ;;
     nolstm) NAME=local_sac_nolstm CONFIG=training/configs/local_nolstm_where_needed.toml
             PLANNER=hrl-nolstm RUN=${OUT}_nolstm$SUFFIX/run ;;
-    *) echo "error: variant $VARIANT: expected full or nolstm" >&2; exit 2 ;;
+    fixed) NAME=local_sac_fixed CONFIG=training/configs/local_fixed_where_needed.toml
+           PLANNER=hrl-fixed RUN=${OUT}_fixed$SUFFIX/run ;;
+    *) echo "error: variant $VARIANT: expected full, nolstm or fixed" >&2; exit 2 ;;
 esac
 
 step_train() {
@@ -113,5 +121,5 @@ case ${1:-} in
     eval) step_eval ;;
     milestones) step_milestones ;;
     all) step_train; step_ship; step_eval ;;
-    *) echo "usage: $0 train|ship|eval|milestones|all [full|nolstm]" >&2; exit 2 ;;
+    *) echo "usage: $0 train|ship|eval|milestones|all [full|nolstm|fixed]" >&2; exit 2 ;;
 esac

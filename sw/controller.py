@@ -17,7 +17,17 @@ Every decision (``decision_period_s``) the local layer
 2. builds the observation and the interlock input with
    :class:`armreflex.sw.local_obs.LocalObserver` from the world's snapshot (the
    LSTM predicts every moving obstacle), exactly as in training;
-3. asks the accelerator backend through the :class:`~armreflex.sw.backends.Watchdog`.
+3. asks the accelerator backend through the :class:`~armreflex.sw.backends.Watchdog`;
+4. hands the last centimetres to the prior when the actor stalls there
+   (``goal_handover_m``): on the last waypoint, within ``goal_handover_m`` of the
+   goal and with no millimetre of progress for ``handover_hold_s``, the APF step
+   (:class:`armreflex.sw.prior.PriorBackend`, through the same interlock) acts
+   for the rest of the episode, and :meth:`HRLController.episode_stats` counts
+   it (``goal_handovers``). A learned actor's residual can cancel the hint a few
+   centimetres short of the goal, where the hint is small: the stall the
+   handover ends (static, where-needed local layer, seed 0: 8 of 200 episodes
+   timed out 2.3–3.3 cm from the goal without it, none with it; README,
+   "Waypoints where needed").
 
 Every ``global_period_s`` the global layer checks whether the static map has
 changed or the arm has strayed more than ``replan_distance_m`` from its
@@ -37,16 +47,20 @@ from armreflex.common.files import models_dir
 from armreflex.hw_model.image import AcceleratorImage, load_image
 from armreflex.hw_model.interlock import InterlockConfig, Status
 from armreflex.sim.task import STALL_S, ReachTask
-from armreflex.sw.backends import SafetyInput, Watchdog, make_backend
+from armreflex.sw.backends import Backend, SafetyInput, Watchdog, make_backend
 from armreflex.sw.global_plan import GlobalLayer
 from armreflex.sw.local_obs import LocalObserver, LocalState
 from armreflex.sw.observation import OBS_LAYOUT_VERSION
 from armreflex.sw.policy_io import MLPPolicy
+from armreflex.sw.prior import PriorBackend
 
 logger = logging.getLogger(__name__)
 
 GLOBAL_POLICY = "global_ppo.npz"
 RTL_SIM_DEADLINE_S = 30.0  # watchdog deadline in wall time while the RTL is simulated
+GOAL_HANDOVER_M = 0.05  # the goal handover's radius (the paper's ε), m
+HANDOVER_HOLD_S = 0.8  # ... and the time without progress that triggers it, s
+HANDOVER_PROGRESS_M = 0.001  # a goal distance this much below the best so far is progress
 
 
 @dataclass(frozen=True)
@@ -132,6 +146,11 @@ class HRLController:
         Hold decisions that miss ``deadline_s`` of wall time (the demo, a
         robot). Off (evaluation): late decisions are counted, never held, so
         results do not depend on the machine's load.
+    goal_handover_m : float or None
+        Radius of the goal handover (module docstring, step 4), m; None: off.
+        The prior-only floor has nothing to hand over.
+    handover_hold_s : float
+        Time without progress within ``goal_handover_m`` that hands over, s.
     """
 
     def __init__(
@@ -146,7 +165,12 @@ class HRLController:
         replan_distance_m: float = 0.25,
         stall_s: float = STALL_S,
         realtime: bool = False,
+        goal_handover_m: float | None = GOAL_HANDOVER_M,
+        handover_hold_s: float = HANDOVER_HOLD_S,
     ) -> None:
+        if goal_handover_m is not None and not (goal_handover_m > 0 and handover_hold_s > 0):
+            raise ValueError(f"goal_handover_m={goal_handover_m}, handover_hold_s="
+                             f"{handover_hold_s}: both must be > 0 (None turns the handover off)")
         self.name = "learned"
         self.spec, self.backend_name = spec, backend
         if image is None:  # float-only use before quantisation (calibration runs)
@@ -160,13 +184,17 @@ class HRLController:
             # Icarus simulates ~5000 cycles/s, so one decision of the simulated hardware
             # takes ~0.15 s of wall time; the hardware's own time is its cycle count.
             deadline_s = max(deadline_s, RTL_SIM_DEADLINE_S)
+        prior = PriorBackend(image)
         if spec.prior_only:
-            from armreflex.sw.prior import PriorBackend
-
             self.backend_name = "prior"
-            engine = PriorBackend(image)
+            engine: Backend = prior
+            goal_handover_m = None
         else:
             engine = make_backend(backend, image, actor)
+        self._prior = prior
+        self.goal_handover_m, self.handover_hold_s = goal_handover_m, float(handover_hold_s)
+        self._handover = _Handover()
+        self.handovers = 0
         self.watchdog = Watchdog(engine, deadline_s, realtime=realtime)
         models = models_dir(models)
         self.observer = LocalObserver(spec.predictor, spec.weights, str(models / "lstm.pt"),
@@ -191,12 +219,13 @@ class HRLController:
             "interlock_stops": int(self.status_counts[Status.STOP]),
             "interlock_slows": int(self.status_counts[Status.SLOW]),
             "replans": self.global_layer.plans, "global_fallbacks": self.global_layer.fallbacks,
-            "stall_skips": self.task.stall_skips,
+            "stall_skips": self.task.stall_skips, "goal_handovers": self.handovers,
         }
 
     def episode_stats(self) -> dict[str, int]:
         """This episode's counts: late decisions, holds, interlock stops and slows,
-        replans of the global layer (after the first plan), A* fallbacks, stall skips."""
+        replans of the global layer (after the first plan), A* fallbacks, stall skips,
+        goal handovers (0 or 1)."""
         now, then = self._counts(), self._counts_at_reset
         out = {k: now[k] - then[k] for k in now}
         out["replans"] = max(0, out["replans"] - 1)
@@ -224,6 +253,7 @@ class HRLController:
     def reset(self, world: Any) -> None:
         """Plan the episode's waypoints and clear the per-episode state."""
         self._counts_at_reset = self._counts()
+        self._handover = _Handover()
         self.observer.reset()
         self.global_layer.reset(world, self.task)
 
@@ -259,12 +289,29 @@ class HRLController:
             safety = SafetyInput(safety.spheres_m, np.zeros((2, slots, 3)),
                                  np.zeros((2, slots), dtype=bool))
         self.last_obs, self.last_state, self.last_safety = obs, state, safety
-        decision = self.watchdog.decide(obs, safety)
+        if self._hand_over(state.dist_goal, float(st.time_s)):
+            decision = self._prior.decide(obs, safety)
+        else:
+            decision = self.watchdog.decide(obs, safety)
         self.status_counts[decision.status] += 1
         if decision.cycles is not None:
             self.cycles.append(decision.cycles)
         self.local_latency_s.append(time.perf_counter() - t0)
         return decision.dq_rad
+
+    def _hand_over(self, dist_goal: float, time_s: float) -> bool:
+        """True once the goal handover (module docstring, step 4) is on for this episode."""
+        h = self._handover
+        if h.on or self.goal_handover_m is None:
+            return h.on
+        if self.task.index == len(self.task.waypoints) - 1:
+            if dist_goal < h.best_m - HANDOVER_PROGRESS_M:
+                h.best_m, h.best_s = dist_goal, time_s
+            elif dist_goal <= self.goal_handover_m and time_s - h.best_s >= self.handover_hold_s:
+                h.on = True
+                self.handovers += 1
+                logger.debug("goal handover at t=%.2f s, %.3f m from the goal", time_s, dist_goal)
+        return h.on
 
     def describe(self) -> str:
         """One line on what the controller did (interlock, watchdog, global layer)."""
@@ -278,7 +325,8 @@ class HRLController:
             f"non-finite {s.non_finite}); "
             f"global plans: {self.global_layer.plans}, "
             f"A* fallbacks: {self.global_layer.fallbacks}, "
-            f"stalled waypoints passed: {self.stall_skips}; "
+            f"stalled waypoints passed: {self.stall_skips}, "
+            f"goal handovers: {self.handovers}; "
             f"local decision {1e3 * np.mean(self.local_latency_s):.3f} ms mean"
             + (f"; simulated accelerator: {len(self.cycles)} decisions, "
                f"{int(np.mean(self.cycles))} cycles each" if self.cycles else "")
@@ -287,6 +335,16 @@ class HRLController:
     def close(self) -> None:
         """Stop the watchdog and the backend."""
         self.watchdog.close()
+
+
+@dataclass
+class _Handover:
+    """Per-episode state of the goal handover: the best goal distance on the last
+    waypoint, when it was reached, and whether the prior has taken over."""
+
+    best_m: float = float("inf")
+    best_s: float = 0.0
+    on: bool = False
 
 
 def make_learned_planner(name: str, backend: str = "fixed",

@@ -287,7 +287,15 @@ class GlobalLayer:
        short of the goal. Shortening keeps only the corners that a segment
        with ``inflate_m`` of clearance (``inflate_m + arm_drop_m`` below
        obstacles) cannot skip, so the route stays the policy's while the
-       waypoints become a taut, clear path.
+       waypoints become a taut, clear path;
+    3. **where needed** (``where_needed``, on by default): when the shortened
+       waypoints, string-pulled once more from the start, leave the single
+       segment from the start to the goal (free on the clearance grid), the
+       goal alone is the plan. On an open map the dense line of waypoints
+       0.1 m apart only slows a local layer down (the goal is what it would
+       steer to anyway); on dynamic-fast the floor went from 66.5 % to
+       80.5 % behind it (n = 200, README: "Waypoints where needed"), and
+       where the map needs a route (cluttered) the waypoints are the same.
 
     The PPO layer is what decides the route: a straight start–goal line
     instead (no global layer) leaves the floor at 0/10 on cluttered (tuning
@@ -319,6 +327,10 @@ class GlobalLayer:
     arm_drop_m : float
         Extra inflation below obstacles on the clearance grid, m (the arm's
         volume above the flange: see :data:`ARM_DROP_M`).
+    where_needed : bool
+        Hand over the goal alone where the start–goal segment is free on the
+        clearance grid (step 3); False: the shortened roll-out on every map
+        (the layer before the where-needed step). No effect without shortening.
 
     Attributes
     ----------
@@ -336,8 +348,10 @@ class GlobalLayer:
                  clearance_resolution_m: float | None = CLEARANCE_RESOLUTION_M,
                  inflate_m: float = CLEARANCE_INFLATE_M,
                  spacing_m: float = WAYPOINT_SPACING_M,
-                 arm_drop_m: float = ARM_DROP_M) -> None:
+                 arm_drop_m: float = ARM_DROP_M,
+                 where_needed: bool = True) -> None:
         self.policy = policy
+        self.where_needed = bool(where_needed)
         self.period_s = float(period_s)
         self.replan_distance_m = float(replan_distance_m)
         self.resolution_m = float(resolution_m)
@@ -402,9 +416,13 @@ class GlobalLayer:
         if clearance is None:
             return self.last_rollout.copy()
         fine, free = clearance
-        path = shorten_path(np.array([start, *pts, goal]), fine, free,
-                            margin_m=self.inflate_m + fine.resolution_m)
-        return resample(path, self.spacing_m)[1:]
+        margin = self.inflate_m + fine.resolution_m
+        path = shorten_path(np.array([start, *pts, goal]), fine, free, margin_m=margin)
+        wps = resample(path, self.spacing_m)[1:]
+        if self.where_needed and len(shorten_path(np.array([start, *wps]), fine, free,
+                                                  margin_m=margin)) <= 2:
+            return wps[-1:].copy()  # the start-goal segment is free: the goal alone
+        return wps
 
     def plan(self, world: Any, task: Any, start: np.ndarray) -> None:
         """Plan from ``start``; hand the waypoints to ``task`` (a ``sim.task.ReachTask``)."""

@@ -22,8 +22,6 @@ from armreflex.sw.global_plan import (
 )
 from armreflex.sw.policy_io import MLPPolicy
 from armreflex.training.envs import LocalAvoidEnv
-from armreflex.training.learners import load_config
-from armreflex.training.where_needed import WhereNeeded
 
 
 def _grid(shape=(10, 10, 1)) -> OccupancyGrid:
@@ -281,7 +279,7 @@ def test_the_floor_reaches_the_goal_on_cluttered(seed):
     assert r.stats["global_fallbacks"] == 0
 
 
-# -- the where-needed layer (an experiment): the goal alone where the map is open ----------
+# -- the where-needed step: the goal alone where the map is open -------------------------
 
 
 def _plan(layer: GlobalLayer, world: World) -> np.ndarray:
@@ -292,34 +290,35 @@ def _plan(layer: GlobalLayer, world: World) -> np.ndarray:
 
 def test_an_open_map_gets_the_goal_alone(world, policy):
     world.reset("warehouse", seed=1000)
-    deployed = _plan(GlobalLayer(policy), world)
-    wps = _plan(WhereNeeded(policy), world)
-    assert len(deployed) > 1  # the deployed layer resamples the free segment every 0.1 m
+    dense = _plan(GlobalLayer(policy, where_needed=False), world)
+    wps = _plan(GlobalLayer(policy), world)
+    assert len(dense) > 1  # without the step the free segment is resampled every 0.1 m
     np.testing.assert_array_equal(wps, world.goal_pos[None])
 
 
 def test_a_blocked_segment_keeps_the_layers_waypoints(world, policy):
     world.reset("cluttered", seed=100000)
-    deployed = _plan(GlobalLayer(policy), world)
-    wps = _plan(WhereNeeded(policy), world)
+    dense = _plan(GlobalLayer(policy, where_needed=False), world)
+    wps = _plan(GlobalLayer(policy), world)
     assert len(wps) > 2
-    np.testing.assert_array_equal(wps, deployed)
+    np.testing.assert_array_equal(wps, dense)
 
 
 def test_no_policy_is_the_goal_only(world):
     world.reset("cluttered", seed=100000)
-    np.testing.assert_array_equal(_plan(WhereNeeded(None), world), world.goal_pos[None])
+    np.testing.assert_array_equal(_plan(GlobalLayer(None), world), world.goal_pos[None])
 
 
-def test_the_training_env_lays_its_waypoints_with_it():
-    cfg = load_config("training/configs/local_where_needed.toml")
-    assert cfg["env"]["waypoints"] == "global-where-needed"
+@pytest.mark.parametrize(("mode", "where_needed"), [("global", True),
+                                                    ("global-where-needed", True),
+                                                    ("global-dense", False)])
+def test_the_training_env_lays_the_deployed_waypoints(mode, where_needed):
     env = LocalAvoidEnv({"scenes": ["warehouse", "cluttered"], "predictor": "cv",
-                         "waypoints": "global-where-needed", "time_limit_s": 1.0})
+                         "waypoints": mode, "time_limit_s": 1.0})
     try:
-        assert isinstance(env._global, WhereNeeded)
+        assert env._global.where_needed is where_needed
         _, info = env.reset(seed=0, options={"scene": "warehouse", "episode_seed": 1000})
-        assert info["n_waypoints"] == 1
+        assert (info["n_waypoints"] == 1) is where_needed
         _, info = env.reset(seed=0, options={"scene": "cluttered", "episode_seed": 100000})
         assert info["n_waypoints"] > 2
     finally:

@@ -81,15 +81,15 @@ def test_global_waypoints_are_the_deployed_layers():
     from armreflex.sim.task import ReachTask
     from armreflex.sw.global_plan import GlobalLayer
 
-    env = LocalAvoidEnv({**FAST, "waypoints": "global", "scenes": ["warehouse"]})
+    env = LocalAvoidEnv({**FAST, "waypoints": "global", "scenes": ["cluttered"]})
     try:
         env.reset(seed=5, options={"episode_seed": 1_234_567})
         layer = GlobalLayer(MLPPolicy.load(models_dir() / "global_ppo.npz"))
         task = ReachTask()
-        env.world.reset("warehouse", seed=1_234_567)  # the same episode, from its start
+        env.world.reset("cluttered", seed=1_234_567)  # the same episode, from its start
         layer.reset(env.world, task)
         np.testing.assert_array_equal(env.task.waypoints, task.waypoints)
-        assert len(task.waypoints) >= 2
+        assert len(task.waypoints) >= 3  # a route: the start-goal segment is blocked here
     finally:
         env.close()
 

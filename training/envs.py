@@ -110,13 +110,12 @@ from armreflex.sw.local_obs import PREDICTORS, WEIGHT_MODES, LocalObserver, Obse
 from armreflex.sw.policy_io import residual_action
 from armreflex.training import rewards as rw
 from armreflex.training.registration import register_envs
-from armreflex.training.where_needed import WhereNeeded
 
 log = logging.getLogger(__name__)
 
 
 ALL_SCENES = ("static", "dynamic", "assembly", "warehouse", "narrow", "welding")
-WAYPOINT_MODES = ("line", "astar", "goal", "global", "global-where-needed")
+WAYPOINT_MODES = ("line", "astar", "goal", "global", "global-where-needed", "global-dense")
 ACTION_MODES = ("direct", "residual")
 PREDICTION_HORIZON_S = 0.5
 
@@ -177,14 +176,17 @@ class LocalEnvConfig:
         in :func:`~armreflex.common.files.models_dir`.
     weights : {"fuzzy", "fixed"}
         Reward weights of eq. 2: the fuzzy controller or the fixed ablation.
-    waypoints : {"line", "astar", "goal", "global", "global-where-needed"}
+    waypoints : {"line", "astar", "goal", "global", "global-where-needed", "global-dense"}
         How the waypoints are laid: straight-line subdivision, A* over the
         static occupancy grid, the goal only (end-to-end), the deployed
-        global layer (:class:`armreflex.sw.global_plan.GlobalLayer` with the
-        shipped PPO policy, its A* fallback and its periodic replans): the
-        waypoints the HRL controller will give the local layer, or that
-        layer handing over the goal alone where the map is open (the
-        experiment :class:`armreflex.training.where_needed.WhereNeeded`).
+        global layer (``global``: :class:`armreflex.sw.global_plan.GlobalLayer`
+        with the shipped PPO policy, its A* fallback, its periodic replans and
+        the goal alone where the start–goal segment is free): the waypoints the
+        HRL controller will give the local layer. ``global-where-needed`` is
+        the same layer (the name the where-needed experiment's configs use);
+        ``global-dense`` is it without the where-needed step
+        (``where_needed=False``), the layer the local layers trained before
+        that step learned on.
     global_policy : str
         The global policy for the ``global`` modes; empty: ``global_ppo.npz``
         in :func:`~armreflex.common.files.models_dir`.
@@ -376,9 +378,7 @@ class LocalAvoidEnv(gym.Env):
             policy = MLPPolicy.load(path)
         except PolicyFileError as exc:
             raise EnvConfigError(f"env.global_policy: {exc}") from None
-        if self.config.waypoints == "global-where-needed":
-            return WhereNeeded(policy)
-        return GlobalLayer(policy)
+        return GlobalLayer(policy, where_needed=self.config.waypoints != "global-dense")
 
     def _lay_waypoints(self, start: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
         spacing = self.config.waypoint_spacing_m
