@@ -22,26 +22,31 @@ from pathlib import Path
 CELLS = Path("reports/cells")
 
 
-def episodes(side: str) -> dict[int, bool]:
-    """``{seed: success}`` of an eval JSON or a bench cell ``PLANNER@SCENE[/BACKEND]``."""
+def records(side: str) -> dict[int, dict]:
+    """``{seed: episode record}`` of an eval JSON or a bench cell ``PLANNER@SCENE[/BACKEND]``."""
     path = Path(side)
     if path.suffix == ".json":
         rows = json.loads(path.read_text())["per_episode"]
-        return {int(e["seed"]): bool(e["success"]) for e in rows}
+        return {int(e["seed"]): e for e in rows}
     from armreflex.app.bench import _fingerprint  # the key of the shipped models' cells
 
     planner, _, rest = side.partition("@")
     scene, _, backend = rest.partition("/")
     fp = _fingerprint(planner, scene)  # not the seed table's cells (other models)
-    out: dict[int, bool] = {}
+    out: dict[int, dict] = {}
     for f in sorted(CELLS.glob("*.json")):
         d = json.loads(f.read_text())
         if (d["planner"], d["scene"], d["backend"]) == (planner, scene, backend or "fixed") \
                 and d["cell_key"].endswith(f"/{fp}"):
-            out.update({int(e["seed"]): bool(e["success"]) for e in d["per_episode"]})
+            out.update({int(e["seed"]): e for e in d["per_episode"]})
     if not out:
         raise ValueError(f"{side}: no such JSON file or bench cell in {CELLS}")
     return out
+
+
+def episodes(side: str) -> dict[int, bool]:
+    """``{seed: success}`` of an eval JSON or a bench cell ``PLANNER@SCENE[/BACKEND]``."""
+    return {seed: bool(e["success"]) for seed, e in records(side).items()}
 
 
 def sign_test(a: int, b: int) -> float:
