@@ -267,15 +267,13 @@ def test_bad_configs(tmp_path, text, match):
 
 def test_shipped_configs_load():
     for name in ("local", "local_nolstm", "local_fixed", "sac_only", "ddpg", "global",
-                 "local_gamma99", "local_400k"):
+                 "local_gamma99", "local_where_needed"):
         cfg = load_config(cli.CONFIG_DIR / f"{name}.toml")
         assert cfg["run"]["algo"] in learners.ALGOS
     full = load_config(cli.CONFIG_DIR / "local.toml")
-    longer = load_config(cli.CONFIG_DIR / "local_400k.toml")  # local.toml to its schedule's end
-    assert full["run"]["stop_at"] == 300000 and longer["run"]["stop_at"] == 0
-    assert {k: v for k, v in longer["run"].items() if k != "stop_at"} == \
-        {k: v for k, v in full["run"].items() if k != "stop_at"}
-    assert all(longer[s] == full[s] for s in full if s not in ("run", "path"))
+    # the shipped runs go to their schedule's end, which is their last milestone
+    assert full["run"]["stop_at"] == 0 and full["run"]["milestones"][-1] == \
+        full["run"]["total_steps"] == 400000
     assert full["policy"]["pi"] == [64, 64] and full["per"]["mode"] == "reward"
     assert load_config(cli.CONFIG_DIR / "global.toml")["algo"]["gae_lambda"] == 0.95
 
@@ -354,3 +352,17 @@ def test_an_interrupted_subproc_step_does_not_hang_close():
     learners._forget_pending_steps(venv)
     venv.close()  # without the fix: waits on remote 0 forever
     assert all(not p.is_alive() for p in venv.processes)
+
+
+def test_ship_wall_time_of_a_resumed_run_end(tmp_path):
+    # a resumed run logs every log_every from where it resumed: no row need fall on its end
+    from armreflex.training.ship import _wall_at
+
+    curve = tmp_path / "curve.csv"
+    curve.write_text("steps,wall_s,episodes,success,collision,return,learning_steps\n"
+                     "114,1.0,1,0,0,0,104\n214,2.0,2,0,0,0,204\n")
+    state = {"learning_steps": 300, "wall_s": 3.5}
+    assert _wall_at(curve, 150, state) == 2.0
+    assert _wall_at(curve, 300, state) == 3.5  # the run's end: the checkpoint's wall time
+    with pytest.raises(TrainConfigError, match="no row at 250"):
+        _wall_at(curve, 250, state)

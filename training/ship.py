@@ -44,8 +44,12 @@ from armreflex.training.learners import (
 log = logging.getLogger(__name__)
 
 
-def _wall_at(curve: Path, learning_steps: int) -> float:
-    """Training wall time (s) of the learning curve's first row at or past ``learning_steps``."""
+def _wall_at(curve: Path, learning_steps: int, state: dict[str, Any]) -> float:
+    """Training wall time (s) at the milestone ``learning_steps``.
+
+    The learning curve's first row at or past it; for the run's end, which a resumed run's
+    log rows need not reach, the checkpoint's own wall time (``state``).
+    """
     try:
         with curve.open(newline="") as fh:
             for row in csv.DictReader(fh):
@@ -53,6 +57,8 @@ def _wall_at(curve: Path, learning_steps: int) -> float:
                     return float(row["wall_s"])
     except (OSError, KeyError, ValueError) as exc:
         raise TrainConfigError(f"{curve}: unreadable learning curve ({exc})") from None
+    if int(state.get("learning_steps", -1)) == learning_steps and "wall_s" in state:
+        return float(state["wall_s"])
     raise TrainConfigError(f"{curve}: no row at {learning_steps} learning steps or later")
 
 
@@ -102,7 +108,7 @@ def ship_milestone(ckpt_dir: str | Path, learning_steps: int, config_path: str |
     if not state:
         raise TrainConfigError(f"{ckpt_dir / STATE_FILE}: missing (not a run's checkpoint)")
     model = load_model(src, cfg)
-    wall = _wall_at(ckpt_dir / CURVE_FILE, learning_steps)
+    wall = _wall_at(ckpt_dir / CURVE_FILE, learning_steps, state)
 
     dest = out.with_name(out.stem + ".ckpt")
     in_place = dest.resolve() == ckpt_dir.resolve()
