@@ -19,11 +19,12 @@
 # DDPG for seed 0. The LSTM predictor (models/lstm.pt, `armreflex train lstm`)
 # and the PPO global layer (GLOBAL=1) are trained first when asked.
 #
-# Each SAC/DDPG run ends at its config's [run] stop_at (300k learning steps, the schedules
-# over STEPS = 400k). The shipped SAC local-layer models and DDPG are each run's SHIP_AT
-# milestone (300k learning steps, the run's end): after a run ends, `armreflex train ship`
-# installs its model_<SHIP_AT>.zip as models/<name>.zip with its manifest entry
-# (SHIP_AT=100000 reproduces the earlier 100k set; SHIP_AT=0 keeps each run's last model).
+# Each SAC/DDPG run goes to the end of its schedule (STEPS = 400k learning steps; a config's
+# [run] stop_at, when set, ends it earlier). The shipped SAC local-layer models and DDPG are
+# each run's SHIP_AT milestone (400k learning steps, the run's end): after a run ends,
+# `armreflex train ship` installs its model_<SHIP_AT>.zip as models/<name>.zip with its
+# manifest entry (SHIP_AT=300000 or 100000 reproduces the earlier 300k or 100k set, given
+# the same STEPS schedule; SHIP_AT=0 keeps each run's last model).
 set -u
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -33,7 +34,7 @@ STEPS=${STEPS:-400000}
 SEEDS=${SEEDS:-"0 1 2"}
 GLOBAL=${GLOBAL:-0}
 GLOBAL_STEPS=${GLOBAL_STEPS:-300000}
-SHIP_AT=${SHIP_AT:-300000}
+SHIP_AT=${SHIP_AT:-400000}
 CONFIGS=training/configs
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
