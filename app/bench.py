@@ -77,11 +77,14 @@ PREDICTION_SCENES = ("dynamic-fast", "goal-blocked")
 """Scenes where the LSTM must earn its place: full HRL beats the no-LSTM variant there."""
 TARGET_COMPARISONS = (*(("sac-only", sc) for sc in GLOBAL_LAYER_SCENES), ("hrl", "narrow"),
                       ("apf", "narrow"), ("sac-only", "dynamic-fast"),
-                      *(("hrl-nolstm", sc) for sc in PREDICTION_SCENES))
+                      *(("hrl-nolstm", sc) for sc in PREDICTION_SCENES),
+                      *(("ddpg", sc) for sc in ("dynamic-fast", "goal-blocked", "cluttered",
+                                                "warehouse")))
 """Cells the targets compare HRL with (it beats SAC only where the global layer should
 count, the no-LSTM variant where prediction should), HRL's own and the floor's cells where
-that scene is not a headline one, and SAC only on dynamic-fast (where a 20-episode cell put
-it far above HRL): headline counts too."""
+that scene is not a headline one, SAC only on dynamic-fast (where a 20-episode cell put
+it far above HRL), and DDPG, the end-to-end baseline that scores highest on the validation
+seeds, on the hard scenes and warehouse: headline counts too."""
 BLOCK = 20
 """Consecutive seeds per cached block of a cell."""
 LEARNED = ("sac-only", "hrl")
