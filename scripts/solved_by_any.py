@@ -9,6 +9,7 @@ combining theirs could reach on those seeds (not a bound on every planner).
 
     .venv/bin/python scripts/solved_by_any.py                     # the hard scenes, warehouse
     .venv/bin/python scripts/solved_by_any.py --scenes goal-blocked --planners apf hrl
+    .venv/bin/python scripts/solved_by_any.py --scenes goal-blocked --means   # how each kind ends
 """
 
 from __future__ import annotations
@@ -23,6 +24,10 @@ PLANNERS = ("apf", "hrl", "hrl-nolstm", "sac-only", "ddpg")
 SCENES = ("dynamic-fast", "goal-blocked", "cluttered", "warehouse")
 KINDS = ("collision, arm moving", "collision, arm stopped", "time limit < 5 cm",
          "time limit < 20 cm", "time limit, farther")
+MEANS = (("final_goal_distance_m", "final distance (m)"), ("path_length_m", "path (m)"),
+         ("episode_time_s", "time (s)"), ("interlock_slows", "interlock slows"),
+         ("replans", "replans"))
+"""Per-episode fields ``--means`` averages over each planner's successes and failure kinds."""
 
 
 def failure_kind(e: dict) -> str:
@@ -55,6 +60,29 @@ def scene_table(scene: str, planners: list[str], seeds: range) -> list[str]:
     return rows
 
 
+def means_table(scene: str, planners: list[str], seeds: range) -> list[str]:
+    """Markdown rows of one scene: the :data:`MEANS` of each planner's outcome kinds."""
+    rows = []
+    for planner in planners:
+        try:
+            rec = records(f"{planner}@{scene}")
+        except ValueError:
+            continue
+        if not all(s in rec for s in seeds):
+            continue
+        groups: dict[str, list[dict]] = {}
+        for s in seeds:
+            kind = "success" if rec[s]["success"] else failure_kind(rec[s])
+            groups.setdefault(kind, []).append(rec[s])
+        for kind in ("success", *KINDS):
+            if kind in groups:
+                es = groups[kind]
+                rows.append(f"| {scene} | {planner} | {kind} | {len(es)} | " + " | ".join(
+                    f"{sum(float(e.get(k) or 0.0) for e in es) / len(es):.2f}" for k, _ in MEANS)
+                    + " |")
+    return rows
+
+
 def main() -> int:
     """Print the failure table of the scenes asked for."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -62,16 +90,25 @@ def main() -> int:
     p.add_argument("--planners", nargs="+", default=list(PLANNERS))
     p.add_argument("--seed", type=int, default=1000, help="first seed (default: 1000)")
     p.add_argument("--episodes", type=int, default=200, help="seeds per scene (default: 200)")
+    p.add_argument("--means", action="store_true",
+                   help="instead: the mean final distance, path, time, interlock slows and "
+                        "replans of each planner's successes and failure kinds")
     args = p.parse_args()
     if args.episodes < 1:
         print(f"error: --episodes {args.episodes}: must be at least 1", file=sys.stderr)
         return 2
     seeds = range(args.seed, args.seed + args.episodes)
-    print(f"| scene | planner | successes of {args.episodes} | " + " | ".join(KINDS) + " |")
-    print("|---|---|---|" + "---|" * len(KINDS))
+    if args.means:
+        print("| scene | planner | outcome | episodes | " + " | ".join(m for _, m in MEANS) + " |")
+        print("|---|---|---|---|" + "---|" * len(MEANS))
+        table = means_table
+    else:
+        print(f"| scene | planner | successes of {args.episodes} | " + " | ".join(KINDS) + " |")
+        print("|---|---|---|" + "---|" * len(KINDS))
+        table = scene_table
     found = False
     for scene in args.scenes:
-        for row in scene_table(scene, args.planners, seeds):
+        for row in table(scene, args.planners, seeds):
             print(row)
             found = True
     if not found:

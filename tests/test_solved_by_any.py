@@ -56,6 +56,13 @@ def test_failure_kinds_and_the_union_row(script, tmp_path, capsys, monkeypatch):
     assert out[3] == "| cluttered | hrl | 2 | 0 | 1 | 0 | 1 | 0 |"
     assert out[4].startswith("| cluttered | **any of them** | 3 (75.0 %) | 1 solved by none |")
     assert len(out) == 5
+    monkeypatch.setattr(sys, "argv", [*sys.argv, "--means"])
+    assert script.main() == 0
+    out = capsys.readouterr().out.splitlines()
+    # apf: successes (seeds 0, 1), a moving collision (seed 2), a far time limit (seed 3)
+    assert [row.split(" | ")[2:4] for row in out[2:5]] == [
+        ["success", "2"], ["collision, arm moving", "1"], ["time limit, farther", "1"]]
+    assert out[4].startswith("| cluttered | apf | time limit, farther | 1 | 0.50 |")
 
 
 def test_no_cells_is_a_one_line_error(script, capsys, monkeypatch):
