@@ -70,3 +70,14 @@ def test_no_cells_is_a_one_line_error(script, capsys, monkeypatch):
     assert script.main() == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: no planner")
+
+
+def test_trace_goal_blocked_needs_its_cells(script, tmp_path, capsys, monkeypatch):
+    trace = importlib.import_module("trace_goal_blocked")
+    monkeypatch.setattr(sys, "argv", ["trace_goal_blocked.py"])
+    assert trace.main() == 2  # no cells at all
+    _write_cell(tmp_path, "apf", "goal-blocked", [_episode(0, True)], "a")
+    assert trace.main() == 2  # nothing to trace: every episode succeeded
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith("error:") for line in err)
+    assert "no far time limit" in err[1]
