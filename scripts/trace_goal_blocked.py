@@ -5,17 +5,89 @@ Reruns a planner's goal-blocked episodes that hit the time limit more than 20 cm
 each obstacle's distance to the goal at 21 instants, and the fraction of the episode's samples
 in which both dwelling obstacles (the scene's first two) are more than ``--clear`` from it.
 
+``--openness`` instead measures every seed's goal itself: the obstacles' motion depends on the
+goal, not on the arm, so an arm held still sees the same obstacles as any planner. It prints
+each planner's success by the seed's longest open window (both dwellers more than
+``--clear`` from the goal) over the 20 s.
+
     .venv/bin/python scripts/trace_goal_blocked.py --planner apf --episodes 4
+    .venv/bin/python scripts/trace_goal_blocked.py --openness --planners apf hrl ddpg
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 
 import numpy as np
 from paired_outcomes import records
 from solved_by_any import KINDS, failure_kind
+
+BINS_S = (0.0, 0.5, 1.0, 2.0, 4.0)
+"""Lower edges (s) of the longest-open-window bins of ``--openness``."""
+
+
+class _Hold:
+    """A planner that holds the arm still: the obstacles' own motion, for the whole limit."""
+
+    name = "hold"
+
+    def reset(self, world) -> None:
+        """Nothing to prepare."""
+
+    def act(self, world) -> np.ndarray:
+        """No joint motion."""
+        return np.zeros(6)
+
+
+def longest_open_s(d_dwellers: np.ndarray, dt: float, clear: float) -> float:
+    """The longest run (s) of samples with every dweller farther than ``clear`` from the goal."""
+    best = run = 0
+    for is_open in (d_dwellers > clear).all(axis=1):
+        run = run + 1 if is_open else 0
+        best = max(best, run)
+    return best * dt
+
+
+def openness(planners: list[str], seeds: range, clear: float) -> list[str]:
+    """Markdown rows: each planner's goal-blocked success per longest-open-window bin."""
+    from armreflex.sim.scene import load_scene
+    from armreflex.sim.world import World, WorldConfig
+    from armreflex.sw.episode import run_episode
+
+    cells = {}
+    for planner in planners:
+        try:
+            rec = records(f"{planner}@goal-blocked")
+        except ValueError:
+            continue
+        if all(s in rec for s in seeds):
+            cells[planner] = rec
+    if not cells:
+        raise ValueError(f"no planner of {planners} has goal-blocked cells for every seed "
+                         f"{seeds.start}-{seeds.stop - 1}")
+    scene, world = load_scene("goal-blocked"), World(WorldConfig())
+    window = {}
+    try:
+        for s in seeds:
+            r = run_episode(world, _Hold(), scene, s)
+            d = np.linalg.norm(r.obstacle_paths[:, :2] - r.goal_pos, axis=2)
+            window[s] = longest_open_s(d, scene.time_limit_s / max(len(d) - 1, 1), clear)
+    finally:
+        world.close()
+    edges = [*BINS_S, float("inf")]
+    rows = []
+    for lo, hi in itertools.pairwise(edges):
+        group = [s for s in seeds if lo <= window[s] < hi]
+        label = f"{lo:g}–{hi:g} s" if hi != float("inf") else f"≥ {lo:g} s"
+        rates = " | ".join(
+            f"{100 * sum(cells[p][s]['success'] for s in group) / len(group):.0f} %"
+            if group else "—" for p in cells)
+        rows.append(f"| {label} | {len(group)} | {rates} |")
+    head = ["| longest open window | seeds | " + " | ".join(cells) + " |",
+            "|---|---|" + "---|" * len(cells)]
+    return head + rows
 
 
 def main() -> int:
@@ -25,7 +97,22 @@ def main() -> int:
     p.add_argument("--episodes", type=int, default=4, help="episodes to trace (default: 4)")
     p.add_argument("--clear", type=float, default=0.2,
                    help="distance (m) a dwelling obstacle counts as away (default: 0.2)")
+    p.add_argument("--openness", action="store_true",
+                   help="instead: success by each seed's longest open-goal window")
+    p.add_argument("--planners", nargs="+", default=["apf", "hrl", "hrl-nolstm", "ddpg"],
+                   help="--openness: the planners' bench cells to join")
+    p.add_argument("--seed", type=int, default=1000, help="--openness: first seed")
+    p.add_argument("--seeds", type=int, default=200, help="--openness: seeds (default: 200)")
     args = p.parse_args()
+    if args.openness:
+        try:
+            rows = openness(args.planners, range(args.seed, args.seed + max(args.seeds, 1)),
+                            args.clear)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print("\n".join(rows))
+        return 0
     try:
         rec = records(f"{args.planner}@goal-blocked")
     except ValueError as exc:

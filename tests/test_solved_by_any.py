@@ -81,3 +81,15 @@ def test_trace_goal_blocked_needs_its_cells(script, tmp_path, capsys, monkeypatc
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all(line.startswith("error:") for line in err)
     assert "no far time limit" in err[1]
+
+
+def test_longest_open_window(script):
+    trace = importlib.import_module("trace_goal_blocked")
+    import numpy as np
+
+    # two dwellers' distances over 6 samples: both clear (> 0.2) at samples 1-2 and 4
+    d = np.array([[0.1, 0.5], [0.3, 0.3], [0.25, 0.4], [0.3, 0.1], [0.5, 0.5], [0.0, 0.0]])
+    assert trace.longest_open_s(d, 0.04, 0.2) == pytest.approx(0.08)
+    assert trace.longest_open_s(d, 0.04, 0.6) == 0.0
+    with pytest.raises(ValueError, match="no planner"):
+        trace.openness(["apf"], range(1000, 1002), 0.2)  # no cells in the empty folder
