@@ -38,16 +38,23 @@ def failure_kind(e: dict) -> str:
     return KINDS[2] if d < 0.05 else KINDS[3] if d < 0.20 else KINDS[4]
 
 
-def scene_table(scene: str, planners: list[str], seeds: range) -> list[str]:
-    """Markdown rows of one scene: each planner holding every seed, then the union."""
-    rows, solved = [], set()
+def full_cells(scene: str, planners: list[str], seeds: range) -> dict[str, dict[int, dict]]:
+    """``{planner: {seed: record}}`` of the planners whose bench cells hold every seed."""
+    cells = {}
     for planner in planners:
         try:
             rec = records(f"{planner}@{scene}")
         except ValueError:
             continue
-        if not all(s in rec for s in seeds):
-            continue
+        if all(s in rec for s in seeds):
+            cells[planner] = rec
+    return cells
+
+
+def scene_table(scene: str, planners: list[str], seeds: range) -> list[str]:
+    """Markdown rows of one scene: each planner holding every seed, then the union."""
+    rows, solved = [], set()
+    for planner, rec in full_cells(scene, planners, seeds).items():
         ok = {s for s in seeds if rec[s]["success"]}
         solved |= ok
         kinds = Counter(failure_kind(rec[s]) for s in seeds if s not in ok)
@@ -63,13 +70,7 @@ def scene_table(scene: str, planners: list[str], seeds: range) -> list[str]:
 def means_table(scene: str, planners: list[str], seeds: range) -> list[str]:
     """Markdown rows of one scene: the :data:`MEANS` of each planner's outcome kinds."""
     rows = []
-    for planner in planners:
-        try:
-            rec = records(f"{planner}@{scene}")
-        except ValueError:
-            continue
-        if not all(s in rec for s in seeds):
-            continue
+    for planner, rec in full_cells(scene, planners, seeds).items():
         groups: dict[str, list[dict]] = {}
         for s in seeds:
             kind = "success" if rec[s]["success"] else failure_kind(rec[s])
