@@ -22,7 +22,7 @@ import sys
 
 import numpy as np
 from paired_outcomes import records
-from solved_by_any import KINDS, failure_kind
+from solved_by_any import KINDS, failure_kind, full_cells
 
 BINS_S = (0.0, 0.5, 1.0, 2.0, 4.0)
 """Lower edges (s) of the longest-open-window bins of ``--openness``."""
@@ -56,24 +56,19 @@ def openness(planners: list[str], seeds: range, clear: float) -> list[str]:
     from armreflex.sim.world import World, WorldConfig
     from armreflex.sw.episode import run_episode
 
-    cells = {}
-    for planner in planners:
-        try:
-            rec = records(f"{planner}@goal-blocked")
-        except ValueError:
-            continue
-        if all(s in rec for s in seeds):
-            cells[planner] = rec
+    cells = full_cells("goal-blocked", planners, seeds)
     if not cells:
         raise ValueError(f"no planner of {planners} has goal-blocked cells for every seed "
                          f"{seeds.start}-{seeds.stop - 1}")
-    scene, world = load_scene("goal-blocked"), World(WorldConfig())
-    window = {}
+    config = WorldConfig()
+    scene, world = load_scene("goal-blocked"), World(config)
+    window, struck = {}, 0
     try:
         for s in seeds:
             r = run_episode(world, _Hold(), scene, s)
+            struck += bool(r.metrics.collision)  # the held arm struck: the paths end there
             d = np.linalg.norm(r.obstacle_paths[:, :2] - r.goal_pos, axis=2)
-            window[s] = longest_open_s(d, scene.time_limit_s / max(len(d) - 1, 1), clear)
+            window[s] = longest_open_s(d, config.decision_period_s, clear)
     finally:
         world.close()
     edges = [*BINS_S, float("inf")]
@@ -87,7 +82,9 @@ def openness(planners: list[str], seeds: range, clear: float) -> list[str]:
         rows.append(f"| {label} | {len(group)} | {rates} |")
     head = ["| longest open window | seeds | " + " | ".join(cells) + " |",
             "|---|---|" + "---|" * len(cells)]
-    return head + rows
+    note = (f"{struck} of {len(seeds)} held-still episodes end early, an obstacle striking the "
+            "arm: their windows count up to then.")
+    return [*head, *rows, "", note]
 
 
 def main() -> int:
