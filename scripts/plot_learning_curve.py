@@ -8,6 +8,10 @@ learning steps) starts with the warm-started policy, which for a residual run
         reports/learning/local_sac_cap3_validation.csv \\
         reports/learning/local_sac_alpha1_validation.csv \\
         reports/learning/local_sac_gamma99_validation.csv --out reports/learning/learning_curve.png
+
+``--prior CSV`` adds the floor behind a later prior (``scripts/prior_validation.py`` rows:
+each a dotted grey line from its ``learning_steps`` on), for runs whose stage 2 goes on
+behind another APF step than their warm start's.
 """
 
 from __future__ import annotations
@@ -28,6 +32,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("curves", nargs="+", type=Path, help="validation.csv files")
     ap.add_argument("--out", type=Path, default=Path("reports/learning/learning_curve.png"))
+    ap.add_argument("--prior", type=Path, default=None,
+                    help="rows of scripts/prior_validation.py: the floor from their step on")
     args = ap.parse_args()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for path in args.curves:
@@ -44,12 +50,24 @@ def main() -> int:
             values = [100 * float(r[key]) for r in rows]
             line, = ax.plot(steps, values, marker="o", label=name)
             ax.axhline(values[0], color=line.get_color(), linestyle="--", linewidth=0.8)
+    if args.prior is not None:
+        if not args.prior.is_file():
+            raise SystemExit(f"error: {args.prior}: no such prior file")
+        with args.prior.open() as fh:
+            priors = sorted(csv.DictReader(fh), key=lambda r: int(r["learning_steps"]))
+        for i, r in enumerate(priors):  # each holds until the next one's step
+            at = int(r["learning_steps"]) / 1000
+            for ax, key in zip(axes, ("success_rate", "collision_rate"), strict=True):
+                until = (int(priors[i + 1]["learning_steps"]) / 1000 if i + 1 < len(priors)
+                         else ax.get_xlim()[1])
+                ax.hlines(100 * float(r[key]), at, until, color="black",
+                          linestyle="-.", linewidth=1.6, label=f"the prior from {at:g}k")
     for ax, title in zip(axes, ("validation success %", "validation collisions %"),
                          strict=True):
         ax.set_title(title + " (dashed: the prior, step 0)")
         ax.set_xlabel("learning steps (thousands)")
         ax.grid(alpha=0.3)
-    axes[0].legend()
+    axes[0].legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     write_atomic(args.out, lambda tmp: fig.savefig(tmp, dpi=110))
     print(f"wrote {args.out}")

@@ -19,12 +19,14 @@
 # DDPG for seed 0. The LSTM predictor (models/lstm.pt, `armreflex train lstm`)
 # and the PPO global layer (GLOBAL=1) are trained first when asked.
 #
-# Each SAC/DDPG run goes to the end of its schedule (STEPS = 400k learning steps; a config's
-# [run] stop_at, when set, ends it earlier). The shipped SAC local-layer models and DDPG are
-# each run's SHIP_AT milestone (400k learning steps, the run's end): after a run ends,
-# `armreflex train ship` installs its model_<SHIP_AT>.zip as models/<name>.zip with its
-# manifest entry (SHIP_AT=300000 or 100000 reproduces the earlier 300k or 100k set, given
-# the same STEPS schedule; SHIP_AT=0 keeps each run's last model).
+# Each SAC/DDPG run has two stages. Stage 1 (its config, STEPS = 400k learning steps) learns
+# behind the earlier prior, the APF goal fade at 0.1 m (the config's [env] apf_goal_fade_m);
+# stage 2 (training/configs/finetune/<config>, to FT_STEPS = 450k) resumes the same run behind
+# the deployed prior (sw.apf.APFGains, goal fade 0.3 m). FT_STEPS=0 stops after stage 1. The
+# shipped SAC local-layer models and DDPG are each run's SHIP_AT milestone (450k, stage 2's
+# end): `armreflex train ship` installs its model_<SHIP_AT>.zip as models/<name>.zip with its
+# manifest entry (SHIP_AT=400000 FT_STEPS=0 reproduces the set before stage 2, SHIP_AT=0
+# keeps each run's last model).
 set -u
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -34,7 +36,8 @@ STEPS=${STEPS:-400000}
 SEEDS=${SEEDS:-"0 1 2"}
 GLOBAL=${GLOBAL:-0}
 GLOBAL_STEPS=${GLOBAL_STEPS:-300000}
-SHIP_AT=${SHIP_AT:-400000}
+FT_STEPS=${FT_STEPS:-450000}
+SHIP_AT=${SHIP_AT:-450000}
 CONFIGS=training/configs
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
@@ -46,7 +49,7 @@ run() {  # run OUT TARGET ARGS... : one training of OUT (.zip), logged
     [ -f "${out%.zip}.ckpt/model.zip" ] && resume=(--resume)
     echo "$(date -u +%FT%TZ) start $name: armreflex train $* ${resume[*]}" >> "$LOGS/driver.log"
     "$PY" -m armreflex.training.cli "$@" --out "$out" "${resume[@]}" --no-progress \
-        > "$LOGS/$name.log" 2>&1
+        >> "$LOGS/$name.log" 2>&1
     echo "$(date -u +%FT%TZ) end   $name: rc=$?" >> "$LOGS/driver.log"
 }
 
@@ -63,9 +66,13 @@ ship() {  # ship OUT CONFIG : install the run's SHIP_AT milestone as OUT
     fi
 }
 
-local_run() {  # local_run OUT CONFIG ARGS... : a local-layer run, then its milestone shipped
-    local out=$1 config=$2; shift 2
-    run "$out" local --config "$config" "$@"
+staged() {  # staged TARGET OUT CONFIG ARGS... : stage 1, stage 2, then the milestone shipped
+    local target=$1 out=$2 config=$3; shift 3
+    run "$out" "$target" --config "$config" --steps "$STEPS" "$@"
+    if [ "$FT_STEPS" != 0 ]; then
+        config="$CONFIGS/finetune/$(basename "$config")"
+        run "$out" "$target" --config "$config" --steps "$FT_STEPS" "$@"
+    fi
     ship "$out" "$config"
 }
 
@@ -76,20 +83,17 @@ out_for() {  # out_for NAME SEED
 queue_a() {
     [ "$GLOBAL" = 1 ] && run models/global_ppo.zip global --steps "$GLOBAL_STEPS"
     for seed in $SEEDS; do
-        local_run "$(out_for local_sac "$seed")" "$CONFIGS/local.toml" \
-            --seed "$seed" --steps "$STEPS"
+        staged local "$(out_for local_sac "$seed")" "$CONFIGS/local.toml" --seed "$seed"
     done
-    local_run models/local_sac_fixed.zip "$CONFIGS/local_fixed.toml" --steps "$STEPS"
+    staged local models/local_sac_fixed.zip "$CONFIGS/local_fixed.toml"
 }
 
 queue_b() {
     for seed in $SEEDS; do
-        local_run "$(out_for sac_only "$seed")" "$CONFIGS/sac_only.toml" \
-            --seed "$seed" --steps "$STEPS"
+        staged local "$(out_for sac_only "$seed")" "$CONFIGS/sac_only.toml" --seed "$seed"
     done
-    local_run models/local_sac_nolstm.zip "$CONFIGS/local_nolstm.toml" --steps "$STEPS"
-    run models/ddpg.zip ddpg --config "$CONFIGS/ddpg.toml" --steps "$STEPS"
-    ship models/ddpg.zip "$CONFIGS/ddpg.toml"
+    staged local models/local_sac_nolstm.zip "$CONFIGS/local_nolstm.toml"
+    staged ddpg models/ddpg.zip "$CONFIGS/ddpg.toml"
 }
 
 case "${1:-all}" in

@@ -47,6 +47,9 @@ class APFGains:
         Influence radius, m.
     goal_fade_m : float
         Within this distance of the goal the repulsion fades as (d/goal_fade)², m.
+        0.3 m, chosen on validation seeds (README, "The repulsion near the goal"):
+        at the earlier 0.1 m the goal beside an obstacle sat at the repulsion's
+        equilibrium and the floor stalled there.
     table_d0_m : float
         Influence radius of the table top, m.
     """
@@ -56,7 +59,7 @@ class APFGains:
     eta: float = 10.0
     rep_scale: float = 2e-5
     d0_m: float = D0_M
-    goal_fade_m: float = 0.1
+    goal_fade_m: float = 0.3
     table_d0_m: float = 0.1
 
 

@@ -205,11 +205,12 @@ def plan_waypoints(
     return resample(pts, spacing_m)[1:]
 
 
-TUNED_GAINS = APFGains(rep_scale=1e-5)
+TUNED_GAINS = APFGains(rep_scale=1e-5, goal_fade_m=0.1)
 """The A*+APF baseline's gains: the best point of ``scripts/sweep_astar_apf.py`` on
-training seeds (``reports/astar_sweep.md``; the script fails if this is not it).
-The learned planners' ``dq_hint`` keeps :class:`~armreflex.sw.apf.APFGains`'
-defaults, which the actors were trained on."""
+training seeds (``reports/astar_sweep.md``; the script fails if this is not it), its
+goal fade included (0.1 m beat the learned planners' 0.3 m there). The learned planners'
+``dq_hint`` keeps :class:`~armreflex.sw.apf.APFGains`' defaults, the prior their last
+training stage ran behind."""
 
 
 class AStarAPFPlanner:

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 from armreflex.common.files import models_dir
 from armreflex.sw import observation as obsmod
-from armreflex.sw.apf import apf_step
+from armreflex.sw.apf import APFGains, apf_step
 from armreflex.sw.backends import SafetyInput
 from armreflex.sw.fuzzy import FIXED_WEIGHTS, FuzzyWeights
 
@@ -110,6 +110,9 @@ class LocalObserver:
         Per-decision joint step bound, rad (scales ``dq_hint``).
     interlock_slots : int
         Obstacle rows of the interlock input (the accelerator image's ``n_obstacles``).
+    gains : APFGains, optional
+        Gains of the APF step ``dq_hint`` (default: :class:`~armreflex.sw.apf.APFGains`'
+        defaults, the deployed prior).
     """
 
     def __init__(
@@ -119,6 +122,7 @@ class LocalObserver:
         lstm_path: str | None = None,
         max_dq_rad: float = 0.1,
         interlock_slots: int = obsmod.K_OBSTACLES,
+        gains: APFGains | None = None,
     ) -> None:
         if predictor not in PREDICTORS:
             raise ObserverConfigError(f"predictor={predictor!r}: expected one of {PREDICTORS}")
@@ -130,6 +134,7 @@ class LocalObserver:
         self.weight_mode = weights
         self.max_dq_rad = max_dq_rad
         self.interlock_slots = interlock_slots
+        self.gains = gains
         self._fuzzy = FuzzyWeights()
         self._tracker = _make_tracker(predictor, lstm_path)
 
@@ -176,8 +181,9 @@ class LocalObserver:
             speed = float(np.sqrt(np.add.reduce(v * v, axis=1)).mean()) if n_dyn else 0.0
             weights = self._fuzzy.weights(n_dyn, speed, dist_goal)
         table_m, table_arm, table_pt = st.table_clearance_m, st.table_arm_point_m, st.table_point_m
-        hint = apf_step(q, ee, waypoint, goal, arm, near, max_dq_rad=self.max_dq_rad,
-                        frames=st.dh_frames, spheres_m=st.spheres_m, table=(table_arm, table_pt))
+        hint = apf_step(q, ee, waypoint, goal, arm, near, self.gains,
+                        max_dq_rad=self.max_dq_rad, frames=st.dh_frames, spheres_m=st.spheres_m,
+                        table=(table_arm, table_pt))
         # the table is the last row: a static obstacle for the nearest-obstacle rule
         rel = np.vstack([near - arm, table_pt - table_arm])
         still = np.zeros((1, 3))

@@ -25,12 +25,12 @@ def test_gains_reach_the_evaluation_and_bad_values_fail(tmp_path, monkeypatch, c
 
     monkeypatch.setattr(probe, "evaluate", fake_evaluate)
     out = tmp_path / "row.json"
-    monkeypatch.setattr(sys, "argv", ["apf_gain_probe.py", "--goal-fade-m", "0.3",
+    monkeypatch.setattr(sys, "argv", ["apf_gain_probe.py", "--goal-fade-m", "0.2",
                                       "--episodes", "4", "--json", str(out)])
     assert probe.main() == 0
-    assert seen["gains"].goal_fade_m == 0.3 and seen["gains"].d0_m == apf.APFGains().d0_m
+    assert seen["gains"].goal_fade_m == 0.2 and seen["gains"].d0_m == apf.APFGains().d0_m
     assert seen["backend"] == "fixed" and seen["episodes"] == 4
-    assert json.loads(out.read_text())["apf_gains"]["goal_fade_m"] == 0.3
+    assert json.loads(out.read_text())["apf_gains"]["goal_fade_m"] == 0.2
     capsys.readouterr()
     monkeypatch.setattr(sys, "argv", ["apf_gain_probe.py", "--d0-m", "0"])
     assert probe.main() == 2

@@ -139,3 +139,44 @@ def test_shipped_configs_share_the_local_layers_settings():
         for key, value in ddpg[section].items():
             if (section, key) not in own and key in local[section]:
                 assert value == local[section][key], (section, key)
+
+
+def test_the_envs_goal_fade_is_the_hints():
+    """``env.apf_goal_fade_m`` sets the APF step behind ``dq_hint``; 0 is the deployed default."""
+    from armreflex.sw.apf import APFGains, apf_step
+
+    env = LocalAvoidEnv({**FAST, "apf_goal_fade_m": 0.1})
+    try:
+        assert env._observer.gains == APFGains(goal_fade_m=0.1)
+        obs, _ = env.reset(seed=3)
+        st = env.world.snapshot()
+        hint = apf_step(st.q, st.ee_pos, env.task.waypoint, st.goal_pos, st.arm_points_m,
+                        st.obstacle_points_m, APFGains(goal_fade_m=0.1), frames=st.dh_frames,
+                        spheres_m=st.spheres_m, table=(st.table_arm_point_m, st.table_point_m))
+        np.testing.assert_allclose(obs[HINT], hint / 0.1, atol=1e-6)
+    finally:
+        env.close()
+    assert LocalAvoidEnv(FAST)._observer.gains is None  # the deployed APFGains()
+    with pytest.raises(EnvConfigError, match="apf_goal_fade_m"):
+        LocalEnvConfig.from_mapping({"apf_goal_fade_m": -0.1})
+
+
+def test_each_finetune_config_is_its_stage_one_behind_the_deployed_prior():
+    """finetune/<c>.toml = <c>.toml + 50k steps + the deployed goal fade, nothing else."""
+    root = Path("training/configs")
+    block = {("run", "total_steps"): 450000,
+             ("run", "milestones"): [100000, 200000, 300000, 400000, 450000],
+             ("env", "apf_goal_fade_m"): 0.0}
+    names = sorted(p.stem for p in (root / "finetune").glob("*.toml"))
+    assert names == ["ddpg", "local", "local_fixed", "local_nolstm", "sac_only"]
+    for name in names:
+        stage1 = learners.load_config(root / f"{name}.toml")
+        stage2 = learners.load_config(root / "finetune" / f"{name}.toml")
+        assert stage1["env"]["apf_goal_fade_m"] == 0.1, name  # the earlier prior
+        assert stage1["run"]["total_steps"] == 400000, name
+        for section in set(stage1) | set(stage2):
+            if not isinstance(stage1.get(section), dict):
+                continue
+            for key in set(stage1[section]) | set(stage2[section]):
+                want = block.get((section, key), stage1[section].get(key))
+                assert stage2[section].get(key) == want, (name, section, key)

@@ -196,6 +196,8 @@ def test_steps_are_learning_steps_with_step_checkpoints_and_sb3_log(tmp_path, ca
     # 40 learning steps after a 20-step warm start: RL updates happened
     assert (entry["warm_start_steps"], entry["learning_steps"], entry["steps"]) == (20, 40, 60)
     ckpt = out.with_name("run.ckpt")
+    # the run's end has its learning-curve row although log_every (1000) never came round
+    assert (ckpt / "curve.csv").read_text().splitlines()[-1].split(",")[-1] == "40"
     assert _checkpoint_steps(caplog) == [20, 40]  # every 20 learning steps from the start
     assert any("checkpoint after the warm start" in r.getMessage() for r in caplog.records)
     assert (ckpt / "sb3" / "session_0").is_dir() and not list(sb3_default.glob("SB3-*"))

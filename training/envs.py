@@ -105,6 +105,7 @@ from armreflex.sim.occupancy import OccupancyGrid
 from armreflex.sim.sensor import MAX_NOISE_M, SensorConfig
 from armreflex.sim.task import ReachTask
 from armreflex.sw import observation as obsmod
+from armreflex.sw.apf import APFGains
 from armreflex.sw.global_plan import MOVES, GlobalLayer, global_obs_dim, global_observation
 from armreflex.sw.local_obs import PREDICTORS, WEIGHT_MODES, LocalObserver, ObserverConfigError
 from armreflex.sw.policy_io import residual_action
@@ -223,6 +224,11 @@ class LocalEnvConfig:
     repel_cap : float
         Bound on eq. 8's penalty per decision (0 = no bound), see the module
         docstring.
+    apf_goal_fade_m : float
+        The APF step's goal fade (:attr:`armreflex.sw.apf.APFGains.goal_fade_m`)
+        behind ``dq_hint``, m; 0 = the deployed default. The shipped local layers
+        learned their first 400k steps at the earlier 0.1 m and were fine-tuned at the
+        deployed value (``training/configs/finetune/*.toml``).
     reward : dict
         Overrides of :class:`armreflex.training.rewards.RewardParams` (the
         paper's constants by default).
@@ -248,6 +254,7 @@ class LocalEnvConfig:
     progress_gain: float = 10.0
     reward_scale: float = 0.1
     repel_cap: float = 3.0
+    apf_goal_fade_m: float = 0.0
     reward: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -278,7 +285,7 @@ class LocalEnvConfig:
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise EnvConfigError(f"env.{name}={value!r}: must be a finite number > 0")
         for name in ("time_limit_s", "collision_penalty", "reach_bonus", "progress_gain",
-                     "repel_cap", "stall_s"):
+                     "repel_cap", "stall_s", "apf_goal_fade_m"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise EnvConfigError(f"env.{name}={value!r}: must be a finite number >= 0")
@@ -349,8 +356,11 @@ class LocalAvoidEnv(gym.Env):
         )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
         try:
+            gains = (APFGains(goal_fade_m=config.apf_goal_fade_m) if config.apf_goal_fade_m
+                     else None)
             self._observer = LocalObserver(config.predictor, config.weights,
-                                           config.lstm_path or None, config.max_dq_rad)
+                                           config.lstm_path or None, config.max_dq_rad,
+                                           gains=gains)
         except ObserverConfigError as exc:
             raise EnvConfigError(f"env.{exc}") from None
         self.task = ReachTask(eps_m=config.waypoint_eps_m, goal_tolerance_m=config.goal_tol_m,

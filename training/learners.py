@@ -499,6 +499,9 @@ def _callbacks(cfg: dict[str, Any], ckpt_dir: Path, end: int, state: dict[str, A
                      ckpt_dir)
 
         def _on_training_end(self) -> None:
+            if self.learning_steps() > self.last_log:  # the run's end gets its curve row,
+                self.last_log = self.learning_steps()  # on a log_every multiple or not
+                self._log_row()
             if self.bar is not None:
                 self.bar.close()
 
