@@ -10,7 +10,7 @@ validates) and prints, or appends to ``--csv``, a row in ``validation.csv``'s co
 ``scripts/plot_learning_curve.py --prior`` can draw it::
 
     .venv/bin/python scripts/prior_validation.py training/configs/finetune/local.toml \\
-        --at 400000 --csv reports/learning/prior_validation_fade03.csv
+        --at 400000 --csv reports/learning/prior_validation_local.csv
 """
 
 from __future__ import annotations

@@ -7,9 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from armreflex.sw.observation import FIELDS
 from armreflex.training import learners
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+HINT = FIELDS["dq_hint"].slice
 CONFIG = """
 [run]
 name = "run"
@@ -45,11 +47,13 @@ def test_the_row_is_the_hint_followers_validation(tmp_path, probe, capsys):
     lines = out.read_text().splitlines()
     assert lines[0] == probe.COLUMNS and lines[1].startswith("400000,0.0,")
 
-    class Hint:  # the residual env's zero action is the hint: step the hint directly
+    class HintFollower:  # a direct-action policy that steps the observation's APF step
         def predict(self, obs, deterministic=True):
-            return np.zeros(6, dtype=np.float32), None
+            return np.asarray(obs, dtype=np.float32)[HINT], None
 
-    want = learners.validate_policy(Hint(), learners.load_config(cfg))
+    direct = tmp_path / "direct.toml"
+    direct.write_text(CONFIG.format(mode="direct", fade=0.1))
+    want = learners.validate_policy(HintFollower(), learners.load_config(direct))
     assert lines[1].split(",")[2:] == [f"{want[k]:.4f}" for k in
                                        ("success_rate", "collision_rate", "score")]
     assert probe.main([str(cfg), "--csv", str(out)]) == 0  # appends
