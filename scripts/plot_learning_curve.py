@@ -10,8 +10,8 @@ learning steps) starts with the warm-started policy, which for a residual run
         reports/learning/local_sac_gamma99_validation.csv --out reports/learning/learning_curve.png
 
 ``--prior CSV`` adds the floor behind a later prior (``scripts/prior_validation.py`` rows:
-each a dotted grey line from its ``learning_steps`` on), for runs whose stage 2 goes on
-behind another APF step than their warm start's.
+each a black dash-dot line from its ``learning_steps`` to the next row's), for runs whose
+stage 2 goes on behind another APF step than their warm start's.
 """
 
 from __future__ import annotations

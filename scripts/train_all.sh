@@ -68,7 +68,11 @@ ship() {  # ship OUT CONFIG : install the run's SHIP_AT milestone as OUT
 
 staged() {  # staged TARGET OUT CONFIG ARGS... : stage 1, stage 2, then the milestone shipped
     local target=$1 out=$2 config=$3; shift 3
-    run "$out" "$target" --config "$config" --steps "$STEPS" "$@"
+    # with a stage 2 to come, a stage 1 whose milestone exists is done: rerunning it would
+    # only export the (later) checkpoint under the stage-1 config before stage 2 does again
+    if [ "$FT_STEPS" = 0 ] || [ ! -f "${out%.zip}.ckpt/model_$STEPS.zip" ]; then
+        run "$out" "$target" --config "$config" --steps "$STEPS" "$@"
+    fi
     if [ "$FT_STEPS" != 0 ]; then
         config="$CONFIGS/finetune/$(basename "$config")"
         run "$out" "$target" --config "$config" --steps "$FT_STEPS" "$@"

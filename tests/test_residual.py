@@ -156,7 +156,11 @@ def test_the_envs_goal_fade_is_the_hints():
         np.testing.assert_allclose(obs[HINT], hint / 0.1, atol=1e-6)
     finally:
         env.close()
-    assert LocalAvoidEnv(FAST)._observer.gains is None  # the deployed APFGains()
+    default = LocalAvoidEnv(FAST)
+    try:
+        assert default._observer.gains is None  # the deployed APFGains()
+    finally:
+        default.close()
     with pytest.raises(EnvConfigError, match="apf_goal_fade_m"):
         LocalEnvConfig.from_mapping({"apf_goal_fade_m": -0.1})
 
