@@ -146,6 +146,25 @@ def test_resume_restores_the_checkpointed_buffer_and_is_small(tmp_path) -> None:
     env.close()
 
 
+def test_resume_applies_the_configs_algo_and_refuses_a_new_buffer_or_network(tmp_path) -> None:
+    ckpt = tmp_path / "ckpt"
+    cfg, env, model = _warm_started(tmp_path, ckpt)
+    ck.write_checkpoint(model, ckpt, {"steps": int(model.num_timesteps)})
+    changed = {**cfg, "algo": {**cfg["algo"], "prior_alpha": 7.0, "learning_rate": 3e-5,
+                               "tau": 0.01, "train_freq": 2}}
+    resumed = learners._load_for_resume(changed, ckpt, env)  # a stage 2 with other settings
+    assert (resumed.prior_alpha, resumed.tau, resumed.train_freq.frequency) == (7.0, 0.01, 2)
+    assert resumed.lr_schedule(1.0) == 3e-5
+    _assert_same_buffer(model.replay_buffer, resumed.replay_buffer)
+    bigger = {**cfg, "algo": {**cfg["algo"], "buffer_size": 4001}}
+    with pytest.raises(ck.CheckpointError, match=r"buffer_size=4001 is not the checkpoint's 4000"):
+        learners._load_for_resume(bigger, ckpt, env)
+    wider = {**cfg, "policy": {**cfg["policy"], "pi": [16]}}
+    with pytest.raises(ck.CheckpointError, match=r"\[policy\].*a run resumes with its networks"):
+        learners._load_for_resume(wider, ckpt, env)
+    env.close()
+
+
 def test_a_checkpoint_is_written_all_or_nothing(tmp_path, monkeypatch) -> None:
     """A signal during the slow writes keeps the previous set; one during the renames is held."""
     ckpt = tmp_path / "ckpt"

@@ -308,6 +308,37 @@ def _algo_class(algo: str, per_enabled: bool) -> type:
     return PPO
 
 
+def _policy_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
+    """SB3's ``policy_kwargs`` of a config's ``[policy]`` table."""
+    pol = dict(cfg["policy"])
+    kwargs: dict[str, Any] = {"activation_fn": _activation(pol.get("activation", "relu"))}
+    if cfg["run"]["algo"] == "ppo":
+        kwargs["net_arch"] = {"pi": list(pol.get("pi", [64, 64])),
+                              "vf": list(pol.get("vf", [64, 64]))}
+    else:
+        kwargs["net_arch"] = {"pi": list(pol.get("pi", [96, 96])),
+                              "qf": list(pol.get("qf", [256, 256]))}
+    return kwargs
+
+
+def _algo_kwargs(cfg: dict[str, Any]) -> tuple[type, dict[str, Any]]:
+    """A config's SB3 class and the keyword arguments of its ``[algo]``, ``[per]``, ``[noise]``."""
+    algo = cfg["run"]["algo"]
+    kwargs = dict(cfg["algo"])
+    per = dict(cfg["per"])
+    per_enabled = algo == "sac" and bool(per.pop("enabled", False))
+    if per_enabled:
+        kwargs["replay_buffer_kwargs"] = per
+    if algo == "ddpg":
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        sigma = float(cfg["noise"].get("sigma", 0.1))
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(6), np.full(6, sigma))
+    cls = _algo_class(algo, per_enabled)
+    kwargs.update(_prior_kwargs(cfg, cls))
+    return cls, kwargs
+
+
 def build_model(cfg: dict[str, Any], env: Any, seed: int) -> Any:
     """Build the SB3 model of a config on ``env``.
 
@@ -322,29 +353,10 @@ def build_model(cfg: dict[str, Any], env: Any, seed: int) -> Any:
     -------
     stable_baselines3 BaseAlgorithm
     """
-    algo = cfg["run"]["algo"]
-    pol = dict(cfg["policy"])
-    kwargs = dict(cfg["algo"])
-    policy_kwargs: dict[str, Any] = {"activation_fn": _activation(pol.get("activation", "relu"))}
-    if algo == "ppo":
-        policy_kwargs["net_arch"] = {"pi": list(pol.get("pi", [64, 64])),
-                                     "vf": list(pol.get("vf", [64, 64]))}
-    else:
-        policy_kwargs["net_arch"] = {"pi": list(pol.get("pi", [96, 96])),
-                                     "qf": list(pol.get("qf", [256, 256]))}
-    per = dict(cfg["per"])
-    per_enabled = algo == "sac" and bool(per.pop("enabled", False))
-    if per_enabled:
-        kwargs["replay_buffer_kwargs"] = per
-    if algo == "ddpg":
-        from stable_baselines3.common.noise import NormalActionNoise
-
-        sigma = float(cfg["noise"].get("sigma", 0.1))
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(6), np.full(6, sigma))
-    cls = _algo_class(algo, per_enabled)
-    kwargs.update(_prior_kwargs(cfg, cls))
+    cls, kwargs = _algo_kwargs(cfg)
     try:
-        return cls("MlpPolicy", env, seed=seed, policy_kwargs=policy_kwargs, verbose=0, **kwargs)
+        return cls("MlpPolicy", env, seed=seed, policy_kwargs=_policy_kwargs(cfg), verbose=0,
+                   **kwargs)
     except TypeError as exc:
         raise TrainConfigError(f"{cfg['path']}: [algo] {exc}") from None
 
@@ -850,21 +862,59 @@ def _prior_kwargs(cfg: dict[str, Any], cls: type) -> dict[str, Any]:
     return {}
 
 
-def _load_for_resume(cfg: dict[str, Any], ckpt_dir: Path, env: Any) -> Any:
-    import zipfile
+RESUME_FIXED_KEYS = ("buffer_size", "ent_coef")
+"""``[algo]`` keys a resumed run keeps from its checkpoint: the replay buffer's size and the
+temperature's kind (the learned temperature is restored with the model). A config that
+changes one is refused; every other ``[algo]`` and ``[per]`` key is applied on resume."""
 
-    cls = _algo_class(cfg["run"]["algo"], bool(cfg["per"].get("enabled", False)))
-    # the schedule-free settings may change between sessions (e.g. a slower machine)
-    overrides = {k: cfg["algo"][k] for k in ("gradient_steps", "batch_size") if k in cfg["algo"]}
+
+def _load_for_resume(cfg: dict[str, Any], ckpt_dir: Path, env: Any) -> Any:
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    cls, kwargs = _algo_kwargs(cfg)
     path = ckpt_dir / "model.zip"
     try:
-        model = cls.load(path, env=env, **overrides, **_prior_kwargs(cfg, cls))
+        data, _, _ = load_from_zip_file(path, device="cpu", load_data=True)
+    except (zipfile.BadZipFile, KeyError, ValueError, EOFError) as exc:
+        raise CheckpointError(f"{path}: unreadable checkpoint model ({exc})") from None
+    stored: dict[str, Any] = data or {}
+    stored_arch = stored.get("policy_kwargs", {}).get("net_arch")
+    if stored_arch is not None and stored_arch != _policy_kwargs(cfg)["net_arch"]:
+        raise CheckpointError(f"{cfg['path']}: [policy] {_policy_kwargs(cfg)['net_arch']} is not "
+                              f"the checkpoint's {stored_arch} ({path}): a run resumes with its "
+                              "networks")
+    for key in RESUME_FIXED_KEYS:
+        if key in kwargs and key in stored and kwargs[key] != stored[key]:
+            raise CheckpointError(f"{cfg['path']}: [algo] {key}={kwargs[key]!r} is not the "
+                                  f"checkpoint's {stored[key]!r} ({path}): it cannot change "
+                                  "on resume")
+        kwargs.pop(key, None)
+    changed = {k: v for k, v in cfg["algo"].items()
+               if k in kwargs and k in stored and _differs(stored[k], v)}
+    if changed:
+        log.info("resuming %s with the config's %s (the checkpoint had %s)", path,
+                 ", ".join(f"{k}={v!r}" for k, v in changed.items()),
+                 ", ".join(f"{k}={stored[k]!r}" for k in changed))
+    try:
+        model = cls.load(path, env=env, **kwargs)
     except (zipfile.BadZipFile, KeyError, ValueError, EOFError) as exc:
         raise CheckpointError(f"{path}: unreadable checkpoint model ({exc})") from None
     loaded = restore_replay_buffer(model, ckpt_dir)
     log.info("resumed %s: model at %d env steps, replay buffer %s", ckpt_dir,
              model.num_timesteps, loaded or "none")
     return model
+
+
+def _differs(stored: Any, new: Any) -> bool:
+    """Whether a config value differs from the checkpoint's (SB3 stores ``train_freq`` as a
+    ``TrainFreq``, a plain value otherwise)."""
+    freq = getattr(stored, "frequency", None)
+    if freq is not None and isinstance(new, int):
+        return freq != new
+    try:
+        return bool(stored != new)
+    except (TypeError, ValueError):
+        return True
 
 
 def _sb3_logger(ckpt_dir: Path, session: int) -> Any:
