@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from armreflex.app.evaluate import evaluate
 from armreflex.common.files import write_json
-from armreflex.sw import backends
+from float_patch import wrapped_float_actor
 
 SIGMA = [0.0]
 """The noise's standard deviation, rad (set by :func:`main` before the workers fork)."""
@@ -43,14 +43,6 @@ class _Noisy:
         return y + rng.normal(0.0, SIGMA[0], y.shape).astype(y.dtype)
 
 
-class PerturbedFloat(backends.FloatBackend):
-    """The float backend with :class:`_Noisy` around its actor."""
-
-    def __init__(self, image: Any, actor: Any) -> None:
-        super().__init__(image, actor)
-        self.actor = _Noisy(actor)
-
-
 def main() -> int:
     """Evaluate HRL on the perturbed float backend on each scene."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -65,22 +57,19 @@ def main() -> int:
         print(f"error: --sigma {args.sigma}: must lie in [0, 0.01] rad", file=sys.stderr)
         return 2
     SIGMA[0] = args.sigma
-    real = backends.FloatBackend
     rows: dict[str, Any] = {}
     try:
-        backends.FloatBackend = PerturbedFloat
-        for scene in args.scenes:
-            agg = evaluate("hrl", scene, episodes=args.episodes, seed=args.seed,
-                           backend="float", workers=args.workers)["aggregate"]
-            rows[scene] = agg
-            print(f"{scene} hrl float + noise {args.sigma:g} rad: success "
-                  f"{100 * agg['success_rate']:.1f} %, moving-arm collisions "
-                  f"{100 * agg['collision_moving_rate']:.1f} % (n = {agg['n_episodes']})")
+        with wrapped_float_actor(_Noisy):
+            for scene in args.scenes:
+                agg = evaluate("hrl", scene, episodes=args.episodes, seed=args.seed,
+                               backend="float", workers=args.workers)["aggregate"]
+                rows[scene] = agg
+                print(f"{scene} hrl float + noise {args.sigma:g} rad: success "
+                      f"{100 * agg['success_rate']:.1f} %, moving-arm collisions "
+                      f"{100 * agg['collision_moving_rate']:.1f} % (n = {agg['n_episodes']})")
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    finally:
-        backends.FloatBackend = real
     if args.json:
         write_json(args.json, {"seed": args.seed, "episodes": args.episodes,
                                "sigma_rad": args.sigma, "scenes": rows})

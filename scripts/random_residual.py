@@ -9,8 +9,8 @@ correction of the APF step, before the clip to ±1 and the action scale) given r
 joint by joint. The magnitude of every joint's correction at every decision is the learned
 one's; only its sign is a coin flip, seeded by the CRC-32 of the observation (the same
 episodes on every run). Compare the rows with the bench's ``hrl@SCENE/float`` and
-``apf@SCENE`` cells (``scripts/paired_outcomes.py``). The patched backend lives in this
-process and its (forked) workers only.
+``apf@SCENE`` cells (``scripts/paired_outcomes.py``). The patched backend
+(``scripts/float_patch.py``) lives in this process and its (forked) workers only.
 
     .venv/bin/python scripts/random_residual.py --scenes dynamic-fast cluttered goal-blocked \
         --episodes 200 --seed 1000 --workers 2 --json-dir reports/learning/random_residual
@@ -22,13 +22,12 @@ import argparse
 import sys
 import zlib
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from armreflex.app.evaluate import evaluate
 from armreflex.common.files import write_json
-from armreflex.sw import backends
 from armreflex.sw.policy_io import MLPPolicy, residual_action
+from float_patch import wrapped_float_actor
 
 
 class SignFlipped:
@@ -56,14 +55,6 @@ class SignFlipped:
             x, signs * net, self.actor.residual_gain, self.actor.residual_index)
 
 
-class SignFlippedFloat(backends.FloatBackend):
-    """The float backend with :class:`SignFlipped` around its actor."""
-
-    def __init__(self, image: Any, actor: Any) -> None:
-        super().__init__(image, actor)
-        self.actor = SignFlipped(actor)
-
-
 def main() -> int:
     """Evaluate HRL with the sign-flipped residual on each scene."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -77,23 +68,20 @@ def main() -> int:
     if args.episodes < 1:
         print(f"error: --episodes {args.episodes}: must be at least 1", file=sys.stderr)
         return 2
-    real = backends.FloatBackend
     try:
-        backends.FloatBackend = SignFlippedFloat
-        for scene in args.scenes:
-            res = evaluate("hrl", scene, episodes=args.episodes, seed=args.seed,
-                           backend="float", workers=args.workers)
-            agg = res["aggregate"]
-            print(f"{scene} hrl float, residual signs random: success "
-                  f"{100 * agg['success_rate']:.1f} %, moving-arm collisions "
-                  f"{100 * agg['collision_moving_rate']:.1f} % (n = {agg['n_episodes']})")
-            if args.json_dir:
-                write_json(Path(args.json_dir) / f"hrl_signflip_{scene}.json", res)
+        with wrapped_float_actor(SignFlipped):
+            for scene in args.scenes:
+                res = evaluate("hrl", scene, episodes=args.episodes, seed=args.seed,
+                               backend="float", workers=args.workers)
+                agg = res["aggregate"]
+                print(f"{scene} hrl float, residual signs random: success "
+                      f"{100 * agg['success_rate']:.1f} %, moving-arm collisions "
+                      f"{100 * agg['collision_moving_rate']:.1f} % (n = {agg['n_episodes']})")
+                if args.json_dir:
+                    write_json(Path(args.json_dir) / f"hrl_signflip_{scene}.json", res)
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    finally:
-        backends.FloatBackend = real
     return 0
 
 

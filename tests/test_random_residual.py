@@ -44,3 +44,23 @@ def test_bad_episode_count_fails_in_one_line(monkeypatch, capsys):
     assert rr.main() == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: --episodes 0")
+
+
+def test_the_float_patch_wraps_the_actor_in_its_block_only(monkeypatch):
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    fp = importlib.import_module("float_patch")
+    from armreflex.common.files import models_dir
+    from armreflex.hw_model.image import load_image
+    from armreflex.sw import backends
+
+    image = load_image(models_dir() / "local_sac_image.npz")
+    actor = MLPPolicy.load(models_dir() / "local_sac.npz")
+    real = backends.FloatBackend
+    with fp.wrapped_float_actor(lambda a: ("wrapped", a)) as patched:
+        assert backends.FloatBackend is patched and issubclass(patched, real)
+        assert backends.make_backend("float", image, actor).actor == ("wrapped", actor)
+    assert backends.FloatBackend is real
+    assert backends.make_backend("float", image, actor).actor is actor
+    with pytest.raises(RuntimeError), fp.wrapped_float_actor(lambda a: a):
+        raise RuntimeError("the patch is undone on an error too")
+    assert backends.FloatBackend is real
