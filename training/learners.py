@@ -879,10 +879,10 @@ def _load_for_resume(cfg: dict[str, Any], ckpt_dir: Path, env: Any) -> Any:
         raise CheckpointError(f"{path}: unreadable checkpoint model ({exc})") from None
     stored: dict[str, Any] = data or {}
     stored_arch = stored.get("policy_kwargs", {}).get("net_arch")
-    if stored_arch is not None and stored_arch != _policy_kwargs(cfg)["net_arch"]:
-        raise CheckpointError(f"{cfg['path']}: [policy] {_policy_kwargs(cfg)['net_arch']} is not "
-                              f"the checkpoint's {stored_arch} ({path}): a run resumes with its "
-                              "networks")
+    arch = _policy_kwargs(cfg)["net_arch"]
+    if stored_arch is not None and stored_arch != arch:
+        raise CheckpointError(f"{cfg['path']}: [policy] {arch} is not the checkpoint's "
+                              f"{stored_arch} ({path}): a run resumes with its networks")
     for key in RESUME_FIXED_KEYS:
         if key in kwargs and key in stored and kwargs[key] != stored[key]:
             raise CheckpointError(f"{cfg['path']}: [algo] {key}={kwargs[key]!r} is not the "
