@@ -1,0 +1,206 @@
+"""The APF step also repelling from the predicted closest approach: an experiment.
+
+The shipped prior repels from the obstacles' current positions only, so the obstacle
+predictor reaches the learned actor's observation (``pred_rel``) and nothing the floor
+does. (Version 1 of the observation shifted the current closest points by the predicted
+0.5 s displacement: the normal flipped whenever the predicted position lay beyond the arm,
+and the hint follower's collisions doubled; ``armreflex.sw.observation``.) This tries the
+geometric form instead: for each moving obstacle, the predicted position over the horizon
+(+0.1 … +0.5 s) and the arm sphere that come closest; when that closest approach is nearer
+than the obstacle is now, the APF step gets one more Khatib row at it (the arm sphere's
+point facing the predicted centre, the predicted surface point facing the sphere), so the
+arm is pushed off the obstacle's path before the obstacle arrives. The rows are added in
+the observer, so the floor (``apf``) and the actor's ``dq_hint`` both get them; the
+interlock is unchanged. ``apf-cv`` is the floor with the constant-velocity predictor in
+place of the LSTM: the LSTM earns its place in the prior if ``apf`` beats it.
+
+The result (README, "The APF step repelling from the predicted closest approach"): on the
+bench's seeds the floor loses 7 and 8 points with it, its dodges ending on the table;
+inside it the LSTM beats constant velocity on goal-blocked. Not adopted. Compare the rows
+with the bench's ``apf@SCENE`` cells (``scripts/paired_outcomes.py``).
+The patch lives in this process and its (forked) workers only.
+
+    .venv/bin/python scripts/predictive_apf.py --planners apf apf-cv \
+        --scenes dynamic-fast goal-blocked --episodes 200 --seed 1000 --workers 2 \
+        --json-dir reports/learning/predictive_apf
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from armreflex.app.evaluate import evaluate
+from armreflex.common.files import write_json
+from armreflex.sw import controller, local_obs
+
+MIN_DISTANCE_M = 0.05
+"""The predicted rows' distance floor, m (chosen on validation seeds; 0.01, the APF step's own
+clamp, let a predicted overlap give the field its peak, a full-size step of every joint)."""
+
+
+def closest_approach_rows(
+    future: np.ndarray, state: Any, min_distance_m: float = MIN_DISTANCE_M,
+    interior_only: bool = True, level: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """APF rows at each moving obstacle's predicted closest approach to the arm.
+
+    Parameters
+    ----------
+    future : ndarray (M, H, 3)
+        Predicted centres of the M moving obstacles over the horizon, m.
+    state : WorldState
+        The decision's snapshot (arm spheres, obstacle radii, clearances, dynamic mask).
+    min_distance_m : float
+        Floor of a row's distance, m.
+    interior_only : bool
+        Keep only approaches closest before the horizon's last step: the obstacle passes
+        the arm within the horizon, and the normal at its closest approach is across its
+        path (the sideways dodge). At the last step the obstacle is still coming, the
+        normal lies along its path, and the arm is pushed to run ahead of it.
+    level : bool
+        Drop the rows' downward component (a row pushing straight down is dropped): the
+        table's own field, 0.1 m deep, does not stop a dodge downward.
+
+    Returns
+    -------
+    arm_points, obstacle_points : ndarray (K, 3)
+        One row per obstacle whose predicted closest approach (surface distance, arm
+        spheres against the obstacle sphere) is nearer than its clearance now; K ≤ M. The
+        normal ``arm − obstacle`` points from the predicted centre to the arm sphere's, and
+        its length is the predicted surface distance (at least ``min_distance_m``).
+    """
+    dyn = np.asarray(state.dynamic_mask, dtype=bool)
+    fut = np.asarray(future, dtype=np.float64).reshape(int(dyn.sum()), -1, 3)
+    if not len(fut):
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    centres = np.asarray(state.spheres_m, dtype=np.float64)
+    r_arm = np.asarray(state.sphere_radii_m, dtype=np.float64)
+    r_obs = np.asarray(state.obstacle_radii, dtype=np.float64)[dyn]
+    gap = fut[:, :, None, :] - centres[None, None, :, :]  # (M, H, S, 3)
+    centre_d = np.sqrt(np.add.reduce(gap * gap, axis=3))
+    surface = centre_d - r_arm[None, None, :] - r_obs[:, None, None]
+    m = len(fut)
+    flat = np.argmin(surface.reshape(m, -1), axis=1)
+    k, s = np.unravel_index(flat, surface.shape[1:])
+    rows = np.arange(m)
+    keep = surface[rows, k, s] < np.asarray(state.clearance_m, dtype=np.float64)[dyn]
+    if interior_only:
+        keep &= k < fut.shape[1] - 1
+    rows, k, s = rows[keep], k[keep], s[keep]
+    u = gap[rows, k, s] / np.maximum(centre_d[rows, k, s], 1e-9)[:, None]
+    arm = centres[s] + r_arm[s][:, None] * u
+    dist = np.maximum(surface[rows, k, s], min_distance_m)
+    if level:  # u points at the obstacle, the push along −u: it loses its downward part
+        u[:, 2] = np.minimum(u[:, 2], 0.0)
+        size = np.sqrt(np.add.reduce(u * u, axis=1))
+        up = size > 1e-6
+        arm, u, dist = arm[up], u[up] / size[up, None], dist[up]
+    # the obstacle point on the arm's side of the predicted centre, even when the predicted
+    # spheres overlap (a predicted surface point would then lie behind the arm's, and flip
+    # the normal)
+    return arm, arm + dist[:, None] * u
+
+
+@contextmanager
+def predictive_hint(min_distance_m: float = MIN_DISTANCE_M, interior_only: bool = True,
+                    level: bool = False) -> Iterator[None]:
+    """Within the block, every observer's APF step also repels from predicted approaches.
+
+    Parameters
+    ----------
+    min_distance_m, interior_only, level
+        As :func:`closest_approach_rows`.
+    """
+    real_observe, real_step = local_obs.LocalObserver.observe, local_obs.apf_step
+    current: dict[str, Any] = {}
+
+    def observe(self: local_obs.LocalObserver, world: Any, waypoint: np.ndarray) -> Any:
+        current["observer"], current["world"] = self, world
+        try:
+            return real_observe(self, world, waypoint)
+        finally:
+            current.clear()
+
+    def step(q: np.ndarray, ee: np.ndarray, waypoint: np.ndarray, goal: np.ndarray,
+             arm_points: np.ndarray, obstacle_points: np.ndarray, *args: Any,
+             **kwargs: Any) -> np.ndarray:
+        tracker = getattr(current.get("observer"), "_tracker", None)
+        if tracker is not None:
+            st = current["world"].snapshot()
+            if st.dynamic_mask.any():
+                arm, obst = closest_approach_rows(tracker.predict(), st, min_distance_m,
+                                                   interior_only, level)
+                arm_points = np.vstack([np.reshape(arm_points, (-1, 3)), arm])
+                obstacle_points = np.vstack([np.reshape(obstacle_points, (-1, 3)), obst])
+        return real_step(q, ee, waypoint, goal, arm_points, obstacle_points, *args, **kwargs)
+
+    cv = dataclasses.replace(controller.SPECS["apf"], predictor="cv")
+    local_obs.LocalObserver.observe, local_obs.apf_step = observe, step
+    controller.SPECS["apf-cv"] = cv
+    try:
+        yield
+    finally:
+        local_obs.LocalObserver.observe, local_obs.apf_step = real_observe, real_step
+        controller.SPECS.pop("apf-cv", None)
+
+
+def main() -> int:
+    """Evaluate each planner on each scene with the predictive APF rows."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--planners", nargs="+", default=["apf", "apf-cv"],
+                   help="apf (the floor, LSTM), apf-cv (constant velocity) or any learned "
+                        "planner with a predictor (default apf apf-cv)")
+    p.add_argument("--scenes", nargs="+", default=["dynamic-fast", "goal-blocked"])
+    p.add_argument("--episodes", type=int, default=200)
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--backend", choices=("fixed", "float"), default="fixed")
+    p.add_argument("--min-distance", type=float, default=MIN_DISTANCE_M,
+                   help=f"the predicted rows' distance floor, m (default {MIN_DISTANCE_M})")
+    p.add_argument("--all-approaches", action="store_true",
+                   help="also repel from approaches closest at the horizon's last step")
+    p.add_argument("--level", action="store_true",
+                   help="drop the predicted rows' downward push (the table)")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--json-dir", default=None,
+                   help="write each cell's eval JSON here (<planner>_predictive_<scene>.json)")
+    args = p.parse_args()
+    if args.episodes < 1:
+        print(f"error: --episodes {args.episodes}: must be at least 1", file=sys.stderr)
+        return 2
+    if not args.min_distance > 0.0:
+        print(f"error: --min-distance {args.min_distance}: must be positive", file=sys.stderr)
+        return 2
+    known = set(controller.SPECS) | {"apf-cv"}
+    for name in args.planners:
+        if name not in known:
+            print(f"error: --planners {name!r}: expected one of {sorted(known)}", file=sys.stderr)
+            return 2
+    try:
+        with predictive_hint(args.min_distance, not args.all_approaches, args.level):
+            for scene in args.scenes:
+                for planner in args.planners:
+                    res = evaluate(planner, scene, episodes=args.episodes, seed=args.seed,
+                                   backend=args.backend, workers=args.workers, progress=False)
+                    agg = res["aggregate"]
+                    print(f"{scene} {planner} {args.backend}, predictive APF: success "
+                          f"{100 * agg['success_rate']:.1f} %, moving-arm collisions "
+                          f"{100 * agg['collision_moving_rate']:.1f} % "
+                          f"(n = {agg['n_episodes']})", flush=True)
+                    if args.json_dir:
+                        write_json(Path(args.json_dir) / f"{planner}_predictive_{scene}.json",
+                                   res)
+    except (ValueError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,82 @@
+"""scripts/predictive_apf.py: APF rows at the predicted closest approach, an experiment."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+@pytest.fixture
+def pa(monkeypatch):
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    return importlib.import_module("predictive_apf")
+
+
+def _state(clearance: list[float]) -> SimpleNamespace:
+    """One arm sphere (r 0.1 m) at the origin, two moving obstacles (r 0.05 m) and a box."""
+    return SimpleNamespace(
+        spheres_m=np.zeros((1, 3)), sphere_radii_m=np.array([0.1]),
+        obstacle_radii=np.array([0.05, 0.05, 0.3]),
+        dynamic_mask=np.array([True, True, False]), clearance_m=np.array(clearance))
+
+
+def test_a_passing_obstacle_gets_one_row_across_its_path(pa):
+    t = np.arange(1, 6)[:, None]
+    passing = np.hstack([-0.6 + 0.2 * t, np.full((5, 1), 0.3), np.zeros((5, 1))])  # x = 0 at k 2
+    receding = np.hstack([np.full((5, 1), 0.5 + 0.1 * t), np.zeros((5, 2))])
+    st = _state([0.55, 0.35, 1.0])
+    arm, obst = pa.closest_approach_rows(np.stack([passing, receding]), st)
+    assert arm.shape == obst.shape == (1, 3)  # the receding one is nearest now: no row
+    np.testing.assert_allclose(arm[0], [0.0, 0.1, 0.0], atol=1e-12)
+    away = arm[0] - obst[0]
+    np.testing.assert_allclose(away / np.linalg.norm(away), [0.0, -1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(away), 0.3 - 0.15, atol=1e-12)
+
+
+def test_an_approach_still_closing_at_the_horizon_is_kept_only_on_request(pa):
+    z = 1.2 - 0.1 * np.arange(1, 6)[:, None]
+    coming = np.hstack([np.full((5, 1), 0.1), np.zeros((5, 1)), z])
+    fut = np.stack([coming, coming + 5.0])
+    st = _state([1.0, 1.0, 1.0])  # the second one stays beyond its clearance now
+    assert len(pa.closest_approach_rows(fut, st)[0]) == 0
+    arm, obst = pa.closest_approach_rows(fut, st, interior_only=False)
+    assert len(arm) == 1 and arm[0][2] > 0.0 and (arm - obst)[0][2] < 0.0  # along its path
+
+
+def test_a_predicted_overlap_keeps_the_normal_and_the_distance_floor(pa):
+    through = np.tile([0.08, 0.0, 0.0], (5, 1))
+    through[0] = [0.3, 0.0, 0.0]
+    through[4] = [0.3, 0.0, 0.0]
+    fut = np.stack([through, through + 5.0])
+    arm, obst = pa.closest_approach_rows(fut, _state([0.2, 9.0, 1.0]), min_distance_m=0.05)
+    away = arm[0] - obst[0]
+    np.testing.assert_allclose(away, [-0.05, 0.0, 0.0], atol=1e-12)  # away from it, 5 cm
+
+
+def test_the_patch_lives_in_its_block_only(pa):
+    from armreflex.sw import controller, local_obs
+
+    observe, step = local_obs.LocalObserver.observe, local_obs.apf_step
+    with pa.predictive_hint():
+        assert local_obs.apf_step is not step and "apf-cv" in controller.SPECS
+        assert controller.SPECS["apf-cv"].predictor == "cv"
+        assert controller.SPECS["apf-cv"].prior_only
+    assert local_obs.LocalObserver.observe is observe and local_obs.apf_step is step
+    assert "apf-cv" not in controller.SPECS
+
+
+@pytest.mark.parametrize("argv, field", [(["--episodes", "0"], "--episodes 0"),
+                                         (["--min-distance", "0"], "--min-distance 0"),
+                                         (["--planners", "nope"], "--planners 'nope'")])
+def test_bad_arguments_fail_in_one_line(pa, monkeypatch, capsys, argv, field):
+    monkeypatch.setattr(sys, "argv", ["predictive_apf.py", *argv])
+    assert pa.main() == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {field}")
