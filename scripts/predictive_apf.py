@@ -7,16 +7,19 @@ does. (Version 1 of the observation shifted the current closest points by the pr
 and the hint follower's collisions doubled; ``armreflex.sw.observation``.) This tries the
 geometric form instead: for each moving obstacle, the predicted position over the horizon
 (+0.1 … +0.5 s) and the arm sphere that come closest; when that closest approach is nearer
-than the obstacle is now, the APF step gets one more Khatib row at it (the arm sphere's
-point facing the predicted centre, the predicted surface point facing the sphere), so the
-arm is pushed off the obstacle's path before the obstacle arrives. The rows are added in
+than the obstacle is now, the APF step gets one more Khatib row at it (at the arm sphere's
+point facing the predicted centre, pushing away from that centre, at the predicted surface
+distance floored at ``MIN_DISTANCE_M``), so the arm is pushed off the obstacle's path
+before the obstacle arrives. The rows are added in
 the observer, so the floor (``apf``) and the actor's ``dq_hint`` both get them; the
 interlock is unchanged. ``apf-cv`` is the floor with the constant-velocity predictor in
 place of the LSTM: the LSTM earns its place in the prior if ``apf`` beats it.
 
 The result (README, "The APF step repelling from the predicted closest approach"): on the
 bench's seeds the floor loses 7 and 8 points with it, its dodges ending on the table;
-inside it the LSTM beats constant velocity on goal-blocked. Not adopted. Compare the rows
+inside it the LSTM beats constant velocity on goal-blocked. With ``--level`` (no downward
+push) goal-blocked's collisions fall to 2.5 % and dynamic-fast loses 10.5 points. Not
+adopted. Compare the rows
 with the bench's ``apf@SCENE`` cells (``scripts/paired_outcomes.py``).
 The patch lives in this process and its (forked) workers only.
 

@@ -60,6 +60,20 @@ def test_a_predicted_overlap_keeps_the_normal_and_the_distance_floor(pa):
     np.testing.assert_allclose(away, [-0.05, 0.0, 0.0], atol=1e-12)  # away from it, 5 cm
 
 
+def test_level_rows_never_push_down(pa):
+    t = np.arange(1, 6)[:, None]
+    above = np.hstack([-0.6 + 0.2 * t, np.zeros((5, 1)), np.full((5, 1), 0.25)])  # overhead
+    beside = np.hstack([-0.6 + 0.2 * t, np.full((5, 1), 0.2), np.full((5, 1), 0.2)])
+    st = _state([0.55, 0.55, 1.0])
+    arm, obst = pa.closest_approach_rows(np.stack([above, beside]), st)
+    assert len(arm) == 2 and np.all((arm - obst)[:, 2] < 0.0)  # both push down
+    arm, obst = pa.closest_approach_rows(np.stack([above, beside]), st, level=True)
+    assert len(arm) == 1  # straight overhead: nothing is left of the push
+    away = arm[0] - obst[0]
+    assert away[2] == 0.0 and away[1] < 0.0  # sideways only, at the same distance
+    np.testing.assert_allclose(np.linalg.norm(away), np.hypot(0.2, 0.2) - 0.15, atol=1e-12)
+
+
 def test_the_patch_lives_in_its_block_only(pa):
     from armreflex.sw import controller, local_obs
 
