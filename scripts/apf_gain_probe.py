@@ -22,6 +22,7 @@ import sys
 from armreflex.app.evaluate import evaluate
 from armreflex.common.files import write_json
 from armreflex.sw import apf
+from probe_eval import summary
 
 
 def main() -> int:
@@ -54,10 +55,8 @@ def main() -> int:
     res["apf_gains"] = dataclasses.asdict(apf._DEFAULT_GAINS)
     if args.json:
         write_json(args.json, res)
-    a = res["aggregate"]
-    print(f"{args.planner}@{args.scene} gains {changes or 'default'}: success "
-          f"{100 * a['success_rate']:.1f} %, moving-arm collisions "
-          f"{100 * a['collision_moving_rate']:.1f} % (n = {a['n_episodes']})")
+    print(f"{args.planner}@{args.scene} gains {changes or 'default'}: "
+          f"{summary(res['aggregate'])}")
     return 0
 
 

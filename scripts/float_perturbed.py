@@ -23,9 +23,9 @@ import zlib
 from typing import Any
 
 import numpy as np
-from armreflex.app.evaluate import evaluate
 from armreflex.common.files import write_json
 from float_patch import wrapped_float_actor
+from probe_eval import evaluate_cell
 
 SIGMA = [0.0]
 """The noise's standard deviation, rad (set by :func:`main` before the workers fork)."""
@@ -61,12 +61,10 @@ def main() -> int:
     try:
         with wrapped_float_actor(_Noisy):
             for scene in args.scenes:
-                agg = evaluate("hrl", scene, episodes=args.episodes, seed=args.seed,
-                               backend="float", workers=args.workers)["aggregate"]
-                rows[scene] = agg
-                print(f"{scene} hrl float + noise {args.sigma:g} rad: success "
-                      f"{100 * agg['success_rate']:.1f} %, moving-arm collisions "
-                      f"{100 * agg['collision_moving_rate']:.1f} % (n = {agg['n_episodes']})")
+                rows[scene] = evaluate_cell(
+                    "hrl", scene, f"{scene} hrl float + noise {args.sigma:g} rad",
+                    episodes=args.episodes, seed=args.seed, backend="float",
+                    workers=args.workers)["aggregate"]
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

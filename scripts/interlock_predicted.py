@@ -25,9 +25,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from armreflex.app.evaluate import evaluate, models_override
+from armreflex.app.evaluate import models_override
 from armreflex.common.files import write_json
 from armreflex.hw_model.image import load_image
+from probe_eval import evaluate_cell
 
 IMAGE = "local_sac_image.npz"
 
@@ -83,12 +84,9 @@ def main() -> int:
         with models_override(dst):
             for scene in args.scenes:
                 for planner in args.planners:
-                    agg = evaluate(planner, scene, episodes=args.episodes, seed=args.seed,
-                                   backend="fixed", workers=args.workers)["aggregate"]
-                    rows[f"{planner}@{scene}"] = agg
-                    print(f"{scene} {planner}: success {100 * agg['success_rate']:.1f} %, "
-                          f"moving-arm collisions {100 * agg['collision_moving_rate']:.1f} % "
-                          f"(n = {agg['n_episodes']})", flush=True)
+                    rows[f"{planner}@{scene}"] = evaluate_cell(
+                        planner, scene, f"{scene} {planner}", episodes=args.episodes,
+                        seed=args.seed, backend="fixed", workers=args.workers)["aggregate"]
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

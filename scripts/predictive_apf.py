@@ -39,9 +39,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from armreflex.app.evaluate import evaluate
-from armreflex.common.files import write_json
 from armreflex.sw import controller, local_obs
+from probe_eval import evaluate_cell
 
 MIN_DISTANCE_M = 0.05
 """The predicted rows' distance floor, m (chosen on validation seeds; 0.01, the APF step's own
@@ -189,16 +188,12 @@ def main() -> int:
         with predictive_hint(args.min_distance, not args.all_approaches, args.level):
             for scene in args.scenes:
                 for planner in args.planners:
-                    res = evaluate(planner, scene, episodes=args.episodes, seed=args.seed,
-                                   backend=args.backend, workers=args.workers, progress=False)
-                    agg = res["aggregate"]
-                    print(f"{scene} {planner} {args.backend}, predictive APF: success "
-                          f"{100 * agg['success_rate']:.1f} %, moving-arm collisions "
-                          f"{100 * agg['collision_moving_rate']:.1f} % "
-                          f"(n = {agg['n_episodes']})", flush=True)
-                    if args.json_dir:
-                        write_json(Path(args.json_dir) / f"{planner}_predictive_{scene}.json",
-                                   res)
+                    out = (Path(args.json_dir) / f"{planner}_predictive_{scene}.json"
+                           if args.json_dir else None)
+                    evaluate_cell(planner, scene, f"{scene} {planner} {args.backend}, "
+                                  "predictive APF", out, episodes=args.episodes,
+                                  seed=args.seed, backend=args.backend, workers=args.workers,
+                                  progress=False)
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

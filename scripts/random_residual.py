@@ -24,10 +24,9 @@ import zlib
 from pathlib import Path
 
 import numpy as np
-from armreflex.app.evaluate import evaluate
-from armreflex.common.files import write_json
 from armreflex.sw.policy_io import MLPPolicy, residual_action
 from float_patch import wrapped_float_actor
+from probe_eval import evaluate_cell
 
 
 class SignFlipped:
@@ -71,14 +70,10 @@ def main() -> int:
     try:
         with wrapped_float_actor(SignFlipped):
             for scene in args.scenes:
-                res = evaluate("hrl", scene, episodes=args.episodes, seed=args.seed,
-                               backend="float", workers=args.workers)
-                agg = res["aggregate"]
-                print(f"{scene} hrl float, residual signs random: success "
-                      f"{100 * agg['success_rate']:.1f} %, moving-arm collisions "
-                      f"{100 * agg['collision_moving_rate']:.1f} % (n = {agg['n_episodes']})")
-                if args.json_dir:
-                    write_json(Path(args.json_dir) / f"hrl_signflip_{scene}.json", res)
+                out = Path(args.json_dir) / f"hrl_signflip_{scene}.json" if args.json_dir else None
+                evaluate_cell("hrl", scene, f"{scene} hrl float, residual signs random", out,
+                              episodes=args.episodes, seed=args.seed, backend="float",
+                              workers=args.workers)
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
