@@ -53,6 +53,12 @@ from typing import Any, NoReturn
 
 from armreflex.app.version import __version__
 from armreflex.common.distributed import DistributedError
+from armreflex.sim.rates import (  # light: no numpy, no simulator
+    DEFAULT_DECISION_HZ,
+    SUPPORTED_DECISION_HZ,
+    RateError,
+    check_decision_hz,
+)
 
 PLANNERS = (
     "hrl", "apf", "sac-only", "ddpg", "astar-apf", "ompl", "hrl-nointerlock", "hrl-nolstm",
@@ -138,6 +144,13 @@ def _seed(text: str) -> int:
             f"{value} is {'negative' if value < 0 else 'too large'}; give a seed in [0, {MAX_SEED}]"
         )
     return value
+
+
+def _decision_hz(text: str) -> int:
+    try:
+        return check_decision_hz(_int(text), "decision rate")
+    except RateError as exc:
+        raise argparse.ArgumentTypeError(str(exc).partition(": ")[2]) from None
 
 
 def _check_seed_range(seed: int, episodes: int) -> None:
@@ -238,23 +251,42 @@ def _add_ray_option(p: argparse.ArgumentParser) -> None:
                    "(default: local worker processes)")
 
 
+def _add_rate_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--decision-hz", type=_decision_hz, default=None, metavar="HZ",
+                   help="decision rate of the loop ("
+                   + ", ".join(str(hz) for hz in SUPPORTED_DECISION_HZ) + " Hz); the "
+                   "joint-step bound (2.5 rad/s x period), the sensor rate and the watchdog "
+                   f"deadline follow it (default: the scene's [world] decision_hz, else "
+                   f"{DEFAULT_DECISION_HZ})")
+
+
+def _loop_hz(args: argparse.Namespace, scene: str) -> int:
+    """``--decision-hz``, else the scene's ``[world] decision_hz``, else 25 Hz."""
+    if args.decision_hz is not None:
+        return int(args.decision_hz)
+    from armreflex.sim.scene import load_scene  # deferred: numpy, for the episode commands
+
+    return load_scene(scene).decision_hz or DEFAULT_DECISION_HZ
+
+
 def _add_sensor_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sensor-rate-hz", type=float, default=25.0, metavar="HZ",
+    p.add_argument("--sensor-rate-hz", type=float, default=None, metavar="HZ",
                    help="obstacle sensor rate; planners see positions sampled at this rate "
-                   "and velocities estimated from them")
+                   "and velocities estimated from them (default: the decision rate)")
     p.add_argument("--sensor-noise-m", type=float, default=0.0, metavar="M",
                    help="Gaussian noise of each sensed position, per axis")
     p.add_argument("--dropout", type=float, default=0.0, metavar="P",
                    help="probability that a sensor sample is lost (the last one is held)")
 
 
-def _sensor(args: argparse.Namespace) -> Any:
+def _sensor(args: argparse.Namespace, decision_hz: int) -> Any:
     from armreflex.sim.sensor import SensorConfig, SensorConfigError
 
     options = {"rate_hz": "--sensor-rate-hz", "noise_m": "--sensor-noise-m",
                "dropout": "--dropout"}
+    rate = float(decision_hz) if args.sensor_rate_hz is None else args.sensor_rate_hz
     try:
-        return SensorConfig(args.sensor_rate_hz, args.sensor_noise_m, args.dropout)
+        return SensorConfig(rate, args.sensor_noise_m, args.dropout)
     except SensorConfigError as exc:
         field = str(exc).split()[1]
         raise OptionError(f"{options.get(field, field)}: {exc}") from None
@@ -286,7 +318,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     _check_seed_range(args.seed, args.episodes)
     if args.json:
         check_writable("--json", args.json)
-    sensor = _sensor(args)
+    decision_hz = _loop_hz(args, args.scene)
+    sensor = _sensor(args, decision_hz)
     from armreflex.app.evaluate import evaluate, format_table
     from armreflex.common.files import write_json
 
@@ -301,6 +334,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         ray_address=args.ray,
         realtime=args.realtime,
         sensor=sensor,
+        decision_hz=decision_hz,
     )
     print(format_table({args.planner: summary}, title=f"{args.planner} on {args.scene}"))
     if args.json:
@@ -314,7 +348,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from armreflex.app.demo import run_demo
 
     return run_demo(
-        scene=args.scene, seed=args.seed, planner=args.planner, backend=args.backend, out=args.out
+        scene=args.scene, seed=args.seed, planner=args.planner, backend=args.backend, out=args.out,
+        compare=args.compare, decision_hz=args.decision_hz,
     )
 
 
@@ -383,14 +418,22 @@ def build_parser() -> argparse.ArgumentParser:
                         help="debug logging, and full tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("demo", help="one seeded episode: metrics table, PNG plot and GIF")
-    p.add_argument("--scene", default="dynamic", help="scene name or TOML path")
-    p.add_argument("--seed", type=_seed, default=0, help="episode seed")
-    p.add_argument("--planner", choices=PLANNERS, default="hrl",
-                   help="planner; a missing model is an error, never a silent switch")
+    p = sub.add_parser("demo", help="the floor beside a planner on one hard seed: GIF and PNGs")
+    p.add_argument("--scene", default="dynamic-fast", help="scene name or TOML path")
+    p.add_argument("--seed", type=_seed, default=2241,
+                   help="episode seed, the same for both panels (the showcase: armreflex.app.demo)")
+    p.add_argument("--planner", choices=PLANNERS, default=None,
+                   help="planner (default: hrl; at a --decision-hz hrl was not trained at, the "
+                   "floor at 25 Hz beside the floor at that rate); a missing model is an "
+                   "error, never a silent switch")
     p.add_argument("--backend", choices=BACKENDS, default="fixed",
                    help="accelerator backend of the learned local layer")
-    p.add_argument("--out", default="out", help="output folder for demo.png and demo.gif")
+    _add_rate_option(p)
+    p.add_argument("--compare", action=argparse.BooleanOptionalAction, default=True,
+                   help="run the prior-only floor (apf) on the same seed in a panel beside it "
+                        "(default: True; --no-compare: the planner alone)")
+    p.add_argument("--out", default="out",
+                   help="output folder for demo.gif, demo.png and path_<planner>.png")
     _add_models_option(p)
     p.set_defaults(func=_cmd_demo)
 
@@ -412,11 +455,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", default=None,
                    help="write the aggregate and per-episode metrics to this JSON file")
     _add_ray_option(p)
+    _add_rate_option(p)
     _add_sensor_options(p)
     p.add_argument("--realtime", action="store_true",
-                   help="hold decisions that miss their 40 ms wall-clock deadline, as on a "
-                   "robot (default: count late decisions, never hold, so the rows do not "
-                   "depend on the machine's load)")
+                   help="hold decisions that miss their wall-clock deadline (the decision "
+                   "period), as on a robot (default: count late decisions, never hold, so the "
+                   "rows do not depend on the machine's load)")
     p.add_argument("--no-progress", "--quiet", dest="quiet", action="store_true",
                    help="no progress bar (as `armreflex train --no-progress`)")
     _add_models_option(p)
@@ -436,6 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="episodes of the headline cells (the floor and HRL on the headline scenes) "
                    "(default: 0, meaning --episodes)")
     p.add_argument("--fresh", action="store_true", help="ignore cached cells under OUT/cells")
+    _add_rate_option(p)
     p.add_argument("--prune", action="store_true",
                    help="after a full run, delete the cached blocks under OUT/cells it did not "
                    "use (old code or models, other episode counts)")
@@ -468,6 +513,10 @@ def build_parser() -> argparse.ArgumentParser:
         add_hw_parser = None
     if add_hw_parser is not None:
         add_hw_parser(sub)
+
+    from armreflex.app.report.commands import add_report_parser  # light: no simulator
+
+    add_report_parser(sub)
     return parser
 
 

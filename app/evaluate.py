@@ -8,6 +8,12 @@ metrics come from :mod:`armreflex.sim.metrics` only.
 With several workers, the worker processes ignore SIGINT: a Ctrl-C reaches
 the parent, which stops every worker before re-raising
 :class:`KeyboardInterrupt` (the CLI turns it into exit status 130).
+
+The decision rate is one setting of the loop (:mod:`armreflex.sim.rates`): the one asked
+for (``decision_hz``), else the scene's ``[world] decision_hz``, else 25 Hz
+(:func:`loop_decision_hz`). The world, the planner (through
+:attr:`~armreflex.sw.planners.PlannerOptions.decision_period_s`) and, unless set apart,
+the sensor run at it.
 """
 
 from __future__ import annotations
@@ -22,16 +28,24 @@ import sys
 import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, fields
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 from typing import Any
 
 from armreflex.common.files import MODELS_ENV
 from armreflex.sim.metrics import EpisodeMetrics, aggregate
+from armreflex.sim.rates import (
+    DEFAULT_DECISION_HZ,
+    REFERENCE_PERIOD_S,
+    check_decision_hz,
+    decision_hz_of,
+    decision_period_s,
+)
 from armreflex.sim.scene import Scene, load, load_scene
 from armreflex.sim.sensor import SensorConfig
 from armreflex.sim.world import World, WorldConfig
 from armreflex.sw.episode import make_planner, run_episode
+from armreflex.sw.planners import PlannerOptions
 
 logger = logging.getLogger(__name__)
 
@@ -67,6 +81,33 @@ def episode_metrics(row: dict[str, Any]) -> EpisodeMetrics:
     return EpisodeMetrics(**{k: row[k] for k in METRIC_FIELDS})
 
 
+def loop_decision_hz(decision_hz: int | None, scene: Scene,
+                     options: PlannerOptions | None = None) -> int:
+    """The loop's decision rate, Hz: ``decision_hz``, else a period set in ``options``,
+    else the scene's ``[world] decision_hz``, else :data:`~armreflex.sim.rates.DEFAULT_DECISION_HZ`.
+
+    Raises
+    ------
+    RateError
+        A rate the tools do not support (:func:`armreflex.sim.rates.check_decision_hz`).
+    """
+    if decision_hz is not None:
+        return check_decision_hz(decision_hz, "decision_hz")
+    if options is not None and options.decision_period_s != REFERENCE_PERIOD_S:
+        return check_decision_hz(round(decision_hz_of(options.decision_period_s), 6),
+                                 "PlannerOptions.decision_period_s")
+    return scene.decision_hz or DEFAULT_DECISION_HZ
+
+
+def loop_options(options: PlannerOptions | None, decision_hz: int) -> PlannerOptions:
+    """``options`` (default: the deployed planner's) at the loop's decision rate."""
+    period = decision_period_s(decision_hz)
+    options = options if options is not None else PlannerOptions()
+    if options.decision_period_s == period:
+        return options
+    return replace(options, decision_period_s=period)
+
+
 def _ignore_sigint() -> None:
     """Worker initialiser: leave Ctrl-C to the parent, which stops the workers."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -89,13 +130,15 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
 
 def _run_chunk(planner_name: str, backend: str, scene_src: Scene | str,
                seeds: Sequence[int], realtime: bool = False,
-               sensor: SensorConfig | None = None) -> list[dict]:
+               sensor: SensorConfig | None = None,
+               options: PlannerOptions | None = None) -> list[dict]:
     import torch
 
     torch.set_num_threads(1)
     scene = load(scene_src)
-    world = World(WorldConfig(sensor=sensor or SensorConfig()))
-    planner = make_planner(planner_name, backend, realtime=realtime)
+    period = (options or PlannerOptions()).decision_period_s
+    world = World(WorldConfig(decision_period_s=period, sensor=sensor))
+    planner = make_planner(planner_name, backend, realtime=realtime, options=options)
     gc.collect()
     gc.freeze()  # keep a full collection of the loaded models out of a decision
     out = []
@@ -120,6 +163,8 @@ def evaluate(
     ray_address: str | None = None,
     realtime: bool = False,
     sensor: SensorConfig | None = None,
+    options: PlannerOptions | None = None,
+    decision_hz: int | None = None,
 ) -> dict[str, Any]:
     """Evaluate one planner on one scene over seeded episodes.
 
@@ -151,7 +196,14 @@ def evaluate(
         machine's load.
     sensor : SensorConfig, optional
         The obstacle sensor planners see through (rate, noise, dropout;
-        default :class:`~armreflex.sim.sensor.SensorConfig`).
+        default: a noiseless sensor at the decision rate).
+    options : PlannerOptions, optional
+        The planner's settings beyond its name (:class:`armreflex.sw.planners.PlannerOptions`;
+        default: the deployed planner's). They travel to the worker processes, so their
+        hooks must be picklable.
+    decision_hz : int, optional
+        The loop's decision rate, Hz (default: :func:`loop_decision_hz`: the scene's,
+        else 25). A learned planner refuses a rate it was not trained at.
 
     Returns
     -------
@@ -177,7 +229,9 @@ def evaluate(
         workers = episodes
 
     src = load_scene(scene)  # validate before forking workers
-    probe = make_planner(planner, backend)  # fail fast on missing models
+    hz = loop_decision_hz(decision_hz, src, options)
+    options = loop_options(options, hz)
+    probe = make_planner(planner, backend, options=options)  # fail fast: models, rate
     close = getattr(probe, "close", None)
     if close is not None:
         close()
@@ -196,7 +250,7 @@ def evaluate(
             from armreflex.common.distributed import ray_map
 
             chunks = [seeds[j : j + RAY_CHUNK] for j in range(0, len(seeds), RAY_CHUNK)]
-            argsets = [(planner, backend, src, c, realtime, sensor) for c in chunks]
+            argsets = [(planner, backend, src, c, realtime, sensor, options) for c in chunks]
             for part in ray_map(_run_chunk, argsets,
                                 ray_address, num_cpus=workers if workers > 1 else None,
                                 on_result=lambda part: bar.update(len(part))):
@@ -204,7 +258,7 @@ def evaluate(
         elif workers <= 1:  # one world and planner per chunk, as in a worker
             for j in range(0, len(seeds), LOCAL_CHUNK):
                 part = _run_chunk(planner, backend, src.source, seeds[j : j + LOCAL_CHUNK],
-                                  realtime, sensor)
+                                  realtime, sensor, options)
                 results.extend(part)
                 bar.update(len(part))
         else:
@@ -215,7 +269,7 @@ def evaluate(
             pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
             try:
                 futures = [pool.submit(_run_chunk, planner, backend, src.source, c, realtime,
-                                       sensor)
+                                       sensor, options)
                            for c in small]
                 for fut in futures:
                     part = fut.result()
@@ -237,7 +291,9 @@ def evaluate(
         "seed": seed,
         "engine": "ray" if ray_address is not None else f"local x{workers}",
         "realtime": realtime,
-        "sensor": asdict(sensor or SensorConfig()),
+        "decision_hz": hz,
+        "sensor": asdict(WorldConfig(decision_period_s=options.decision_period_s,
+                                     sensor=sensor).sensor_config),
         "wall_time_s": round(time.perf_counter() - t0, 2),
         "aggregate": aggregate(metrics),
         "per_episode": results,

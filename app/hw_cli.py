@@ -4,7 +4,12 @@ Register with :func:`add_hw_parser`; every subcommand sets ``func`` (returns
 an exit code: 0 success, 1 ``hw verify`` found mismatches, 2 bad input or a
 tool failure, with a one-line message). Without ``--image`` the commands use
 ``models/local_sac_image.npz`` when it exists, else a seeded random image of
-the shipped shape, and say which.
+the shipped shape, and say which. ``--interlock ssm`` (or ``radii``) runs the
+image's actor under that interlock instead of its own (SSM: the shipped SSM
+settings with the arm's sphere radii); an image whose interlock checks less
+than the shipped one is refused unless ``--allow-weak-interlock`` asks for it.
+``hw build`` places one nextpnr seed by default (the report's packed seed,
+``board.DEFAULT_BUILD_SEED``), ``hw report`` three (``board.DEFAULT_SEEDS``).
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from pathlib import Path
 
 from armreflex.common.files import models_dir, write_atomic, write_json
 from armreflex.hw_model.image import AcceleratorImage, ImageError, load_image, random_image
+from armreflex.hw_model.interlock import InterlockConfig
 from armreflex.rtl.gateware.schedule import DEFAULT_LANES
 from armreflex.sw.observation import OBS_DIM, OBS_LAYOUT_VERSION
 
@@ -23,8 +29,21 @@ SHIPPED_HIDDEN = (64, 64)
 RANDOM_SEED = 0
 
 
-def default_image(path: str | None) -> tuple[AcceleratorImage, str]:
+INTERLOCK_CHOICES = ("image", "radii", "ssm")
+
+
+def default_image(path: str | None, interlock: str = "image",
+                  allow_weak_interlock: bool = False) -> tuple[AcceleratorImage, str]:
     """The image named by ``--image``, else the shipped one, else a seeded random one.
+
+    Parameters
+    ----------
+    path : str or None
+        ``--image``.
+    interlock : str
+        ``"image"`` (its own), ``"radii"`` or ``"ssm"`` (:func:`with_mode`).
+    allow_weak_interlock : bool
+        Load an image whose interlock checks less than the shipped one.
 
     Returns
     -------
@@ -32,17 +51,44 @@ def default_image(path: str | None) -> tuple[AcceleratorImage, str]:
         The image and a one-line note of where it came from.
     """
     if path:
-        img = load_image(path)
-        return img, f"image {path}{_layout_note(img)}"
+        img = load_image(path, allow_weak_interlock=allow_weak_interlock)
+        img, how = with_mode(img, interlock)
+        return img, f"image {path}{how}{_layout_note(img)}"
     shipped = models_dir() / SHIPPED_IMAGE
     if shipped.exists():
-        img = load_image(shipped)
-        return img, f"shipped image {_shown(shipped)}{_layout_note(img)}"
-    img = random_image(OBS_DIM, SHIPPED_HIDDEN, RANDOM_SEED,
-                       obs_layout_version=OBS_LAYOUT_VERSION)
+        img, how = with_mode(load_image(shipped, allow_weak_interlock=allow_weak_interlock),
+                             interlock)
+        return img, f"shipped image {_shown(shipped)}{how}{_layout_note(img)}"
+    img, how = with_mode(random_image(OBS_DIM, SHIPPED_HIDDEN, RANDOM_SEED,
+                                      obs_layout_version=OBS_LAYOUT_VERSION), interlock)
     note = (f"no {shipped}: seeded random image "
-            f"{OBS_DIM}-{'-'.join(map(str, SHIPPED_HIDDEN))}-6 (seed {RANDOM_SEED})")
+            f"{OBS_DIM}-{'-'.join(map(str, SHIPPED_HIDDEN))}-6 (seed {RANDOM_SEED}){how}")
     return img, note
+
+
+def with_mode(img: AcceleratorImage, interlock: str) -> tuple[AcceleratorImage, str]:
+    """``img`` under the interlock ``--interlock`` asks for, and a note (empty if unchanged).
+
+    ``"ssm"`` gives an image of another mode the shipped SSM settings
+    (:class:`InterlockConfig`'s) with the arm's sphere radii and the image's
+    counts and slow factor; ``"radii"`` the shipped radii.
+    """
+    if interlock not in INTERLOCK_CHOICES:
+        raise ValueError(f"--interlock {interlock!r}: choose one of {INTERLOCK_CHOICES}")
+    if interlock in ("image", img.interlock_mode):
+        return img, ""
+    counts = {"n_spheres": img.n_spheres, "n_obstacles": img.n_obstacles,
+              "slow_factor": img.interlock.slow_factor}
+    if interlock == "radii":
+        return img.with_interlock(InterlockConfig(**counts)), ", under the shipped radii"
+    from armreflex.sim.kinematics import SPHERE_RADII_M  # the arm model, for its radii
+
+    if img.n_spheres != len(SPHERE_RADII_M):
+        raise ValueError(f"--interlock ssm: the image has {img.n_spheres} spheres, the arm "
+                         f"model {len(SPHERE_RADII_M)}")
+    cfg = InterlockConfig(mode="ssm", sphere_radii_m=tuple(float(r) for r in SPHERE_RADII_M),
+                          **counts)
+    return img.with_interlock(cfg), ", under SSM (the shipped SSM settings)"
 
 
 def _shown(path: Path) -> str:
@@ -65,10 +111,19 @@ def _layout_note(img: AcceleratorImage) -> str:
             f"v{OBS_LAYOUT_VERSION}: the backends would refuse it)")
 
 
+def _image_of(args: argparse.Namespace) -> tuple[AcceleratorImage, str]:
+    """The command's image (:func:`default_image`), checked against ``--lanes``."""
+    img, note = default_image(args.image, args.interlock, args.allow_weak_interlock)
+    if img.ssm is not None and args.lanes > MAX_LANES - 1:
+        raise ValueError(f"--lanes {args.lanes}: with SSM the interlock takes four of the 28 "
+                         f"MULT18, so at most {MAX_LANES - 1} lanes")
+    return img, note
+
+
 def _export(args: argparse.Namespace) -> int:
     from armreflex.rtl.flow.export import export_verilog
 
-    img, note = default_image(args.image)
+    img, note = _image_of(args)
     print(f"using {note}")
     path = export_verilog(img, args.out, lanes=args.lanes)
     print(f"wrote {path} ({args.lanes} lanes, actor {'-'.join(map(str, img.layer_sizes))})")
@@ -79,7 +134,7 @@ def _verify(args: argparse.Namespace) -> int:
     from armreflex.rtl.harness import runner as cosim
     from armreflex.rtl.harness import vectors
 
-    img, note = default_image(args.image)
+    img, note = _image_of(args)
     print(f"using {note}")
     print(f"interlock: {img.interlock.summary()}")
     vec = vectors.random_vectors(img, args.vectors, args.seed)
@@ -96,7 +151,7 @@ def _verify(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from armreflex.rtl.flow import board, synth
 
-    img, note = default_image(args.image)
+    img, note = _image_of(args)
     print(f"using {note}")
     out = Path(args.out)
     seeds, clk = _board_args(args)
@@ -129,7 +184,8 @@ def _report(args: argparse.Namespace) -> int:
 
 
 MAX_LANES = 25
-"""Cap on MAC lanes: each takes a MULT18, the LFE5U-25F has 28 and the interlock needs three."""
+"""Cap on MAC lanes: each takes a MULT18, the LFE5U-25F has 28 and the interlock needs three
+(four with SSM: 24 lanes at most then)."""
 MAX_VECTORS = 100_000
 """Cap on co-simulation vectors (about an hour of Icarus)."""
 BOARDS = ("ulx3s-25f",)
@@ -138,6 +194,20 @@ BOARDS = ("ulx3s-25f",)
 def _lanes(text: str) -> int:
     return _bounded_int(text, 1, MAX_LANES, "the LFE5U-25F has 28 MULT18 and the interlock "
                         "needs three")
+
+
+def _seed(text: str) -> int:
+    return _bounded_int(text, 0, 1 << 31, "a nextpnr seed")
+
+
+def _interlock_options(p: argparse.ArgumentParser) -> None:
+    """``--interlock`` and ``--allow-weak-interlock`` (every hw command)."""
+    p.add_argument("--interlock", choices=INTERLOCK_CHOICES, default="image",
+                   help="run the actor under its own interlock (default), the shipped fixed "
+                        "radii, or speed-and-separation monitoring")
+    p.add_argument("--allow-weak-interlock", action="store_true",
+                   help="load an image whose interlock checks less than the shipped one "
+                        "(an ablation)")
 
 
 def _vectors(text: str) -> int:
@@ -157,9 +227,9 @@ def _bounded_int(text: str, lo: int, hi: int, why: str) -> int:
 def _build(args: argparse.Namespace) -> int:
     from armreflex.rtl.flow import board
 
-    img, note = default_image(args.image)
+    img, note = _image_of(args)
     print(f"using {note}")
-    seeds, clk = _board_args(args)
+    seeds, clk = _board_args(args, build=True)
     print(f"building {args.board}: {args.lanes} lanes at {clk / 1e6:g} MHz, nextpnr seeds "
           f"{' '.join(map(str, seeds))} (synthesis and each seed take minutes)...",
           flush=True)
@@ -182,19 +252,27 @@ def _board_options(p: argparse.ArgumentParser, board_required: bool = False) -> 
                    help="the board" + ("" if board_required else f" (default {BOARDS[0]})"))
     p.add_argument("--lanes", type=_lanes, default=DEFAULT_LANES,
                    help=f"MAC lanes, 1..{MAX_LANES} (default {DEFAULT_LANES})")
-    p.add_argument("--seeds", type=int, nargs="+", default=None,
-                   help="nextpnr seeds; Fmax is reported as min/median/max (default 1 2 3)")
+    p.add_argument("--seeds", type=_seed, nargs="+", default=None,
+                   help="nextpnr seeds, placed side by side on the cores; Fmax is reported as "
+                        "min/median/max (default: " + ("one, the shipped report's packed seed "
+                        "3)" if board_required else "1 2 3)"))
     p.add_argument("--sys-clk-mhz", type=float, default=None,
                    help="system clock made by the PLL from 25 MHz, exact dividers only "
                         "(default: the board top's, 81.25)")
 
 
-def _board_args(args: argparse.Namespace) -> tuple[list[int], float]:
-    """The nextpnr seeds and the system clock in Hz, the flow's defaults filled in."""
-    from armreflex.rtl.flow.board import DEFAULT_SEEDS
+def _board_args(args: argparse.Namespace, build: bool = False) -> tuple[list[int], float]:
+    """The nextpnr seeds and the system clock in Hz, the flow's defaults filled in.
+
+    ``hw build`` places one seed by default (``board.DEFAULT_BUILD_SEED``, the
+    shipped report's packed seed): one placement makes a bitstream. ``hw
+    report`` places ``board.DEFAULT_SEEDS`` for the median.
+    """
+    from armreflex.rtl.flow.board import DEFAULT_BUILD_SEED, DEFAULT_SEEDS
     from armreflex.rtl.gateware.board_top import DEFAULT_SYS_CLK_HZ
 
-    seeds = list(args.seeds) if args.seeds else list(DEFAULT_SEEDS)
+    default = [DEFAULT_BUILD_SEED] if build else list(DEFAULT_SEEDS)
+    seeds = list(dict.fromkeys(args.seeds)) if args.seeds else default
     clk = args.sys_clk_mhz * 1e6 if args.sys_clk_mhz else DEFAULT_SYS_CLK_HZ
     return seeds, clk
 
@@ -235,6 +313,7 @@ def add_hw_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--lanes", type=_lanes, default=DEFAULT_LANES,
                    help=f"MAC lanes, 1..{MAX_LANES} (default {DEFAULT_LANES})")
+    _interlock_options(p)
     p.set_defaults(func=_guard(_export))
 
     p = sub.add_parser("verify", help="co-simulate on Icarus and compare bit for bit")
@@ -245,6 +324,7 @@ def add_hw_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--lanes", type=_lanes, default=DEFAULT_LANES,
                    help=f"MAC lanes, 1..{MAX_LANES} (default {DEFAULT_LANES})")
     p.add_argument("--no-backpressure", action="store_true", help="no random stalls")
+    _interlock_options(p)
     p.set_defaults(func=_guard(_verify))
 
     p = sub.add_parser("report", help="in-context synthesis + timing report over nextpnr "
@@ -254,6 +334,7 @@ def add_hw_parser(subparsers) -> argparse.ArgumentParser:
     _board_options(p)
     p.add_argument("--baseline", action="store_true",
                    help="also rewrite synth_baseline.json (the drift tests' reference)")
+    _interlock_options(p)
     p.set_defaults(func=_guard(_report))
 
     p = sub.add_parser("build", help="bitstream for a board with the SPI host link, "
@@ -261,6 +342,7 @@ def add_hw_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--image", default=None, help="image (default: shipped or seeded random)")
     _board_options(p, board_required=True)
+    _interlock_options(p)
     p.set_defaults(func=_guard(_build))
     return hw
 

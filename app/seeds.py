@@ -23,9 +23,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from armreflex.app.bench_tables import FLOOR
 from armreflex.app.evaluate import models_override
 from armreflex.app.paper import LABELS
 from armreflex.common.files import cache_dir, models_dir
+from armreflex.sw.controller import SPECS
 
 if TYPE_CHECKING:
     from armreflex.app.bench import Bench
@@ -64,8 +66,6 @@ def seed_actors(planner: str, models: Path | None = None) -> dict[int, Path]:
     ValueError
         A seed's actor without its accelerator image.
     """
-    from armreflex.sw.controller import SPECS
-
     models = models_dir(models)
     spec = SPECS[planner]
     stem = Path(spec.actor).stem
@@ -90,8 +90,6 @@ def seed_models_dir(planner: str, seed: int, models: Path | None = None) -> Path
     a link to each of the shipped files, the planner's actor and image linked
     to the seed's instead.
     """
-    from armreflex.sw.controller import SPECS
-
     models = models_dir(models).resolve()
     if seed == 0:
         return models
@@ -150,8 +148,6 @@ def table_seeds(bench: Bench, planners: Sequence[str] = SEED_PLANNERS,
         "collision_moving": [mean, lo, hi], "floor": aggregate}}}`` (the floor on the same
         seeds), also stored as ``bench.data["seeds"]``.
     """
-    from armreflex.app.bench import FLOOR
-
     n = min(bench.target_episodes, SEED_EPISODES)
     actors = {p: seed_actors(p) for p in planners}
     seeds = sorted({s for a in actors.values() for s in a})

@@ -17,6 +17,7 @@ compiled simulations.
 
 from __future__ import annotations
 
+import importlib.resources
 import json
 import os
 import tempfile
@@ -111,10 +112,8 @@ def models_dir(override: str | os.PathLike | None = None) -> Path:
     env = os.environ.get(MODELS_ENV, "")
     if env:
         return Path(env)
-    from importlib.resources import files
-
     try:
-        return Path(str(files("armreflex.models")))
+        return Path(str(importlib.resources.files("armreflex.models")))
     except ModuleNotFoundError:  # not installed with its models: a source tree on sys.path
         return Path(__file__).resolve().parents[1] / "models"
 

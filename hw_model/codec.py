@@ -10,6 +10,16 @@ Geometry order (int16 words, ``pos_frac`` fraction bits, m):
 4. ``ceil(2M/16)`` valid words: bit ``b`` of word ``w`` is point ``16w + b``
    (points ``0..M-1`` current, ``M..2M-1`` predicted).
 
+An SSM image (:mod:`armreflex.hw_model.interlock`, ``mode = "ssm"``) takes
+instead:
+
+1. S sphere centres, x y z each;
+2. S sphere reach words ``W_i`` (the step's sphere velocity times
+   ``T_r + T_s/2``, :func:`~armreflex.hw_model.interlock.quantize_reach`);
+3. M current obstacle centres;
+4. M obstacle reach words ``U_j`` (the sensed velocity times ``T_r + T_s``);
+5. ``ceil(M/16)`` valid words (bit ``b`` of word ``w``: obstacle ``16w + b``).
+
 A **reply** is the gated action words, the :class:`~armreflex.hw_model.interlock.Status`,
 the smallest squared distance and, from hardware, the cycle count.
 
@@ -39,19 +49,32 @@ REQUEST_HEADER_WORDS = 2
 REPLY_HEADER_WORDS = 3
 NO_CYCLES = -1
 
-__all__ = ["END_OF_SESSION", "Reply", "Request", "decode_geometry", "encode_geometry",
-           "evaluate", "geometry_length", "quantize_request", "read_request", "reply_of",
-           "valid_words"]
+__all__ = ["END_OF_SESSION", "Reply", "Request", "decode_geometry", "decode_ssm_geometry",
+           "encode_geometry", "encode_ssm_geometry", "evaluate", "geometry_length",
+           "image_geometry_length", "interlock_of", "quantize_geometry", "quantize_request",
+           "read_request", "reply_of", "valid_words"]
 
 
-def geometry_length(n_spheres: int, n_obstacles: int) -> int:
-    """Geometry words per decision for S spheres and M obstacles."""
+def geometry_length(n_spheres: int, n_obstacles: int, mode: str = "radii") -> int:
+    """Geometry words per decision for S spheres and M obstacles under ``mode``.
+
+    Both modes carry ``3S + 6M`` coordinate words (radii: the predicted
+    positions, SSM: the sphere and obstacle reaches instead, ``6S + 6M``).
+    """
+    if mode == "ssm":
+        return 6 * n_spheres + 6 * n_obstacles + valid_words(n_obstacles, mode)
     return 3 * n_spheres + 6 * n_obstacles + valid_words(n_obstacles)
 
 
-def valid_words(n_obstacles: int) -> int:
-    """Words that carry the ``2M`` valid bits."""
-    return -(-2 * n_obstacles // 16)
+def image_geometry_length(image: AcceleratorImage) -> int:
+    """Geometry words per decision of ``image`` (its S, M and interlock mode)."""
+    return geometry_length(image.n_spheres, image.n_obstacles, image.interlock_mode)
+
+
+def valid_words(n_obstacles: int, mode: str = "radii") -> int:
+    """Words that carry the valid bits: ``2M`` of them (radii), ``M`` (SSM)."""
+    bits = n_obstacles if mode == "ssm" else 2 * n_obstacles
+    return -(-bits // 16)
 
 
 def _to_s16(v: np.ndarray) -> np.ndarray:
@@ -77,6 +100,9 @@ def encode_geometry(image: AcceleratorImage, spheres_int: np.ndarray, obstacles_
     -------
     ndarray of int64 (..., geometry_length(S, M))
     """
+    if image.ssm is not None:
+        raise ValueError("encode_geometry: an SSM image takes encode_ssm_geometry "
+                         "(reach words instead of predicted positions)")
     S, M = image.n_spheres, image.n_obstacles
     s = np.asarray(spheres_int, dtype=np.int64)
     o = np.asarray(obstacles_int, dtype=np.int64)
@@ -88,12 +114,90 @@ def encode_geometry(image: AcceleratorImage, spheres_int: np.ndarray, obstacles_
     for a, what in ((s, "sphere centres"), (o, "obstacle positions")):
         if a.size and (a.min() < fmt.INT16_MIN or a.max() > fmt.INT16_MAX):
             raise ValueError(f"geometry: {what} outside int16")
-    nvw = valid_words(M)
-    bits = np.zeros((*batch, 16 * nvw), dtype=np.int64)
-    bits[..., : 2 * M] = v.reshape(*batch, 2 * M)
-    weights = np.int64(1) << np.arange(16, dtype=np.int64)
-    vw = _to_s16((bits.reshape(*batch, nvw, 16) * weights).sum(axis=-1))
+    vw = _valid_words(v.reshape(*batch, 2 * M))
     return np.concatenate([s.reshape(*batch, 3 * S), o.reshape(*batch, 6 * M), vw], axis=-1)
+
+
+def _valid_words(bits_in: np.ndarray) -> np.ndarray:
+    """Pack (..., n) valid bits into ceil(n/16) int16 words, bit b of word w = point 16w + b."""
+    batch, n = bits_in.shape[:-1], bits_in.shape[-1]
+    nvw = -(-n // 16)
+    bits = np.zeros((*batch, 16 * nvw), dtype=np.int64)
+    bits[..., :n] = bits_in
+    weights = np.int64(1) << np.arange(16, dtype=np.int64)
+    return _to_s16((bits.reshape(*batch, nvw, 16) * weights).sum(axis=-1))
+
+
+def _valid_bits(vw: np.ndarray, n: int) -> np.ndarray:
+    """Inverse of :func:`_valid_words`: the first ``n`` bits, (..., n) bool."""
+    vw = np.asarray(vw, dtype=np.int64) & 0xFFFF
+    bits = (vw[..., :, None] >> np.arange(16, dtype=np.int64)) & 1
+    return bits.reshape(*vw.shape[:-1], -1)[..., :n].astype(bool)
+
+
+def encode_ssm_geometry(image: AcceleratorImage, spheres_int: np.ndarray,
+                        sphere_reach_int: np.ndarray, obstacles_int: np.ndarray,
+                        obstacle_reach_int: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Geometry words of one decision or a batch for an SSM image.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        An SSM image (S, M).
+    spheres_int, sphere_reach_int : ndarray (..., S, 3)
+        Arm-sphere centres and reach words, int16 values.
+    obstacles_int, obstacle_reach_int : ndarray (..., M, 3)
+        Current obstacle centres and reach words, int16 values.
+    valid : ndarray of bool (..., M)
+        Valid bit of every obstacle.
+
+    Returns
+    -------
+    ndarray of int64 (..., image_geometry_length(image))
+    """
+    if image.ssm is None:
+        raise ValueError("encode_ssm_geometry: the image's interlock is not in SSM mode")
+    S, M = image.n_spheres, image.n_obstacles
+    s, w = np.asarray(spheres_int, dtype=np.int64), np.asarray(sphere_reach_int, dtype=np.int64)
+    o = np.asarray(obstacles_int, dtype=np.int64)
+    u = np.asarray(obstacle_reach_int, dtype=np.int64)
+    v = np.asarray(valid, dtype=bool)
+    batch = s.shape[:-2]
+    if s.shape[-2:] != (S, 3) or w.shape != s.shape or o.shape != (*batch, M, 3) \
+            or u.shape != o.shape or v.shape != (*batch, M):
+        raise ValueError(f"SSM geometry needs spheres and reaches (...,{S},3), obstacles and "
+                         f"reaches (...,{M},3) and valid (...,{M}); got {s.shape}, {w.shape}, "
+                         f"{o.shape}, {u.shape}, {v.shape}")
+    for a, what in ((s, "sphere centres"), (w, "sphere reaches"), (o, "obstacle positions"),
+                    (u, "obstacle reaches")):
+        if a.size and (a.min() < fmt.INT16_MIN or a.max() > fmt.INT16_MAX):
+            raise ValueError(f"geometry: {what} outside int16")
+    return np.concatenate([s.reshape(*batch, 3 * S), w.reshape(*batch, 3 * S),
+                           o.reshape(*batch, 3 * M), u.reshape(*batch, 3 * M),
+                           _valid_words(v)], axis=-1)
+
+
+def decode_ssm_geometry(image: AcceleratorImage, geo: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse of :func:`encode_ssm_geometry`.
+
+    Returns
+    -------
+    spheres, sphere_reach : ndarray of int64 (..., S, 3)
+    obstacles, obstacle_reach : ndarray of int64 (..., M, 3)
+    valid : ndarray of bool (..., M)
+    """
+    S, M = image.n_spheres, image.n_obstacles
+    g = np.asarray(geo, dtype=np.int64)
+    n = image_geometry_length(image)
+    if image.ssm is None or g.shape[-1] != n:
+        raise ValueError(f"SSM geometry has {g.shape[-1]} words, S={S}, M={M} need {n}")
+    batch = g.shape[:-1]
+    cut = np.cumsum([3 * S, 3 * S, 3 * M, 3 * M])
+    parts = np.split(g, cut, axis=-1)
+    s, w = (x.reshape(*batch, S, 3) for x in parts[:2])
+    o, u = (x.reshape(*batch, M, 3) for x in parts[2:4])
+    return s, w, o, u, _valid_bits(parts[4], M)
 
 
 def decode_geometry(image: AcceleratorImage, geo: np.ndarray
@@ -114,6 +218,8 @@ def decode_geometry(image: AcceleratorImage, geo: np.ndarray
     valid : ndarray of bool (..., 2, M)
     """
     S, M = image.n_spheres, image.n_obstacles
+    if image.ssm is not None:
+        raise ValueError("decode_geometry: an SSM image takes decode_ssm_geometry")
     g = np.asarray(geo, dtype=np.int64)
     n = geometry_length(S, M)
     if g.shape[-1] != n:
@@ -121,9 +227,7 @@ def decode_geometry(image: AcceleratorImage, geo: np.ndarray
     batch = g.shape[:-1]
     spheres = g[..., : 3 * S].reshape(*batch, S, 3)
     obstacles = g[..., 3 * S: 3 * S + 6 * M].reshape(*batch, 2, M, 3)
-    vw = g[..., 3 * S + 6 * M:] & 0xFFFF
-    bits = (vw[..., :, None] >> np.arange(16, dtype=np.int64)) & 1
-    valid = bits.reshape(*batch, -1)[..., : 2 * M].reshape(*batch, 2, M).astype(bool)
+    valid = _valid_bits(g[..., 3 * S + 6 * M:], 2 * M).reshape(*batch, 2, M)
     return spheres, obstacles, valid
 
 
@@ -226,14 +330,55 @@ class Reply:
         return cls(w[REPLY_HEADER_WORDS:], status, int(w[1]), cycles)
 
 
+def quantize_geometry(image: AcceleratorImage, spheres_m: np.ndarray, obstacles_m: np.ndarray,
+                      valid: np.ndarray, sphere_vel_mps: np.ndarray | None = None,
+                      obstacle_vel_mps: np.ndarray | None = None) -> np.ndarray:
+    """Quantise one decision's (or a batch's) interlock inputs into geometry words.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        Position format and interlock mode.
+    spheres_m : ndarray (..., S, 3)
+        Arm-sphere centres, m.
+    obstacles_m : ndarray (..., 2, M, 3)
+        Current and predicted obstacle centres, m (SSM uses the current row).
+    valid : ndarray of bool (..., 2, M)
+        Valid rows (SSM uses the current row).
+    sphere_vel_mps : ndarray (..., S, 3), optional
+        SSM: each arm sphere's velocity under the step being judged, m/s
+        (ignored by a radii image).
+    obstacle_vel_mps : ndarray (..., M, 3), optional
+        SSM: each obstacle's sensed velocity, m/s (ignored by a radii image).
+
+    Returns
+    -------
+    ndarray of int64 (..., image_geometry_length(image))
+    """
+    sph = il.quantize_positions(image, spheres_m)
+    if image.ssm is None:
+        return encode_geometry(image, sph, il.quantize_positions(image, obstacles_m), valid)
+    if sphere_vel_mps is None or obstacle_vel_mps is None:
+        raise ValueError("quantize_geometry: an SSM image needs sphere_vel_mps and "
+                         "obstacle_vel_mps")
+    ob = np.asarray(obstacles_m, dtype=np.float64)
+    return encode_ssm_geometry(
+        image, sph, il.quantize_reach(image, sphere_vel_mps, "sphere"),
+        il.quantize_positions(image, ob[..., 0, :, :]),
+        il.quantize_reach(image, obstacle_vel_mps, "obstacle"),
+        np.asarray(valid, dtype=bool)[..., 0, :])
+
+
 def quantize_request(image: AcceleratorImage, obs: np.ndarray, spheres_m: np.ndarray,
-                     obstacles_m: np.ndarray, valid: np.ndarray) -> Request:
+                     obstacles_m: np.ndarray, valid: np.ndarray,
+                     sphere_vel_mps: np.ndarray | None = None,
+                     obstacle_vel_mps: np.ndarray | None = None) -> Request:
     """Quantise one decision's float inputs into a request.
 
     Parameters
     ----------
     image : AcceleratorImage
-        Input scaling and position format.
+        Input scaling, position format and interlock mode.
     obs : ndarray (D_0,)
         Encoded observation (``armreflex.sw.observation``).
     spheres_m : ndarray (S, 3)
@@ -242,19 +387,40 @@ def quantize_request(image: AcceleratorImage, obs: np.ndarray, spheres_m: np.nda
         Current and predicted obstacle centres, m.
     valid : ndarray of bool (2, M)
         Valid rows.
+    sphere_vel_mps, obstacle_vel_mps : ndarray, optional
+        SSM only: see :func:`quantize_geometry`.
 
     Returns
     -------
     Request
     """
     x = mlp.quantize_input(image, np.asarray(obs, dtype=np.float64)[None])[0]
-    geo = encode_geometry(image, il.quantize_positions(image, spheres_m),
-                          il.quantize_positions(image, obstacles_m), valid)
+    geo = quantize_geometry(image, spheres_m, obstacles_m, valid, sphere_vel_mps,
+                            obstacle_vel_mps)
     return Request(x, geo)
 
 
-def evaluate(image: AcceleratorImage, obs_int: np.ndarray, geo: np.ndarray
-             ) -> dict[str, np.ndarray]:
+def interlock_of(image: AcceleratorImage, geo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """hw_model's interlock answer to a batch of geometries, either mode.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        The interlock.
+    geo : ndarray (B, G)
+        Geometry words.
+
+    Returns
+    -------
+    status, min_d2 : ndarray of int64 (B,)
+    """
+    if image.ssm is not None:
+        return il.ssm_interlock(image, *decode_ssm_geometry(image, geo))
+    return il.interlock(image, *decode_geometry(image, geo))
+
+
+def evaluate(image: AcceleratorImage, obs_int: np.ndarray, geo: np.ndarray,
+             actor_int: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """hw_model's answer to a batch of requests (the normative outputs).
 
     Parameters
@@ -265,6 +431,10 @@ def evaluate(image: AcceleratorImage, obs_int: np.ndarray, geo: np.ndarray
         Observation words.
     geo : ndarray (B, G)
         Geometry words.
+    actor_int : ndarray (B, D_L), optional
+        :func:`armreflex.hw_model.mlp.forward_int` of ``obs_int`` when the
+        caller already has it (an SSM host computes the step before its sphere
+        velocities); not recomputed then.
 
     Returns
     -------
@@ -272,19 +442,30 @@ def evaluate(image: AcceleratorImage, obs_int: np.ndarray, geo: np.ndarray
         ``action`` (gated, (B, D_L)), ``actor`` (ungated, (B, D_L)),
         ``status`` (B,) and ``min_d2`` (B,).
     """
-    y = mlp.forward_int(image, obs_int)
-    spheres, obstacles, valid = decode_geometry(image, geo)
-    status, min_d2 = il.interlock(image, spheres, obstacles, valid)
+    y = mlp.forward_int(image, obs_int) if actor_int is None else np.asarray(actor_int,
+                                                                              dtype=np.int64)
+    status, min_d2 = interlock_of(image, geo)
     return {"action": il.gate(image, y, status), "actor": y, "status": status, "min_d2": min_d2}
 
 
-def reply_of(image: AcceleratorImage, request: Request) -> tuple[Reply, np.ndarray]:
+def reply_of(image: AcceleratorImage, request: Request, actor_int: np.ndarray | None = None
+             ) -> tuple[Reply, np.ndarray]:
     """hw_model's reply to one request, and the ungated actor output.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        The actor and interlock.
+    request : Request
+        The words.
+    actor_int : ndarray (D_L,), optional
+        The actor output of ``request.obs`` if already computed.
 
     Returns
     -------
     (Reply, ndarray of int64 (D_L,))
     """
-    out = evaluate(image, request.obs[None], request.geo[None])
+    y = None if actor_int is None else np.asarray(actor_int, dtype=np.int64)[None]
+    out = evaluate(image, request.obs[None], request.geo[None], y)
     return (Reply(out["action"][0], il.Status(int(out["status"][0])), int(out["min_d2"][0])),
             out["actor"][0])

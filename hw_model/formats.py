@@ -134,3 +134,26 @@ def quantize_float(x: np.ndarray, frac: int, bits: int) -> np.ndarray:
     lo, hi = int_range(bits)
     scaled = np.clip(np.floor(x * float(1 << frac) + 0.5), lo, hi)
     return scaled.astype(np.int64)
+
+
+def isqrt(x: np.ndarray) -> np.ndarray:
+    """Exact integer square root ``floor(sqrt(x))`` of non-negative integers below ``2**52``.
+
+    The float64 root is within one of the answer there; one correction each
+    way makes it exact (the RTL's digit-by-digit root gives the same value).
+
+    Parameters
+    ----------
+    x : ndarray of int64
+        Values, ``0 <= x < 2**52``.
+
+    Returns
+    -------
+    ndarray of int64
+    """
+    x = np.asarray(x, dtype=np.int64)
+    if x.size and (int(x.min()) < 0 or int(x.max()) >= 1 << 52):
+        raise ValueError("isqrt needs integers in [0, 2**52)")
+    r = np.floor(np.sqrt(x.astype(np.float64))).astype(np.int64)
+    r = np.where(r * r > x, r - 1, r)
+    return np.where((r + 1) * (r + 1) <= x, r + 1, r)

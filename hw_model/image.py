@@ -28,6 +28,24 @@ converts that scale into the action format. An image without the residual add
 is written exactly as before, as version 1, with none of those keys; a
 version-2 file is refused by loaders that predate it, which would otherwise
 drop the add without a word.
+
+**Speed-and-separation images** (format version 3). The header also carries
+``ssm``, an object of the integer SSM parameters
+(:class:`~armreflex.hw_model.interlock.SsmFields`: per-sphere radii, the
+obstacle radius, the margins in position units, ``T_r`` and ``T_s`` in µs,
+the closing-speed floor in mm/s, the retreat rule as 0/1); the residual keys
+are then present exactly when the add is on. A radii image is written as
+before (version 1 or 2, no ``ssm`` key), so a loader from before SSM refuses
+an SSM image instead of running it under the fixed radii.
+
+**Safety on load.** :func:`load_image` refuses an image whose interlock
+checks less than the shipped one (:func:`armreflex.hw_model.interlock.weakness`:
+a radius or an SSM margin below the defaults, a check off, a larger slow
+factor) unless ``allow_weak_interlock=True`` (an ablation asks for it
+explicitly). :func:`check_planner_image` (:func:`load_planner_image`) checks
+what only the running code knows: the observation layout version and the
+arm's sphere and obstacle counts (and SSM sphere radii), passed in by the
+planner, as hw_model imports nothing above it.
 """
 
 from __future__ import annotations
@@ -46,16 +64,23 @@ from armreflex.hw_model import formats as fmt
 from armreflex.hw_model.interlock import (  # noqa: F401 - STATUS_* re-exported for old callers
     D2_BITS,
     SLOW_FRAC,
+    SSM_MAX_DISTANCE_M,
+    SSM_MAX_SPEED_MPS,
+    SSM_MAX_TIME_S,
     STATUS_OK,
     STATUS_SLOW,
     STATUS_STOP,
     InterlockConfig,
+    SsmFields,
     Status,
+    weakness,
 )
 
 FORMAT_VERSION = 1  # images without the residual add (every image before it)
 RESIDUAL_FORMAT_VERSION = 2  # images with the residual add: version-1 readers refuse them
-FORMAT_VERSIONS = (FORMAT_VERSION, RESIDUAL_FORMAT_VERSION)
+SSM_FORMAT_VERSION = 3  # images with the SSM interlock: earlier readers refuse them
+FORMAT_VERSIONS = (FORMAT_VERSION, RESIDUAL_FORMAT_VERSION, SSM_FORMAT_VERSION)
+SSM_KEYS = tuple(f for f in SsmFields.__dataclass_fields__)
 RESIDUAL_KEYS = ("residual_index", "residual_gain", "residual_mul", "residual_shift")
 RESIDUAL_SHIFT_MAX = 30
 MAX_HEADER_BYTES = 1 << 16  # the shipped headers are ~1 kB
@@ -120,6 +145,10 @@ class AcceleratorImage:
     residual_mul, residual_shift : int
         The hint words in the action format, ``round_shift(x·mul, shift)``;
         ``1 <= mul <= 2**shift`` and ``shift <= 30`` (both 0 when off).
+    ssm : SsmFields or None
+        The speed-and-separation interlock's integers (SSM mode), or None
+        (fixed radii: ``stop_sq``/``slow_sq``). In SSM mode the radii fields
+        are stored but not used.
     """
 
     obs_layout_version: int
@@ -146,6 +175,7 @@ class AcceleratorImage:
     residual_gain: float = 0.0
     residual_mul: int = 0
     residual_shift: int = 0
+    ssm: SsmFields | None = None
 
     # -- derived shapes -------------------------------------------------
     @property
@@ -182,8 +212,15 @@ class AcceleratorImage:
 
     @property
     def format_version(self) -> int:
-        """File format version: 2 with the residual add, else 1 (files as before it)."""
+        """File format version: 3 with SSM, else 2 with the residual add, else 1."""
+        if self.ssm is not None:
+            return SSM_FORMAT_VERSION
         return RESIDUAL_FORMAT_VERSION if self.residual else FORMAT_VERSION
+
+    @property
+    def interlock_mode(self) -> str:
+        """``"ssm"`` or ``"radii"``."""
+        return "radii" if self.ssm is None else "ssm"
 
     @property
     def lut_amplitude_rad(self) -> float:
@@ -211,7 +248,28 @@ class AcceleratorImage:
         """
         return InterlockConfig.from_integers(
             tuple(self.stop_sq), tuple(self.slow_sq), int(self.slow_factor), int(self.pos_frac),
-            int(self.n_spheres), int(self.n_obstacles))
+            int(self.n_spheres), int(self.n_obstacles), ssm=self.ssm)
+
+    def with_interlock(self, interlock: InterlockConfig) -> AcceleratorImage:
+        """This actor with another interlock (its integer fields recomputed, then validated).
+
+        The actor's weights and formats are unchanged; the RTL is rebuilt
+        from the new image (the interlock's constants are elaboration
+        constants). Use it to run a radii image under SSM, or to set a
+        scene's closing-speed floor.
+
+        Raises
+        ------
+        ImageError
+            When the configuration does not fit the image (one line).
+        """
+        img = replace(self, n_spheres=interlock.n_spheres, n_obstacles=interlock.n_obstacles,
+                      stop_sq=interlock.stop_sq(self.pos_frac),
+                      slow_sq=interlock.slow_sq(self.pos_frac),
+                      slow_factor=interlock.slow_factor_q15,
+                      ssm=interlock.ssm_fields(self.pos_frac))
+        validate(img, "with_interlock")
+        return img
 
     @property
     def total_macs(self) -> int:
@@ -254,7 +312,11 @@ class AcceleratorImage:
             "slow_factor": int(self.slow_factor),
             "description": str(self.description),
             "extra": self.extra,
-        } | self._residual_header()
+        } | self._residual_header() | self._ssm_header()
+
+    def _ssm_header(self) -> dict:
+        # absent in radii mode: such an image's file (and checksum) is the one before SSM
+        return {} if self.ssm is None else {"ssm": self.ssm.to_json()}
 
     def _residual_header(self) -> dict:
         # absent without the add, so such an image's file (and checksum) is the one
@@ -296,9 +358,9 @@ class AcceleratorImage:
         return write_atomic(path, write)
 
     @staticmethod
-    def load(path: str | os.PathLike) -> AcceleratorImage:
+    def load(path: str | os.PathLike, *, allow_weak_interlock: bool = False) -> AcceleratorImage:
         """Alias of :func:`load_image`."""
-        return load_image(path)
+        return load_image(path, allow_weak_interlock=allow_weak_interlock)
 
 
 def _digest(header_core: dict, arrays: dict[str, np.ndarray]) -> str:
@@ -328,13 +390,17 @@ def _int_list(header: dict, key: str, src: str, n: int, lo: int, hi: int) -> lis
     return [_int(tmp, f"{key}[{i}]", src, lo, hi) for i in range(n)]
 
 
-def load_image(path: str | os.PathLike) -> AcceleratorImage:
+def load_image(path: str | os.PathLike, *, allow_weak_interlock: bool = False
+               ) -> AcceleratorImage:
     """Load and check an accelerator image.
 
     Parameters
     ----------
     path : path-like
         ``.npz`` file written by :meth:`AcceleratorImage.save`.
+    allow_weak_interlock : bool
+        Load an image whose interlock checks less than the shipped one (an
+        ablation's explicit request); refused otherwise.
 
     Returns
     -------
@@ -344,7 +410,7 @@ def load_image(path: str | os.PathLike) -> AcceleratorImage:
     ------
     ImageError
         With a one-line reason: unreadable file, wrong version, bad checksum,
-        inconsistent shapes or out-of-range values.
+        inconsistent shapes, out-of-range values, or a weakened interlock.
     """
     src = str(path)
     try:
@@ -406,6 +472,7 @@ def load_image(path: str | os.PathLike) -> AcceleratorImage:
     if set(arrays) != expected:
         raise ImageError(f"{src}: unexpected arrays {sorted(set(arrays) - expected)}")
     residual = _residual_fields(header, src, version)
+    ssm = _ssm_field(header, src, version)
     extra = header.get("extra", {})
     desc = header.get("description", "")
     if not isinstance(extra, dict) or not isinstance(desc, str):
@@ -431,15 +498,112 @@ def load_image(path: str | os.PathLike) -> AcceleratorImage:
         description=desc,
         acc_bits=_int(header, "acc_bits", src, 1, 64),
         extra=extra,
+        ssm=ssm,
         **residual,
     )
     validate(img, src)
+    if not allow_weak_interlock:
+        check_interlock_strength(img, src)
     return img
+
+
+def check_interlock_strength(img: AcceleratorImage, src: str = "image") -> None:
+    """Refuse an image whose interlock checks less than the shipped one.
+
+    Raises
+    ------
+    ImageError
+        ``"<src>: interlock weakened: <why> ..."`` (one line).
+    """
+    why = weakness(img.interlock, int(img.pos_frac))
+    if why is not None:
+        raise ImageError(f"{src}: interlock weakened: {why}; only an ablation may load it "
+                         "(allow_weak_interlock=True)")
+
+
+def check_planner_image(img: AcceleratorImage, src: str, *, obs_layout_version: int,
+                        n_spheres: int, n_obstacles: int,
+                        sphere_radii_m: tuple[float, ...] | None = None) -> None:
+    """Check an image against the running planner: layout version, counts, SSM radii.
+
+    hw_model imports nothing above it, so the planner passes what its code
+    uses: ``sw.observation.OBS_LAYOUT_VERSION`` and ``K_OBSTACLES``,
+    ``sim.kinematics.N_SPHERES`` and ``SPHERE_RADII_M``.
+
+    Parameters
+    ----------
+    img : AcceleratorImage
+        The loaded image.
+    src : str
+        Its path, for the message.
+    obs_layout_version : int
+        The observation layout this code encodes.
+    n_spheres, n_obstacles : int
+        The arm model's collision spheres and the observation's obstacle slots.
+    sphere_radii_m : tuple of float, optional
+        The arm's sphere radii; an SSM image's radii must not be smaller.
+
+    Raises
+    ------
+    ImageError
+        With a one-line reason.
+    """
+    if img.obs_layout_version != obs_layout_version:
+        raise ImageError(f"{src}: built for observation layout v{img.obs_layout_version}, this "
+                         f"code encodes v{obs_layout_version}: re-quantise the actor")
+    for name, want in (("n_spheres", n_spheres), ("n_obstacles", n_obstacles)):
+        if getattr(img, name) != want:
+            what = "arm model" if name == "n_spheres" else "observation"
+            raise ImageError(f"{src}: {name} = {getattr(img, name)}, the {what} has {want}")
+    if img.ssm is not None and sphere_radii_m is not None:
+        unit = 1 << img.pos_frac
+        for i, (have, r) in enumerate(zip(img.ssm.sphere_radius, sphere_radii_m, strict=True)):
+            if have < round(float(r) * unit):
+                raise ImageError(f"{src}: ssm sphere_radius[{i}] = {have / unit:.4f} m is below "
+                                 f"the arm's {float(r):.4f} m")
+
+
+def load_planner_image(path: str | os.PathLike, *, obs_layout_version: int, n_spheres: int,
+                       n_obstacles: int, sphere_radii_m: tuple[float, ...] | None = None,
+                       allow_weak_interlock: bool = False) -> AcceleratorImage:
+    """:func:`load_image` then :func:`check_planner_image`: how a planner loads its image."""
+    img = load_image(path, allow_weak_interlock=allow_weak_interlock)
+    check_planner_image(img, str(path), obs_layout_version=obs_layout_version,
+                        n_spheres=n_spheres, n_obstacles=n_obstacles,
+                        sphere_radii_m=sphere_radii_m)
+    return img
+
+
+def _ssm_field(header: dict, src: str, version: int) -> SsmFields | None:
+    """The ``ssm`` header object: present exactly in version-3 files."""
+    if version != SSM_FORMAT_VERSION:
+        if "ssm" in header:
+            raise ImageError(f"{src}: header field 'ssm' needs format_version "
+                             f"{SSM_FORMAT_VERSION}, the file says {version}")
+        return None
+    d = header.get("ssm")
+    if not isinstance(d, dict):
+        raise ImageError(f"{src}: format_version {version} needs header object 'ssm'")
+    if set(d) != set(SSM_KEYS):
+        odd = sorted(set(d) ^ set(SSM_KEYS))
+        raise ImageError(f"{src}: header object 'ssm' has keys {sorted(d)}, field '{odd[0]}' "
+                         "is missing or unknown")
+    radii = d["sphere_radius"]
+    if not isinstance(radii, list) or not 1 <= len(radii) <= 64:
+        raise ImageError(f"{src}: header field 'ssm.sphere_radius' must list 1..64 integers")
+    big = 1 << 24  # the ranges are _validate_ssm's
+    vals = {k: _int(d, k, f"{src}: ssm", 0, big) for k in SSM_KEYS
+            if k not in ("sphere_radius", "retreat")}
+    return SsmFields(
+        sphere_radius=tuple(_int_list(d, "sphere_radius", f"{src}: ssm", len(radii), 0, big)),
+        retreat=bool(_int(d, "retreat", f"{src}: ssm", 0, 1)), **vals)
 
 
 def _residual_fields(header: dict, src: str, version: int) -> dict:
     """The residual fields of a header: present exactly in version-2 files."""
     present = [k for k in RESIDUAL_KEYS if k in header]
+    if version == SSM_FORMAT_VERSION and not present:
+        return {}  # an SSM image without the add
     if version == FORMAT_VERSION:
         if present:
             raise ImageError(f"{src}: header field '{present[0]}' needs format_version "
@@ -591,6 +755,31 @@ def validate(img: AcceleratorImage, src: str = "image") -> None:
         raise ImageError(f"{src}: slow_factor {img.slow_factor} outside [0, 32768]")
     _validate_meaning(img, src)
     _validate_residual(img, src)
+    _validate_ssm(img, src)
+
+
+def _validate_ssm(img: AcceleratorImage, src: str) -> None:
+    """The SSM integers: one radius per sphere, every value within its range."""
+    s = img.ssm
+    if s is None:
+        return
+    if not isinstance(s, SsmFields):
+        raise ImageError(f"{src}: ssm {s!r} is not an SsmFields")
+    unit = 1 << img.pos_frac
+    dmax = round(SSM_MAX_DISTANCE_M * unit)
+    if len(s.sphere_radius) != img.n_spheres:
+        raise ImageError(f"{src}: ssm sphere_radius has {len(s.sphere_radius)} radii for "
+                         f"{img.n_spheres} spheres")
+    checks = [(f"sphere_radius[{i}]", r, 1, dmax) for i, r in enumerate(s.sphere_radius)]
+    checks += [(k, getattr(s, k), 0, dmax) for k in ("obstacle_radius", "margin", "slow_margin")]
+    checks += [(k, getattr(s, k), 0, round(SSM_MAX_TIME_S * 1e6))
+               for k in ("reaction_us", "stop_us")]
+    checks += [("min_speed_mmps", s.min_speed_mmps, 0, round(SSM_MAX_SPEED_MPS * 1e3))]
+    for name, v, lo, hi in checks:
+        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not lo <= v <= hi:
+            raise ImageError(f"{src}: ssm {name} = {v!r} is outside [{lo}, {hi}]")
+    if not isinstance(s.retreat, bool):
+        raise ImageError(f"{src}: ssm retreat {s.retreat!r} is not a bool")
 
 
 def _validate_meaning(img: AcceleratorImage, src: str) -> None:
@@ -930,6 +1119,7 @@ def image_from_float(
         slow_sq=cfg.slow_sq(pos_frac),
         slow_factor=cfg.slow_factor_q15,
         description=description,
+        ssm=cfg.ssm_fields(int(pos_frac)),
         **residual,
     )
     validate(img, "image_from_float")

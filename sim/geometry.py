@@ -35,6 +35,8 @@ _CAP_P1 = np.array([c.p1 for c in kin.LINK_CAPSULES], dtype=np.float64)
 CAPSULE_LINKS = np.array([c.link for c in kin.LINK_CAPSULES], dtype=np.int64)
 """Link index (:data:`~armreflex.sim.kinematics.LINK_NAMES`) of each capsule."""
 CAPSULE_RADII_M = np.array([c.radius for c in kin.LINK_CAPSULES], dtype=np.float64)
+_ONE_PER_LINK = np.array_equal(CAPSULE_LINKS, np.arange(len(CAPSULE_LINKS))) and (
+    len(CAPSULE_LINKS) == len(kin.LINK_NAMES))
 
 
 def capsule_segments(link_frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -50,11 +52,18 @@ def capsule_segments(link_frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a, b : ndarray, shape (C, 3)
         Segment end points, m, world frame.
     """
-    F = link_frames[CAPSULE_LINKS]
+    # one capsule per link, in link order: the frames themselves when the gather's copy
+    # would have their layout (so that the products below are the same)
+    same = _ONE_PER_LINK and link_frames.flags.c_contiguous and link_frames.dtype == np.float64
+    F = link_frames if same else link_frames[CAPSULE_LINKS]
     R, t = F[:, :3, :3], F[:, :3, 3]
-    a = np.einsum("cij,cj->ci", R, _CAP_P0) + t
-    b = np.einsum("cij,cj->ci", R, _CAP_P1) + t
-    return kin.base_to_world(a), kin.base_to_world(b)
+    a = np.einsum("cij,cj->ci", R, _CAP_P0)
+    a += t
+    b = np.einsum("cij,cj->ci", R, _CAP_P1)
+    b += t
+    a += kin.BASE_POSITION_WORLD  # kinematics.base_to_world, in place
+    b += kin.BASE_POSITION_WORLD
+    return a, b
 
 
 def capsule_sphere_distances(
@@ -82,7 +91,8 @@ def capsule_sphere_distances(
     ab = b - a
     ac = np.asarray(centres_m, dtype=np.float64)[None, :, :] - a[:, None, :]
     t = (ac @ ab[:, :, None])[:, :, 0] / np.einsum("ck,ck->c", ab, ab)[:, None]
-    np.clip(t, 0.0, 1.0, out=t)
+    np.maximum(t, 0.0, out=t)  # np.clip's values, without its wrapper
+    np.minimum(t, 1.0, out=t)
     v = ac - t[:, :, None] * ab[:, None, :]
     dist = np.sqrt(np.einsum("cnk,cnk->cn", v, v))
     dist -= np.asarray(capsule_radii_m, dtype=np.float64)[:, None]
@@ -116,7 +126,11 @@ def nearest_capsule_points(
     v = v[best, cols]
     norm = np.sqrt(np.einsum("nk,nk->n", v, v))
     # a centre exactly on a capsule axis has no normal: any direction is as good
-    n = np.where(norm[:, None] > 1e-12, v / np.maximum(norm, 1e-12)[:, None], _UP)
+    # (np.maximum(norm, 1e-12) is norm where the normal is taken)
+    if (norm > 1e-12).all():
+        n = v / norm[:, None]
+    else:
+        n = np.where(norm[:, None] > 1e-12, v / np.maximum(norm, 1e-12)[:, None], _UP)
     c = np.asarray(centres_m, dtype=np.float64)
     r_cap = np.asarray(capsule_radii_m, dtype=np.float64)[best, None]
     foot = c - v
@@ -145,6 +159,9 @@ def _moving_capsule_ends() -> np.ndarray:
 
 
 _TABLE_ENDS = _moving_capsule_ends()
+_TABLE_END_ROWS = np.flatnonzero(_TABLE_ENDS.reshape(-1))
+"""Rows of the (C·2, 3) stack of capsule ends (``a_0, b_0, a_1, …``) that count for the table."""
+_TABLE_END_RADII = np.broadcast_to(CAPSULE_RADII_M[:, None], _TABLE_ENDS.shape)[_TABLE_ENDS]
 
 
 def table_closest(a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -167,9 +184,11 @@ def table_closest(a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray, np.n
     arm_point, table_point : ndarray (3,)
         Lowest point of the arm's surface and the point of the top face under it, m.
     """
-    ends = np.stack([a, b], axis=1)[_TABLE_ENDS]  # (E, 3)
-    radii = np.broadcast_to(CAPSULE_RADII_M[:, None], _TABLE_ENDS.shape)[_TABLE_ENDS]
-    d = ends[:, 2] - radii - kin.TABLE_TOP_Z
+    ends = np.stack([a, b], axis=1).reshape(-1, 3)[_TABLE_END_ROWS]  # (E, 3)
+    d = ends[:, 2] - _TABLE_END_RADII
+    d -= kin.TABLE_TOP_Z
     k = int(np.argmin(d))
-    arm = ends[k] - radii[k] * _UP
-    return float(d[k]), arm, np.array([arm[0], arm[1], kin.TABLE_TOP_Z])
+    # ends[k] - radii[k]·(0, 0, 1), per coordinate (x - 0.0 is x, bit for bit)
+    x, y, z = ends[k].tolist()
+    z -= float(_TABLE_END_RADII[k])
+    return float(d[k]), np.array([x, y, z]), np.array([x, y, kin.TABLE_TOP_Z])

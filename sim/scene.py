@@ -8,6 +8,10 @@ A scene file (see ``sim/scenes/*.toml`` for commented examples) holds::
     dynamic_count = [3, 5]           # optional: active moving obstacles per episode
     dynamic_bounds = [[x0, y0, z0], [x1, y1, z1]]   # default motion bounds, m
 
+    [world]                          # optional: settings of the loop in this scene
+    decision_hz = 25                 # decision rate, Hz (armreflex.sim.rates; default 25;
+                                     # --decision-hz overrides it)
+
     [sampling]
     start_region = [[x0, y0, z0], [x1, y1, z1]]     # EE start box, m, world frame
     goal_region  = [[x0, y0, z0], [x1, y1, z1]]     # EE goal box
@@ -59,6 +63,7 @@ from typing import Any
 import numpy as np
 from armreflex.sim import kinematics as kin
 from armreflex.sim.motion import MAX_PATH_POINTS, MotionModel, MotionSpecError, make_motion
+from armreflex.sim.rates import RateError, check_decision_hz
 
 SCENES_DIR = Path(__file__).resolve().parent / "scenes"
 MAX_REACH_M = 0.96
@@ -104,7 +109,9 @@ _TOP_KEYS = {
     "static_obstacles",
     "dynamic_obstacles",
     "belts",
+    "world",
 }
+_WORLD_KEYS = {"decision_hz"}
 _SAMPLING_KEYS = {
     "start_region",
     "goal_region",
@@ -217,6 +224,10 @@ class Scene:
     sampling : Sampling
     belts : tuple of ndarray
         Conveyor belt polylines (render only), each (P, 3), m.
+    decision_hz : int or None
+        The scene's decision rate, Hz (``[world] decision_hz``); None: the default
+        (:data:`armreflex.sim.rates.DEFAULT_DECISION_HZ`). An explicit ``--decision-hz``
+        overrides it.
     """
 
     name: str
@@ -228,6 +239,7 @@ class Scene:
     dynamic_count: tuple[int, int]
     sampling: Sampling
     belts: tuple[np.ndarray, ...] = field(default_factory=tuple)
+    decision_hz: int | None = None
 
 
 @dataclass
@@ -479,8 +491,20 @@ def parse_scene(data: dict[str, Any], source: str) -> Scene:
             raise c.fail(f"belts[{i}].path", f"expected 2 to {MAX_PATH_POINTS} points [x, y, z]")
         belts.append(np.stack([c.vec3(p, f"belts[{i}].path[{j}]") for j, p in enumerate(pts)]))
     return Scene(
-        name, source, desc, time_limit, static, dynamic, (cnt[0], cnt[1]), sampling, tuple(belts)
+        name, source, desc, time_limit, static, dynamic, (cnt[0], cnt[1]), sampling, tuple(belts),
+        _parse_world(c, data.get("world", {})),
     )
+
+
+def _parse_world(c: _Checker, raw: Any) -> int | None:
+    """The scene's ``[world]`` table: its decision rate, Hz (None when not set)."""
+    t = c.table(raw, "world", _WORLD_KEYS)
+    if "decision_hz" not in t:
+        return None
+    try:
+        return check_decision_hz(t["decision_hz"], "decision_hz")
+    except RateError as e:
+        raise c.fail("world.decision_hz", str(e).partition(": ")[2]) from None
 
 
 def list_scenes() -> list[str]:

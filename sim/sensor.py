@@ -135,10 +135,23 @@ class ObstacleSensor:
         self._next_s += period * (math.floor((time_s + 1e-9 - self._next_s) / period) + 1)
         truth = np.asarray(true_positions_m, dtype=np.float64).reshape(-1, 3)
         self.samples += 1
-        got = np.ones(len(truth), dtype=bool)
         if self.config.dropout > 0:
             got = self._rng.random(len(truth)) >= self.config.dropout
             self.dropped += int((~got).sum())
+            if not got.all():
+                self._receive_some(time_s, truth, got)
+                return
+        if not len(truth):
+            return
+        # every sample received: the masked update's values without its masks
+        new = self._noisy(truth)
+        dt = time_s - self._last_t
+        self._vel = (new - self._pos) / dt[:, None]
+        self._pos = new
+        self._last_t.fill(time_s)
+
+    def _receive_some(self, time_s: float, truth: np.ndarray, got: np.ndarray) -> None:
+        """Update the obstacles whose sample arrived (``got``); the others hold."""
         if not got.any():
             return
         new = self._noisy(truth[got])

@@ -1,18 +1,40 @@
 """The UR5 world in PyBullet: reset, step, state, clearance, contacts, occupancy.
 
-One :class:`World` owns one PyBullet ``DIRECT`` client. ``reset(scene, seed)``
-rebuilds the simulation from scratch (``resetSimulation``), so an episode is
-a pure function of ``(scene, seed, actions)``. In kinematic mode, where the
-engine is never stepped and keeps no history, a reset on the same scene with
-the same scene only moves the existing bodies (several times cheaper).
+As in panda-gym, the world is composed of parts that each do one thing:
+
+* :class:`~armreflex.sim.physics.Physics`: the PyBullet ``DIRECT`` client, its
+  engine settings and the table;
+* :class:`~armreflex.sim.arm.UR5Arm`: the UR5 body, its joint state, flange pose
+  and collision spheres, and the joint stepping of both modes;
+* :class:`~armreflex.sim.obstacle_field.ObstacleField`: the scene's static bodies,
+  the moving spheres and their motion models (the truth);
+* :class:`~armreflex.sim.sensor.ObstacleSensor`: the moving obstacles as planners
+  see them, read by the snapshot (:mod:`armreflex.sim.snapshot`);
+* :class:`~armreflex.sim.collision.Collisions`: PyBullet's contacts and closest
+  points, the collision truth.
+
+:class:`World` composes them and keeps the one public interface: ``reset``,
+``step``, ``snapshot``, ``clearance``, ``contacts``, ``static_occupancy`` and the
+state properties. The task (start, goal, success, :mod:`armreflex.sim.task`) is
+sampled from the scene (:mod:`armreflex.sim.scene`).
+
+One :class:`World` owns one PyBullet client. ``reset(scene, seed)`` rebuilds
+the simulation from scratch (``resetSimulation``), so an episode is a pure
+function of ``(scene, seed, actions)``. In kinematic mode, where the engine is
+never stepped and keeps no history, a reset on the same scene only moves the
+existing bodies (several times cheaper).
 
 Rates and the Δq bound
 ----------------------
-A decision applies a joint step Δq clipped to ±``max_dq_rad`` (0.1 rad) and
-lasts ``decision_period_s`` (0.04 s) = ``round(physics_hz · decision_period_s)``
-physics steps at ``physics_hz`` (200 Hz, 8 steps). 0.1 rad per 0.04 s is
-2.5 rad/s, under the UR5's π rad/s joint limit, so the bound is physical; the
-paper's 10 ms decision period would need 10 rad/s.
+A decision lasts ``decision_period_s`` (0.04 s at the default 25 Hz) =
+``round(physics_hz · decision_period_s)`` physics steps at ``physics_hz`` (200 Hz,
+8 steps) and applies a joint step Δq clipped to ±``max_dq_rad`` =
+``max_joint_speed_rps · decision_period_s`` (0.1 rad at 25 Hz, 0.025 rad at
+100 Hz): the top joint speed is 2.5 rad/s at every rate, under the UR5's π rad/s
+joint limit, so the bound is physical (the paper's 0.1 rad per 10 ms would need
+10 rad/s). The obstacle sensor samples at the decision rate unless its own
+rate is set (:attr:`WorldConfig.sensor`). The rates the tools support are in
+:mod:`armreflex.sim.rates`.
 
 Two stepping modes
 ------------------
@@ -56,50 +78,46 @@ collision truth: :meth:`World.clearance` (the metrics) and
 
 from __future__ import annotations
 
-import itertools
 import logging
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
-from armreflex.sim import geometry
 from armreflex.sim import kinematics as kin
+from armreflex.sim.arm import ARM_JOINTS, FLANGE_LINK, UR5Arm
+from armreflex.sim.collision import (
+    CLEARANCE_QUERY_M,
+    SELF_COLLISION_IGNORE,
+    Clearance,
+    Collisions,
+    Contact,
+)
 from armreflex.sim.metrics import EpisodeMetrics, EpisodeRecorder
 from armreflex.sim.motion import MotionModel
+from armreflex.sim.obstacle_field import (
+    DYNAMIC_RGBA,
+    GOAL_MARKER_RADIUS_M,
+    GOAL_RGBA,
+    STATIC_RGBA,
+    ObstacleField,
+)
 from armreflex.sim.occupancy import OccupancyGrid
+from armreflex.sim.physics import Physics
+from armreflex.sim.rates import MAX_JOINT_SPEED_RPS, REFERENCE_PERIOD_S, decision_hz_of
 from armreflex.sim.scene import Scene, Task, load_scene, resolve_scene_path, sample_task
 from armreflex.sim.sensor import ObstacleSensor, SensorConfig
+from armreflex.sim.snapshot import WorldState, build_snapshot
+from armreflex.sim.static_map import map_bounds, static_occupancy
 from armreflex.sim.task import GOAL_TOLERANCE_M, goal_reached
-from armreflex.sim.urdf import TABLE_URDF, UR5_URDF
+
+__all__ = [
+    "ARM_JOINTS", "CLEARANCE_QUERY_M", "DYNAMIC_RGBA", "FLANGE_LINK", "GOAL_MARKER_RADIUS_M",
+    "GOAL_RGBA", "SELF_COLLISION_IGNORE", "STATIC_RGBA", "Clearance", "Contact", "World",
+    "WorldConfig", "WorldConfigError", "WorldState",
+]
 
 log = logging.getLogger(__name__)
-
-ARM_JOINTS = list(range(6))
-FLANGE_LINK = 6
-CLEARANCE_QUERY_M = 2.0
-"""``getClosestPoints`` search distance, m: beyond it an obstacle reports this value."""
-_CONTACT_TOL_M = 1e-4
-SELF_COLLISION_IGNORE = frozenset({
-    frozenset({"forearm_link", "wrist_2_link"}),
-    frozenset({"wrist_1_link", "wrist_3_link"}),
-    frozenset({"base_link", "upper_arm_link"}),
-})
-"""Link pairs one joint housing apart whose primitive capsules touch (0.1–3 mm) in the
-UR5's ordinary wrist-down posture although the real links cannot meet: the wrist-1
-housing sits between forearm and wrist 2, wrist 2 between wrist 1 and wrist 3, the
-shoulder between base and upper arm. As in cuRobo's self-collision ignore lists,
-they are not self-collisions. (The table check still catches an upper arm driven
-into the table.) Without this list nearly every wrist motion counted as a collision."""
-_PARK = (0.0, 0.0, -20.0)  # where inactive moving obstacles wait, m
-STATIC_RGBA = (0.55, 0.55, 0.6, 1.0)
-DYNAMIC_RGBA = (0.9, 0.3, 0.2, 1.0)
-GOAL_RGBA = (0.1, 0.8, 0.2, 1.0)
-GOAL_MARKER_RADIUS_M = 0.035  # visual only: large enough to see in a 320 x 240 frame
-"""Visual colours of the static obstacles, the moving ones and the goal marker."""
-
-
 class WorldConfigError(ValueError):
     """An invalid :class:`WorldConfig` field (named in the message)."""
 
@@ -113,9 +131,11 @@ class WorldConfig:
     physics_hz : float
         Physics rate, Hz.
     decision_period_s : float
-        Time per decision, s; must be a whole number of physics steps.
-    max_dq_rad : float
-        Per-decision joint step bound, rad.
+        Time per decision, s; must be a whole number of physics steps
+        (:func:`armreflex.sim.rates.decision_period_s` of ``--decision-hz``).
+    max_joint_speed_rps : float
+        Top joint speed the per-decision bound allows, rad/s: :attr:`max_dq_rad` is
+        this times ``decision_period_s`` (0.1 rad at the default 0.04 s).
     kinematic : bool
         Use the kinematic fast path (see the module docstring).
     time_limit_s : float
@@ -126,9 +146,6 @@ class WorldConfig:
         A collision terminates the episode.
     kinematic_energy : bool
         Estimate energy by inverse dynamics in kinematic mode (costs ~10 %).
-    sensor : SensorConfig
-        The obstacle sensor planners see through (:mod:`armreflex.sim.sensor`):
-        rate, noise, dropout.
     position_gain : float
         PyBullet POSITION_CONTROL ``positionGain`` (dynamic mode). Each
         physics step's set-point is interpolated along the decision's ramp
@@ -136,24 +153,28 @@ class WorldConfig:
         tracks it to ~1e-5 rad while keeping the motor torque free of the
         step-to-step chatter that a stiff gain adds to ``Σ|τ·q̇|``
         (at 0.5 the work of a smooth 4 s motion triples).
+    sensor : SensorConfig or None
+        The obstacle sensor planners see through (:mod:`armreflex.sim.sensor`):
+        rate, noise, dropout. None: a noiseless sensor at the decision rate
+        (:attr:`sensor_config`).
     """
 
     physics_hz: float = 200.0
-    decision_period_s: float = 0.04
-    max_dq_rad: float = 0.1
+    decision_period_s: float = REFERENCE_PERIOD_S
+    max_joint_speed_rps: float = MAX_JOINT_SPEED_RPS
     kinematic: bool = False
     time_limit_s: float = 20.0
     goal_tolerance_m: float = GOAL_TOLERANCE_M
     stop_on_collision: bool = True
     kinematic_energy: bool = True
     position_gain: float = 0.05
-    sensor: SensorConfig = SensorConfig()  # noqa: RUF009 - frozen, immutable
+    sensor: SensorConfig | None = None
 
     def __post_init__(self) -> None:
         for name in (
             "physics_hz",
             "decision_period_s",
-            "max_dq_rad",
+            "max_joint_speed_rps",
             "time_limit_s",
             "goal_tolerance_m",
         ):
@@ -168,6 +189,9 @@ class WorldConfig:
                 f"WorldConfig.decision_period_s: {self.decision_period_s} s is not a whole number "
                 f"of physics steps at {self.physics_hz} Hz"
             )
+        if self.sensor is not None and not isinstance(self.sensor, SensorConfig):
+            raise WorldConfigError(f"WorldConfig.sensor: expected a SensorConfig or None, "
+                                   f"got {self.sensor!r}")
 
     @property
     def physics_steps_per_decision(self) -> int:
@@ -179,136 +203,21 @@ class WorldConfig:
         """Physics step, s."""
         return 1.0 / self.physics_hz
 
-
-@dataclass(frozen=True)
-class Clearance:
-    """Arm–obstacle distances at one instant (the table is :class:`WorldState`'s own field).
-
-    Parameters
-    ----------
-    min_m : float
-        Minimum over obstacles, m (``inf`` with no obstacles; negative when penetrating).
-    per_link_m : dict
-        Link name → minimum distance of that link to any obstacle, m.
-    per_obstacle_m : ndarray, shape (N,)
-        Minimum distance of each obstacle to the arm, m (capped at ``CLEARANCE_QUERY_M``).
-    arm_points : ndarray, shape (N, 3)
-        Closest point on the arm to each obstacle, m, world frame.
-    obstacle_points : ndarray, shape (N, 3)
-        Closest point on each obstacle to the arm, m. ``obstacle_points − arm_points``
-        is the observation's ``rel``.
-    """
-
-    min_m: float
-    per_link_m: dict[str, float]
-    per_obstacle_m: np.ndarray
-    arm_points: np.ndarray
-    obstacle_points: np.ndarray
-
-
-@dataclass(frozen=True)
-class Contact:
-    """One penetrating contact of the arm.
-
-    Parameters
-    ----------
-    kind : str
-        ``"obstacle"``, ``"table"`` or ``"self"``.
-    link : str
-        Arm link name.
-    other : str
-        ``"table"``, ``"obstacle <i>"`` or the other arm link's name.
-    distance_m : float
-        Signed distance (negative: penetration), m.
-    position : ndarray, shape (3,)
-        Contact point on the arm, m.
-    """
-
-    kind: str
-    link: str
-    other: str
-    distance_m: float
-    position: np.ndarray
-
-
-@dataclass(frozen=True)
-class WorldState:
-    """What a planner may read at one decision: a frozen snapshot (:meth:`World.snapshot`).
-
-    Built once per decision, so the flange pose is fetched from PyBullet once and
-    the arm's kinematics (frames, collision spheres) are computed once; every
-    array is read-only. Obstacle order is the world's: static, then moving.
-
-    Attributes
-    ----------
-    time_s : float
-        Simulated time, s.
-    q, qd : ndarray (6,)
-        Joint angles, rad, and velocities, rad/s.
-    ee_pos : ndarray (3,)
-        Flange position, m, world frame (PyBullet's forward kinematics).
-    ee_quat : ndarray (4,)
-        Flange orientation, quaternion (x, y, z, w).
-    dh_frames : ndarray (7, 4, 4)
-        :func:`armreflex.sim.kinematics.dh_frames` at ``q`` (for Jacobians).
-    spheres_m : ndarray (S, 3)
-        Arm collision-sphere centres (:func:`armreflex.sim.kinematics.arm_spheres`), m.
-    sphere_radii_m : ndarray (S,)
-    obstacle_positions : ndarray (N, 3)
-        Obstacle centres as sensed, m.
-    obstacle_velocities : ndarray (N, 3)
-        Obstacle velocities, m/s (zero for static ones).
-    obstacle_radii : ndarray (N,)
-        Sphere radius (moving) or bounding-sphere radius (static), m.
-    dynamic_mask : ndarray of bool (N,)
-        True for moving obstacles.
-    clearance_m : ndarray (N,)
-        Arm–obstacle surface distance per obstacle, m (capped at
-        ``CLEARANCE_QUERY_M``; negative when penetrating). Moving spheres are
-        measured analytically (:mod:`armreflex.sim.geometry`), static shapes
-        by PyBullet.
-    arm_points_m, obstacle_points_m : ndarray (N, 3)
-        Closest arm point and closest obstacle point per obstacle, m (beyond the
-        query distance: the flange and the obstacle centre).
-    goal_pos : ndarray (3,)
-        The episode's goal, m.
-    table_clearance_m : float
-        Surface distance of the moving arm to the table top, m (negative when
-        penetrating; :func:`armreflex.sim.geometry.table_closest`).
-    table_arm_point_m, table_point_m : ndarray (3,)
-        The closest points on the arm and on the table top, m.
-    """
-
-    time_s: float
-    q: np.ndarray
-    qd: np.ndarray
-    ee_pos: np.ndarray
-    ee_quat: np.ndarray
-    dh_frames: np.ndarray
-    spheres_m: np.ndarray
-    sphere_radii_m: np.ndarray
-    obstacle_positions: np.ndarray
-    obstacle_velocities: np.ndarray
-    obstacle_radii: np.ndarray
-    dynamic_mask: np.ndarray
-    clearance_m: np.ndarray
-    arm_points_m: np.ndarray
-    obstacle_points_m: np.ndarray
-    goal_pos: np.ndarray
-    table_clearance_m: float
-    table_arm_point_m: np.ndarray
-    table_point_m: np.ndarray
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, np.ndarray):
-                v.setflags(write=False)
+    @property
+    def decision_hz(self) -> float:
+        """The decision rate, Hz (``1 / decision_period_s``; 25.0 at the default)."""
+        return decision_hz_of(self.decision_period_s)
 
     @property
-    def min_clearance_m(self) -> float:
-        """Smallest arm–obstacle distance, m (``inf`` without obstacles)."""
-        return float(self.clearance_m.min()) if len(self.clearance_m) else math.inf
+    def max_dq_rad(self) -> float:
+        """Per-decision joint step bound, rad: ``max_joint_speed_rps · decision_period_s``."""
+        return self.max_joint_speed_rps * self.decision_period_s
+
+    @property
+    def sensor_config(self) -> SensorConfig:
+        """The obstacle sensor: :attr:`sensor`, else a noiseless one at the decision rate."""
+        return self.sensor if self.sensor is not None else SensorConfig(rate_hz=self.decision_hz)
+
 
 
 @dataclass
@@ -317,10 +226,6 @@ class _Episode:
     task: Task
     seed: int
     time_limit_s: float
-    obstacle_ids: list[int] = field(default_factory=list)
-    radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    dynamic_mask: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-    static_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 class World:
@@ -330,17 +235,29 @@ class World:
     ----------
     config : WorldConfig, optional
         Settings (default: ``WorldConfig()``).
+
+    Attributes
+    ----------
+    config : WorldConfig
+    metrics : EpisodeRecorder
+        The running episode's metrics (fed at every physics step and decision).
     """
 
     def __init__(self, config: WorldConfig | None = None) -> None:
         self.config = config or WorldConfig()
-        self._cid = pb.connect(pb.DIRECT)
+        self._physics = Physics()
+        self._arm = UR5Arm(self._physics)
+        self._field = ObstacleField(self._physics)
+        self._collisions = Collisions(self._physics, self._arm, self._field)
+        self._sensor = ObstacleSensor(self.config.sensor_config)
         self._ep: _Episode | None = None
         self._invalidate()
         self.metrics = EpisodeRecorder(self.config.decision_period_s, self.config.goal_tolerance_m)
         self._occ_cache: dict[tuple, OccupancyGrid] = {}
         self._scenes: dict[str, tuple[float, Scene]] = {}
-        self._sensor = ObstacleSensor(self.config.sensor)
+        self._time_s = 0.0
+        self._decisions = 0
+        self._collision_kind = ""
 
     def set_sensor(self, sensor: SensorConfig) -> None:
         """Use another obstacle sensor from the next :meth:`reset` on (training randomises it)."""
@@ -353,12 +270,7 @@ class World:
 
     def close(self) -> None:
         """Disconnect the PyBullet client (idempotent)."""
-        if self._cid is not None and self._cid >= 0:
-            try:
-                pb.disconnect(self._cid)
-            except pb.error:
-                pass
-            self._cid = -1
+        self._physics.close()
 
     def __enter__(self) -> World:
         return self
@@ -375,12 +287,22 @@ class World:
     @property
     def client_id(self) -> int:
         """The PyBullet client id (for rendering)."""
-        return self._cid
+        return self._physics.client_id
 
     @property
     def arm_id(self) -> int:
         """Body id of the UR5."""
-        return self._arm
+        return self._arm.body_id
+
+    @property
+    def _table(self) -> int:
+        """Body id of the table (tests compare PyBullet's own queries with it)."""
+        return self._physics.table_id
+
+    @property
+    def _dyn_ids(self) -> list[int]:
+        """Body ids of the active moving obstacles (tests move them by hand)."""
+        return self._field.dynamic_ids
 
     def reset(self, scene: Scene | str | Path, seed: int) -> None:
         """Start an episode: rebuild the simulation and sample start and goal.
@@ -398,47 +320,27 @@ class World:
             Unknown/invalid scene, or no valid start/goal could be sampled.
         """
         sc = self._load_scene(scene)
-        rng = np.random.default_rng(int(seed))
-        task = sample_task(sc, rng)
+        task = sample_task(sc, np.random.default_rng(int(seed)))
         tl = sc.time_limit_s if sc.time_limit_s is not None else self.config.time_limit_s
         ep = _Episode(sc, task, int(seed), float(tl))
         prev = self._ep
         # Kinematic mode never steps the physics, so the engine keeps no
         # history: on the same scene the bodies are re-used, only moved.
-        reuse = self.config.kinematic and prev is not None and prev.scene is sc
-        c = self._cid
-        if not reuse:
+        if not (self.config.kinematic and prev is not None and prev.scene is sc):
             self._build(ep)
-        self._activate(ep)
+        self._field.activate(sc, task)
         self._ep = ep
-        self._motions: list[MotionModel] = list(task.motions)
-
-        self._q = task.start_q.copy()
-        self._qd = np.zeros(6)
         self._time_s = 0.0
         self._collision_kind = ""
         self._decisions = 0
-        pb.resetJointStatesMultiDof(
-            self._arm, ARM_JOINTS, [[v] for v in self._q], [[0.0]] * 6, physicsClientId=c
-        )
-        if not self.config.kinematic:
-            for j in ARM_JOINTS:
-                pb.setJointMotorControl2(
-                    self._arm,
-                    j,
-                    pb.POSITION_CONTROL,
-                    targetPosition=float(self._q[j]),
-                    force=float(kin.EFFORT_LIMIT_NM[j]),
-                    maxVelocity=float(kin.VELOCITY_LIMIT_RADPS[j]),
-                    physicsClientId=c,
-                )
-        pb.performCollisionDetection(physicsClientId=c)
+        self._arm.reset(task.start_q, position_control=not self.config.kinematic)
+        self._physics.detect_collisions()
         self._invalidate()
         self._check_collision()
-        self.metrics.reset(self.ee_pos, self._q, self.clearance().min_m)
-        self._aim_motions(goal=True)
-        self._sensor.reset(int(seed), self._true_moving_positions())
-        log.debug("reset %s seed=%d: %d obstacles", sc.name, seed, len(ep.obstacle_ids))
+        self.metrics.reset(self.ee_pos, self._arm.q, self.clearance().min_m)
+        self._field.aim(self.ee_pos, task.goal_pos)
+        self._sensor.reset(int(seed), self._field.moving_positions())
+        log.debug("reset %s seed=%d: %d obstacles", sc.name, seed, len(self._field.obstacle_ids))
 
     def _load_scene(self, scene: Scene | str | Path) -> Scene:
         """Load a scene, cached by resolved path and file modification time."""
@@ -458,123 +360,17 @@ class World:
         return sc
 
     def _build(self, ep: _Episode) -> None:
-        """Rebuild the whole simulation for ``ep`` (``resetSimulation``)."""
-        sc, task = ep.scene, ep.task
-        c = self._cid
-        pb.resetSimulation(physicsClientId=c)
-        pb.setGravity(0, 0, -9.81, physicsClientId=c)
-        pb.setTimeStep(self.config.physics_dt_s, physicsClientId=c)
-        pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=c)
-        self._table = pb.loadURDF(str(TABLE_URDF), useFixedBase=True, physicsClientId=c)
-        flags = (
-            pb.URDF_USE_INERTIA_FROM_FILE
-            | pb.URDF_USE_SELF_COLLISION
-            | pb.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
-        )
-        self._arm = pb.loadURDF(
-            str(UR5_URDF),
-            kin.BASE_POSITION_WORLD.tolist(),
-            useFixedBase=True,
-            flags=flags,
-            physicsClientId=c,
-        )
-        self._link_names = {-1: "base_link"}
-        for i in range(pb.getNumJoints(self._arm, physicsClientId=c)):
-            self._link_names[i] = pb.getJointInfo(self._arm, i, physicsClientId=c)[12].decode()
-
-        self._collision_links = [
-            self._link_names[i]
-            for i in self._link_names
-            if pb.getCollisionShapeData(self._arm, i, physicsClientId=c)
-        ]
-        ids, radii, static_pos = [], [], []
-        for o in sc.static:
-            if o.shape == "box":
-                col = pb.createCollisionShape(
-                    pb.GEOM_BOX, halfExtents=o.half_extents_m.tolist(), physicsClientId=c
-                )
-                vis = pb.createVisualShape(
-                    pb.GEOM_BOX,
-                    halfExtents=o.half_extents_m.tolist(),
-                    rgbaColor=STATIC_RGBA,
-                    physicsClientId=c,
-                )
-                radius = float(np.linalg.norm(o.half_extents_m))
-            else:
-                col = pb.createCollisionShape(
-                    pb.GEOM_CYLINDER, radius=o.radius_m, height=o.height_m, physicsClientId=c
-                )
-                vis = pb.createVisualShape(
-                    pb.GEOM_CYLINDER,
-                    radius=o.radius_m,
-                    length=o.height_m,
-                    rgbaColor=STATIC_RGBA,
-                    physicsClientId=c,
-                )
-                radius = math.hypot(o.radius_m, o.height_m / 2)
-            orn = pb.getQuaternionFromEuler([0.0, 0.0, o.yaw_rad])
-            ids.append(
-                pb.createMultiBody(0.0, col, vis, o.position.tolist(), orn, physicsClientId=c)
-            )
-            radii.append(radius)
-            static_pos.append(o.position)
-        # one body per listed moving obstacle; inactive ones are parked far below
-        # the table (beyond every query distance) so a reset can re-use them
-        self._pool = []
-        for d in sc.dynamic:
-            col = pb.createCollisionShape(pb.GEOM_SPHERE, radius=d.radius_m, physicsClientId=c)
-            vis = pb.createVisualShape(
-                pb.GEOM_SPHERE, radius=d.radius_m, rgbaColor=DYNAMIC_RGBA, physicsClientId=c
-            )
-            self._pool.append(pb.createMultiBody(0.0, col, vis, _PARK, physicsClientId=c))
-        goal_vis = pb.createVisualShape(
-            pb.GEOM_SPHERE, radius=GOAL_MARKER_RADIUS_M, rgbaColor=GOAL_RGBA, physicsClientId=c
-        )
-        # visual-only goal marker: no collision shape, so no contacts or clearance
-        self._goal_marker = pb.createMultiBody(
-            0.0, -1, goal_vis, task.goal_pos.tolist(), physicsClientId=c
-        )
-        for belt in sc.belts:  # visual-only conveyor strips (the parts are the obstacles)
-            for a, b in itertools.pairwise(belt):
-                d = b - a
-                half = [float(np.linalg.norm(d[:2])) / 2 + 0.06, 0.06, 0.004]
-                vis = pb.createVisualShape(
-                    pb.GEOM_BOX, halfExtents=half, rgbaColor=(0.3, 0.3, 0.3, 1), physicsClientId=c
-                )
-                orn = pb.getQuaternionFromEuler([0.0, 0.0, math.atan2(d[1], d[0])])
-                pb.createMultiBody(0.0, -1, vis, ((a + b) / 2).tolist(), orn, physicsClientId=c)
-        self._static_ids = ids
-        self._static_radii = radii
-        self._static_pos = np.array(static_pos).reshape(-1, 3)
-
-    def _activate(self, ep: _Episode) -> None:
-        """Place the episode's active moving obstacles, park the others, move the goal."""
-        sc, task, c = ep.scene, ep.task, self._cid
-        active = {int(i): m for i, m in zip(task.dynamic_index, task.motions, strict=True)}
-        dyn_ids = []
-        for i, body in enumerate(self._pool):
-            pos = active[i].position_tuple if i in active else _PARK
-            pb.resetBasePositionAndOrientation(body, pos, (0, 0, 0, 1), physicsClientId=c)
-            if i in active:
-                dyn_ids.append(body)
-        pb.resetBasePositionAndOrientation(
-            self._goal_marker, task.goal_pos.tolist(), (0, 0, 0, 1), physicsClientId=c
-        )
-        ids = self._static_ids + dyn_ids
-        radii = self._static_radii + [sc.dynamic[int(i)].radius_m for i in task.dynamic_index]
-        ep.obstacle_ids = ids
-        ep.radii = np.array(radii, dtype=np.float64)
-        ep.dynamic_mask = np.array([False] * len(sc.static) + [True] * len(task.motions))
-        ep.static_pos = self._static_pos
-        self._dyn_ids = dyn_ids
-        self._obs_index = {b: k for k, b in enumerate(ids)}
-
-    # --- stepping --------------------------------------------------------------
+        """Rebuild the whole simulation for ``ep``: table, arm, then the scene's bodies."""
+        self._physics.rebuild(self.config.physics_dt_s)
+        self._arm.load()
+        self._field.build(ep.scene, ep.task.goal_pos)
 
     def _require(self) -> _Episode:
         if self._ep is None:
             raise RuntimeError("World.reset(scene, seed) must be called before use")
         return self._ep
+
+    # --- stepping --------------------------------------------------------------
 
     def step(self, dq: np.ndarray, latency_s: float | None = None) -> None:
         """Apply one decision's joint step.
@@ -601,8 +397,8 @@ class World:
             raise ValueError(f"World.step: dq must be finite, got {bad} in {a.tolist()}")
         cfg = self.config
         a = np.clip(a, -cfg.max_dq_rad, cfg.max_dq_rad)
-        target = np.clip(self._q + a, kin.JOINT_LOWER, kin.JOINT_UPPER)
-        self._aim_motions()
+        target = np.clip(self._arm.q + a, kin.JOINT_LOWER, kin.JOINT_UPPER)
+        self._field.aim(self.ee_pos)
         if cfg.kinematic:
             self._step_kinematic(target)
         else:
@@ -610,90 +406,42 @@ class World:
         self._time_s = (self._decisions + 1) * cfg.decision_period_s
         self._decisions += 1
         self._invalidate()
-        self._sensor.update(self._time_s, self._true_moving_positions())
-        self.metrics.on_decision(self.ee_pos, self._q, self._qd, self.clearance().min_m, latency_s)
+        self._sensor.update(self._time_s, self._field.moving_positions())
+        self.metrics.on_decision(self.ee_pos, self._arm.q, self._arm.qd, self.clearance().min_m,
+                                 latency_s)
 
     def _invalidate(self) -> None:
         """Forget this decision's cached clearance, flange pose and snapshot."""
         self._clear: Clearance | None = None
-        self._flange_pose: tuple[np.ndarray, np.ndarray] | None = None
         self._snap: WorldState | None = None
-
-    def _true_moving_positions(self) -> np.ndarray:
-        return np.array([m.position_tuple for m in self._motions]).reshape(-1, 3)
-
-    def _aim_motions(self, goal: bool = False) -> None:
-        """Tell the targeted motion models where the arm (and, at reset, the goal) is."""
-        ee = self.ee_pos
-        g = self._ep.task.goal_pos if goal and self._ep is not None else None
-        for m in self._motions:
-            m.set_targets(goal_m=g, arm_m=ee)
-
-    def _move_obstacles(self, dt: float) -> None:
-        for m, b in zip(self._motions, self._dyn_ids, strict=True):
-            m.step(dt)
-            pb.resetBasePositionAndOrientation(
-                b, m.position_tuple, (0, 0, 0, 1), physicsClientId=self._cid
-            )
+        self._arm.invalidate()
 
     def _step_kinematic(self, target: np.ndarray) -> None:
-        cfg, c = self.config, self._cid
+        cfg = self.config
         period = cfg.decision_period_s
-        qd = (target - self._q) / period
-        if cfg.kinematic_energy:
-            qdd = (qd - self._qd) / period
-            tau = np.array(
-                pb.calculateInverseDynamics(
-                    self._arm, self._q.tolist(), qd.tolist(), qdd.tolist(), physicsClientId=c
-                )
-            )
-            self.metrics.on_physics_step(tau, qd, period)
-        self._q, self._qd = target, qd
-        pb.resetJointStatesMultiDof(
-            self._arm, ARM_JOINTS, [[v] for v in target], [[v] for v in qd], physicsClientId=c
-        )
-        dt = cfg.physics_dt_s
-        for _ in range(cfg.physics_steps_per_decision):
-            for m in self._motions:
-                m.step(dt)
-        for m, b in zip(self._motions, self._dyn_ids, strict=True):
-            pb.resetBasePositionAndOrientation(b, m.position_tuple, (0, 0, 0, 1), physicsClientId=c)
-        pb.performCollisionDetection(physicsClientId=c)
+        tau = self._arm.move_kinematic(target, period, cfg.kinematic_energy)
+        if tau is not None:
+            self.metrics.on_physics_step(tau, self._arm.qd, period)
+        self._field.advance_kinematic(cfg.physics_dt_s, cfg.physics_steps_per_decision)
+        self._physics.detect_collisions()
         self._check_collision()
 
     def _step_dynamic(self, target: np.ndarray) -> None:
-        cfg, c, arm = self.config, self._cid, self._arm
+        cfg = self.config
         n = cfg.physics_steps_per_decision
-        q0 = self._q
+        q0 = self._arm.q
         step = (target - q0) / n
-        vel = step / cfg.physics_dt_s
         dt = cfg.physics_dt_s
+        vel = step / dt
         for k in range(n):
             # Interpolated set-point (like a servo controller's trajectory
             # interpolation): the joint tracks a constant-velocity ramp instead
             # of jumping at each decision and braking before the next.
-            sp = q0 + step * (k + 1)
-            for j in ARM_JOINTS:
-                pb.setJointMotorControl2(
-                    arm,
-                    j,
-                    pb.POSITION_CONTROL,
-                    targetPosition=float(sp[j]),
-                    targetVelocity=float(vel[j]),
-                    force=float(kin.EFFORT_LIMIT_NM[j]),
-                    positionGain=cfg.position_gain,
-                    velocityGain=1.0,
-                    maxVelocity=float(kin.VELOCITY_LIMIT_RADPS[j]),
-                    physicsClientId=c,
-                )
-            self._move_obstacles(dt)
-            pb.stepSimulation(physicsClientId=c)
-            states = pb.getJointStates(arm, ARM_JOINTS, physicsClientId=c)
-            q = np.array([s[0] for s in states])
-            qd = np.array([s[1] for s in states])
-            tau = np.array([s[3] for s in states])
-            self.metrics.on_physics_step(tau, qd, dt)
-            self._q, self._qd = q, qd
+            self._arm.drive(q0 + step * (k + 1), vel, cfg.position_gain)
+            self._field.advance(dt)
+            self._physics.step()
+            tau = self._arm.read_joints()
+            self.metrics.on_physics_step(tau, self._arm.qd, dt)
             self._check_collision()
 
     # --- collision ----------------------------------------------------------------
@@ -708,27 +456,7 @@ class World:
             excluded) and between non-adjacent arm links.
         """
         self._require()
-        out = []
-        names = self._link_names
-        for p in pb.getContactPoints(bodyA=self._arm, physicsClientId=self._cid):
-            dist = p[8]
-            if dist > -_CONTACT_TOL_M:
-                continue
-            b, la, lb = p[2], p[3], p[4]
-            if b == self._table:
-                if la == -1:
-                    continue
-                kind, other = "table", "table"
-            elif b == self._arm:
-                if frozenset({names.get(la), names.get(lb)}) in SELF_COLLISION_IGNORE:
-                    continue
-                kind, other = "self", names.get(lb, str(lb))
-            elif b in self._obs_index:
-                kind, other = "obstacle", f"obstacle {self._obs_index[b]}"
-            else:
-                continue
-            out.append(Contact(kind, names.get(la, str(la)), other, float(dist), np.array(p[5])))
-        return out
+        return self._collisions.contacts()
 
     def in_collision(self) -> bool:
         """Whether the arm penetrates an obstacle, the table or itself now."""
@@ -738,7 +466,7 @@ class World:
         for ct in self.contacts():
             if not self._collision_kind:
                 self._collision_kind = ct.kind
-            self.metrics.on_collision(ct.kind, self._qd)
+            self.metrics.on_collision(ct.kind, self._arm.qd)
             break
 
     @property
@@ -751,7 +479,7 @@ class World:
         """Kind of the episode's first collision, ``""`` if none."""
         return self._collision_kind
 
-    # --- clearance -------------------------------------------------------------------
+    # --- clearance and the snapshot ---------------------------------------------------
 
     def clearance(self) -> Clearance:
         """Arm–obstacle distances now, without a physics step (cached per decision).
@@ -760,42 +488,10 @@ class World:
         -------
         Clearance
         """
-        ep = self._require()
-        if self._clear is not None:
-            return self._clear
-        n = len(ep.obstacle_ids)
-        per_obs = np.full(n, CLEARANCE_QUERY_M)
-        arm_pts = np.zeros((n, 3))
-        obs_pts = np.zeros((n, 3))
-        per_link = dict.fromkeys(self._collision_links, CLEARANCE_QUERY_M)
-        for k in range(n):
-            per_obs[k], arm_pts[k], obs_pts[k] = self._closest_points(k, per_link)
-        self._clear = Clearance(
-            float(per_obs.min()) if n else math.inf, per_link, per_obs, arm_pts, obs_pts
-        )
+        self._require()
+        if self._clear is None:
+            self._clear = self._collisions.clearance()
         return self._clear
-
-    def _closest_points(
-        self, k: int, per_link: dict[str, float] | None = None
-    ) -> tuple[float, np.ndarray, np.ndarray]:
-        """PyBullet's arm–obstacle ``k`` distance and closest points (updates ``per_link``)."""
-        ep = self._require()
-        pts = pb.getClosestPoints(
-            self._arm, ep.obstacle_ids[k], CLEARANCE_QUERY_M, physicsClientId=self._cid
-        )
-        if not pts:  # beyond the query distance: fall back to the centres
-            return CLEARANCE_QUERY_M, self.ee_pos, self._obstacle_position(k)
-        names = self._link_names
-        best, arm_pt, obs_pt = CLEARANCE_QUERY_M, None, None
-        for p in pts:
-            d = p[8]
-            if per_link is not None and d < per_link[names[p[3]]]:
-                per_link[names[p[3]]] = d
-            if d < best:
-                best, arm_pt, obs_pt = d, p[5], p[6]
-        if arm_pt is None:
-            return best, np.zeros(3), np.zeros(3)
-        return best, np.array(arm_pt), np.array(obs_pt)
 
     def snapshot(self) -> WorldState:
         """The frozen state of this decision (built on the first call, then cached).
@@ -805,51 +501,25 @@ class World:
         WorldState
         """
         ep = self._require()
-        if self._snap is not None:
-            return self._snap
-        q = self._q.copy()
-        frames = kin.dh_frames(q)
-        links = kin.link_frames(q, frames)
-        spheres, sphere_r = kin.spheres_at(links)
-        ee, quat = self._flange()
-        pos = np.vstack([ep.static_pos, self._sensor.positions])  # what the sensor reports
-        vel = np.vstack([np.zeros_like(ep.static_pos), self._sensor.velocities])
-        radii = ep.radii.copy()
-        dyn = ep.dynamic_mask.copy()
-        n = len(pos)
-        dist = np.full(n, CLEARANCE_QUERY_M)
-        arm_pts, obs_pts = np.zeros((n, 3)), np.zeros((n, 3))
-        moving = np.flatnonzero(dyn)
-        a, b = geometry.capsule_segments(links)
-        table_d, table_arm, table_pt = geometry.table_closest(a, b)
-        if len(moving):
-            dmin, _, cp, sp = geometry.nearest_capsule_points(
-                a, b, geometry.CAPSULE_RADII_M, pos[moving], radii[moving]
-            )
-            base_lb = geometry.base_lower_bound(pos[moving], radii[moving])
-            for j, k in enumerate(moving):
-                if base_lb[j] <= dmin[j]:  # the base might be nearer: ask PyBullet (truth)
-                    dist[k], arm_pts[k], obs_pts[k] = self._closest_points(int(k))
-                elif dmin[j] > CLEARANCE_QUERY_M:
-                    arm_pts[k], obs_pts[k] = ee, pos[k]
-                else:
-                    dist[k], arm_pts[k], obs_pts[k] = dmin[j], cp[j], sp[j]
-        for k in np.flatnonzero(~dyn):
-            dist[k], arm_pts[k], obs_pts[k] = self._closest_points(int(k))
-        self._snap = WorldState(
-            time_s=self._time_s, q=q, qd=self._qd.copy(), ee_pos=ee, ee_quat=quat,
-            dh_frames=frames, spheres_m=spheres, sphere_radii_m=sphere_r,
-            obstacle_positions=pos, obstacle_velocities=vel,
-            obstacle_radii=radii, dynamic_mask=dyn, clearance_m=dist, arm_points_m=arm_pts,
-            obstacle_points_m=obs_pts, goal_pos=ep.task.goal_pos.copy(),
-            table_clearance_m=table_d, table_arm_point_m=table_arm, table_point_m=table_pt,
-        )
+        if self._snap is None:
+            self._snap = build_snapshot(self._arm, self._field, self._sensor,
+                                        self._collisions.closest_points, self._time_s,
+                                        ep.task.goal_pos)
         return self._snap
 
-    def _obstacle_position(self, k: int) -> np.ndarray:
-        ep = self._require()
-        ns = len(ep.static_pos)
-        return ep.static_pos[k] if k < ns else self._motions[k - ns].position
+    def clone_motion_models(self) -> list[MotionModel]:
+        """Privileged: deep copies of the moving obstacles' motion models, for the mpc-oracle only.
+
+        Planners see the obstacles through the sensor (:meth:`snapshot`); these
+        are the true models, in obstacle order (after the static ones), which a
+        look-ahead can step without moving the world's.
+
+        Returns
+        -------
+        list of MotionModel
+        """
+        self._require()
+        return self._field.clone_motion_models()
 
     # --- state -------------------------------------------------------------------
 
@@ -866,31 +536,22 @@ class World:
     @property
     def q(self) -> np.ndarray:
         """Joint angles, rad, shape (6,)."""
-        return self._q.copy()
+        return self._arm.q.copy()
 
     @property
     def qd(self) -> np.ndarray:
         """Joint velocities, rad/s, shape (6,) (kinematic mode: Δq / decision period)."""
-        return self._qd.copy()
-
-    def _flange(self) -> tuple[np.ndarray, np.ndarray]:
-        """PyBullet's flange position and quaternion, fetched once per decision."""
-        if self._flange_pose is None:
-            st = pb.getLinkState(
-                self._arm, FLANGE_LINK, computeForwardKinematics=True, physicsClientId=self._cid
-            )
-            self._flange_pose = (np.array(st[4]), np.array(st[5]))
-        return self._flange_pose[0].copy(), self._flange_pose[1].copy()
+        return self._arm.qd.copy()
 
     @property
     def ee_pos(self) -> np.ndarray:
         """Flange position, m, world frame, shape (3,)."""
-        return self._flange()[0]
+        return self._arm.flange()[0]
 
     @property
     def ee_quat(self) -> np.ndarray:
         """Flange orientation, quaternion (x, y, z, w), world frame."""
-        return self._flange()[1]
+        return self._arm.flange()[1]
 
     @property
     def start_q(self) -> np.ndarray:
@@ -925,39 +586,40 @@ class World:
     @property
     def n_obstacles(self) -> int:
         """Number of obstacles (static + active moving)."""
-        return len(self._require().obstacle_ids)
+        self._require()
+        return len(self._field.obstacle_ids)
 
     @property
     def obstacle_positions(self) -> np.ndarray:
-        """Obstacle centres, m, shape (N, 3): static first, then moving."""
-        ep = self._require()
-        dyn = np.array([m.position_tuple for m in self._motions]).reshape(-1, 3)
-        return np.vstack([ep.static_pos, dyn])
+        """Obstacle centres, m, shape (N, 3): static first, then moving (the truth)."""
+        self._require()
+        return self._field.positions()
 
     @property
     def obstacle_velocities(self) -> np.ndarray:
         """Obstacle velocities, m/s, shape (N, 3) (zero for static ones)."""
-        ep = self._require()
-        dyn = np.array([m.velocity for m in self._motions]).reshape(-1, 3)
-        return np.vstack([np.zeros_like(ep.static_pos), dyn])
+        self._require()
+        return self._field.velocities()
 
     @property
     def obstacle_radii(self) -> np.ndarray:
         """Sphere radius (moving) or bounding-sphere radius (static), m, shape (N,)."""
-        return self._require().radii.copy()
+        self._require()
+        return self._field.radii.copy()
 
     @property
     def dynamic_mask(self) -> np.ndarray:
         """True for moving obstacles, shape (N,)."""
-        return self._require().dynamic_mask.copy()
+        self._require()
+        return self._field.dynamic_mask.copy()
 
     def jacobian(self) -> np.ndarray:
         """Position Jacobian of the flange at the current q, m/rad, shape (3, 6)."""
-        return kin.position_jacobian(self._q)
+        return self._arm.jacobian()
 
     def arm_spheres(self) -> tuple[np.ndarray, np.ndarray]:
         """Collision spheres of the arm at the current q (see :func:`kinematics.arm_spheres`)."""
-        return kin.arm_spheres(self._q)
+        return self._arm.spheres()
 
     def goal_distance_m(self) -> float:
         """EE–goal distance, m."""
@@ -990,7 +652,7 @@ class World:
 
     def render_frame(self, width: int = 320, height: int = 240) -> np.ndarray:
         """RGB image (height, width, 3) uint8 of the current state (see :mod:`.render`)."""
-        from armreflex.sim.render import render_frame
+        from armreflex.sim.render import render_frame  # deferred: render imports this module
 
         return render_frame(self, width, height)
 
@@ -1020,37 +682,12 @@ class World:
         Returns
         -------
         OccupancyGrid
+            See :func:`armreflex.sim.static_map.static_occupancy`.
         """
         ep = self._require()
-        if not (isinstance(resolution_m, int | float) and resolution_m > 0):
-            raise ValueError(f"static_occupancy: resolution_m must be > 0, got {resolution_m!r}")
-        b = np.array(
-            [[-0.2, -0.8, 0.0], [1.0, 0.8, 0.9]] if bounds is None else bounds, dtype=np.float64
-        )
-        if b.shape != (2, 3) or np.any(b[1] <= b[0]):
-            raise ValueError(f"static_occupancy: bad bounds {b.tolist()}")
+        b = map_bounds(resolution_m, bounds)
         key = (id(ep.scene), float(resolution_m), b.tobytes(), reach_m, column_m)
-        if key in self._occ_cache:
-            return self._occ_cache[key]
-        shape = tuple(np.maximum(np.ceil((b[1] - b[0]) / resolution_m).astype(int), 1))
-        idx = np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), -1)
-        centres = (b[0] + (idx + 0.5) * resolution_m).reshape(-1, 3)
-        half_diag = resolution_m * math.sqrt(3) / 2
-        occ = centres[:, 2] - resolution_m / 2 <= kin.TABLE_TOP_Z + 1e-9
-        for o in ep.scene.static:
-            occ |= o.distance(centres) <= half_diag
-        shoulder = kin.BASE_POSITION_WORLD + np.array([0.0, 0.0, kin.DH_D[0]])
-        reach = np.linalg.norm(centres - shoulder, axis=1) <= reach_m
-        reach &= (
-            np.hypot(
-                centres[:, 0] - kin.BASE_POSITION_WORLD[0],
-                centres[:, 1] - kin.BASE_POSITION_WORLD[1],
-            )
-            >= column_m
-        )
-        reach &= centres[:, 2] > kin.TABLE_TOP_Z
-        grid = OccupancyGrid(
-            occ.reshape(shape), b[0].copy(), float(resolution_m), reach.reshape(shape)
-        )
-        self._occ_cache = {key: grid}
-        return grid
+        if key not in self._occ_cache:
+            grid = static_occupancy(ep.scene, resolution_m, b, reach_m, column_m)
+            self._occ_cache = {key: grid}
+        return self._occ_cache[key]

@@ -15,30 +15,44 @@ as its action:
   radius ``table_d0_m`` (the arm works just above the table: with the
   obstacles' 0.5 m every low goal would sit inside the field);
 * the sum clipped to ±``max_dq_rad`` per joint.
+
+The gains are per decision of :data:`GAINS_PERIOD_S` (the 25 Hz loop they were tuned
+in). At another decision period a planner steps with :meth:`APFGains.at_period`: the
+attraction gain, its cap and the repulsion scale times ``period / GAINS_PERIOD_S``, so
+the step is the 40 ms step scaled by the period (the same velocity field at every
+rate), clipped to that period's bound. At 40 ms the gains are used unchanged.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from armreflex.sim import kinematics
+from armreflex.sim.rates import REFERENCE_PERIOD_S
 
 D0_M = 0.5  # paper: influence radius of the potential field
 _DAMPING = 0.05**2 * np.eye(3)  # damped least squares, λ = 0.05 m
+GAINS_PERIOD_S = REFERENCE_PERIOD_S
+"""The decision period the gains are per, s (0.04 s, 25 Hz)."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class APFGains:
-    """Gains of the potential-field tracker.
+    """Gains of the potential-field tracker (frozen: a planner option, shared safely).
+
+    A planner built with other gains takes them as
+    :attr:`armreflex.sw.planners.PlannerOptions.apf_gains`, e.g.
+    ``PlannerOptions(apf_gains=dataclasses.replace(APFGains(), goal_fade_m=0.2))``.
 
     Attributes
     ----------
     k_att : float
-        Attraction gain, 1/decision: Cartesian step = k_att × (waypoint − EE).
+        Attraction gain, 1/decision (of :data:`GAINS_PERIOD_S`): Cartesian step =
+        k_att × (waypoint − EE).
     max_step_m : float
-        Largest Cartesian attraction step per decision, m.
+        Largest Cartesian attraction step per decision (of :data:`GAINS_PERIOD_S`), m.
     eta : float
         Repulsion coefficient (the paper's η = 10 sets the scale of eq. 8).
     rep_scale : float
@@ -47,8 +61,8 @@ class APFGains:
         Influence radius, m.
     goal_fade_m : float
         Within this distance of the goal the repulsion fades as (d/goal_fade)², m.
-        0.3 m, chosen on validation seeds (README, "The repulsion near the goal"):
-        at the earlier 0.1 m the goal beside an obstacle sat at the repulsion's
+        0.3 m, chosen on validation seeds (``experiments/apf_gain_probe.py``): at
+        the earlier 0.1 m the goal beside an obstacle sat at the repulsion's
         equilibrium and the floor stalled there.
     table_d0_m : float
         Influence radius of the table top, m.
@@ -62,8 +76,47 @@ class APFGains:
     goal_fade_m: float = 0.3
     table_d0_m: float = 0.1
 
+    def at_period(self, decision_period_s: float) -> APFGains:
+        """These gains for decisions of ``decision_period_s``: the same velocity field.
+
+        ``k_att``, ``max_step_m`` and ``rep_scale`` are multiplied by
+        ``decision_period_s / GAINS_PERIOD_S``, so :func:`apf_step`'s step (before its
+        clip) is the 40 ms step times that ratio. At :data:`GAINS_PERIOD_S` the gains
+        are returned unchanged (the same object, bit for bit).
+
+        Parameters
+        ----------
+        decision_period_s : float
+            The loop's decision period, s (> 0).
+
+        Returns
+        -------
+        APFGains
+        """
+        if decision_period_s == GAINS_PERIOD_S:
+            return self
+        if not (isinstance(decision_period_s, int | float) and decision_period_s > 0
+                and math.isfinite(decision_period_s)):
+            raise ValueError(f"APFGains.at_period: decision_period_s={decision_period_s!r}: "
+                             "must be a finite number > 0")
+        r = decision_period_s / GAINS_PERIOD_S
+        return replace(self, k_att=self.k_att * r, max_step_m=self.max_step_m * r,
+                       rep_scale=self.rep_scale * r)
+
 
 _DEFAULT_GAINS = APFGains()
+"""The deployed prior's gains: what :func:`apf_step` uses when it is given none."""
+
+
+def gains_at_period(gains: APFGains | None, decision_period_s: float) -> APFGains | None:
+    """``gains`` (None: the deployed ones) for decisions of ``decision_period_s``.
+
+    At :data:`GAINS_PERIOD_S` it returns ``gains`` itself, None included, so a 25 Hz
+    planner is unchanged; at another period :meth:`APFGains.at_period` of them.
+    """
+    if decision_period_s == GAINS_PERIOD_S:
+        return gains
+    return (gains or _DEFAULT_GAINS).at_period(decision_period_s)
 
 
 def apf_step(

@@ -28,7 +28,7 @@ import logging
 import numpy as np
 from armreflex.sim.occupancy import OccupancyGrid
 from armreflex.sim.task import STALL_S, ReachTask
-from armreflex.sw.apf import APFGains, apf_step
+from armreflex.sw.apf import APFGains, apf_step, gains_at_period
 
 logger = logging.getLogger(__name__)
 
@@ -234,13 +234,18 @@ class AStarAPFPlanner:
         self.gains = gains or APFGains()
         self.stall_s = stall_s
         self.task = ReachTask(stall_s=stall_s)
+        self._step_gains = self.gains
 
     def episode_stats(self) -> dict[str, int]:
         """This episode's stall skips."""
         return {"stall_skips": self.task.stall_skips}
 
     def reset(self, world) -> None:
-        """Plan the A* waypoints for the world's current episode."""
+        """Plan the A* waypoints for the world's current episode.
+
+        The APF step runs at the world's decision period (:meth:`APFGains.at_period`).
+        """
+        self._step_gains = gains_at_period(self.gains, world.config.decision_period_s)
         self.task = ReachTask(goal_tolerance_m=world.config.goal_tolerance_m,
                               stall_s=self.stall_s)
         grid = world.static_occupancy(self.resolution_m)
@@ -258,7 +263,7 @@ class AStarAPFPlanner:
         return self.task.waypoint
 
     def act(self, world) -> np.ndarray:
-        """One APF decision: a joint step Δq in rad, clipped to ±max_dq.
+        """One APF decision: a joint step Δq in rad, clipped to the world's ±max_dq.
 
         The obstacles' closest points come from PyBullet
         (:meth:`~armreflex.sim.world.World.clearance`), the table's from the
@@ -268,6 +273,6 @@ class AStarAPFPlanner:
         self.task.advance(st.ee_pos, st.time_s)
         cl = world.clearance()
         return apf_step(st.q, st.ee_pos, self.task.waypoint, st.goal_pos, cl.arm_points,
-                        cl.obstacle_points, self.gains, world.config.max_dq_rad,
+                        cl.obstacle_points, self._step_gains, world.config.max_dq_rad,
                         frames=st.dh_frames, spheres_m=st.spheres_m,
                         table=(st.table_arm_point_m, st.table_point_m))

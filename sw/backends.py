@@ -15,17 +15,25 @@ and agree bit for bit. Every backend applies the interlock of its image
 built for another observation layout. :class:`Watchdog` holds the arm when a
 backend raises or returns a non-finite step; a late decision is counted and,
 only in realtime mode, held.
+
+An experiment changes a planner's backend through a :data:`BackendHook` (the planner
+option :attr:`armreflex.sw.planners.PlannerOptions.wrap_backend`), e.g.
+:class:`WrapFloatActor`, the float backend with its actor wrapped (noise on its output,
+random signs on its residual).
 """
 
 from __future__ import annotations
 
+import copy
 import logging
 import queue
 import signal
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeAlias
 
 import numpy as np
 from armreflex.hw_model import codec
@@ -198,6 +206,24 @@ class FloatBackend(Backend):
             raise ValueError(f"float actor takes {actor.obs_dim} inputs, image {image.obs_dim}")
         self.actor = actor
 
+    def with_actor(self, actor: Callable[[np.ndarray], np.ndarray]) -> FloatBackend:
+        """A copy of this backend that runs ``actor`` in place of its float actor.
+
+        Parameters
+        ----------
+        actor : callable
+            Observation (float32, ``(obs_dim,)``) in, Δq (rad, ``(6,)``) out, before the
+            interlock gate: e.g. a wrapper of :attr:`actor`.
+
+        Returns
+        -------
+        FloatBackend
+            The same image and interlock; this backend is unchanged.
+        """
+        other = copy.copy(self)
+        other.actor = actor
+        return other
+
     def decide(self, obs: np.ndarray, safety: SafetyInput) -> Decision:
         """Run the float actor and gate it with the interlock status."""
         dq = np.asarray(self.actor(np.asarray(obs, dtype=np.float32)), dtype=np.float64)
@@ -209,6 +235,38 @@ class FloatBackend(Backend):
         else:
             gated = dq * (self.image.slow_factor / float(1 << SLOW_FRAC))
         return Decision(dq_rad=gated, status=status, actor_dq_rad=dq)
+
+
+BackendHook: TypeAlias = Callable[[Backend], Backend]
+"""Takes the backend a planner built for its decisions and returns the one it uses instead
+(:attr:`armreflex.sw.planners.PlannerOptions.wrap_backend`). It must be picklable (a
+module-level class or function) to reach evaluation worker processes."""
+
+
+@dataclass(frozen=True)
+class WrapFloatActor:
+    """A :data:`BackendHook`: the float backend with its actor wrapped by ``wrap``.
+
+    Attributes
+    ----------
+    wrap : callable
+        Takes the float actor (:class:`~armreflex.sw.policy_io.MLPPolicy`) and returns the
+        callable run in its place (:meth:`FloatBackend.with_actor`). Picklable, as the hook.
+
+    Raises
+    ------
+    ValueError
+        When called on a backend other than ``float`` (it has no float actor).
+    """
+
+    wrap: Callable[[MLPPolicy], Callable[[np.ndarray], np.ndarray]]
+
+    def __call__(self, backend: Backend) -> Backend:
+        """The float backend running the wrapped actor."""
+        if not isinstance(backend, FloatBackend):
+            raise ValueError(f"WrapFloatActor: the {backend.name} backend has no float actor "
+                             "to wrap (use backend 'float')")
+        return backend.with_actor(self.wrap(backend.actor))
 
 
 def make_backend(name: str, image: AcceleratorImage, actor: MLPPolicy | None = None) -> Backend:

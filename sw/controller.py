@@ -26,12 +26,28 @@ Every decision (``decision_period_s``) the local layer
    it (``goal_handovers``). A learned actor's residual can cancel the hint a few
    centimetres short of the goal, where the hint is small: the stall the
    handover ends (static, where-needed local layer, seed 0: 8 of 200 episodes
-   timed out 2.3–3.3 cm from the goal without it, none with it; README,
-   "Waypoints where needed").
+   timed out 2.3–3.3 cm from the goal without it, none with it;
+   ``experiments/waypoints_where_needed.py --goal-handover``).
 
 Every ``global_period_s`` the global layer checks whether the static map has
 changed or the arm has strayed more than ``replan_distance_m`` from its
 waypoint, and replans from the end effector if so.
+
+Rates
+-----
+The controller runs at the loop's ``decision_period_s`` (:mod:`armreflex.sim.rates`;
+0.04 s by default): the joint-step bound that normalises the observation's
+``dq_hint`` and the floor's action is ``2.5 rad/s × period``, the APF gains are those
+of :meth:`armreflex.sw.apf.APFGains.at_period`, and the watchdog's deadline is the
+period. The global layer keeps its 0.4 s. A learned actor records the rate it was
+trained at (its ``meta.decision_hz``; none recorded: 25 Hz, the rate of every model
+shipped before rates were a setting), and :meth:`HRLController.from_spec` refuses
+another rate with :class:`TrainedRateError`; the floor (``apf``) runs at any rate.
+
+The planners are built by name (:func:`armreflex.sw.planners.make_planner`); a
+variant of a spec is :meth:`HRLController.from_spec`, and the experiments' settings
+(the APF gains, the where-needed step, the goal handover, a backend hook, extra APF
+rows) are :class:`armreflex.sw.planners.PlannerOptions`.
 """
 
 from __future__ import annotations
@@ -40,19 +56,25 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from armreflex.common.files import models_dir
-from armreflex.hw_model.image import AcceleratorImage, load_image
+from armreflex.hw_model.image import AcceleratorImage, load_planner_image
 from armreflex.hw_model.interlock import InterlockConfig, Status
+from armreflex.sim.kinematics import N_SPHERES
+from armreflex.sim.rates import GLOBAL_PERIOD_S, REFERENCE_PERIOD_S, decision_hz_of, max_dq_rad
 from armreflex.sim.task import STALL_S, ReachTask
-from armreflex.sw.backends import Backend, SafetyInput, Watchdog, make_backend
+from armreflex.sw.apf import APFGains, gains_at_period
+from armreflex.sw.backends import Backend, BackendHook, SafetyInput, Watchdog, make_backend
 from armreflex.sw.global_plan import GlobalLayer
-from armreflex.sw.local_obs import LocalObserver, LocalState
-from armreflex.sw.observation import OBS_LAYOUT_VERSION
+from armreflex.sw.local_obs import APFRows, LocalObserver, LocalState
+from armreflex.sw.observation import K_OBSTACLES, OBS_LAYOUT_VERSION
 from armreflex.sw.policy_io import MLPPolicy
 from armreflex.sw.prior import PriorBackend
+
+if TYPE_CHECKING:
+    from armreflex.sw.planners import PlannerOptions
 
 logger = logging.getLogger(__name__)
 
@@ -61,6 +83,33 @@ RTL_SIM_DEADLINE_S = 30.0  # watchdog deadline in wall time while the RTL is sim
 GOAL_HANDOVER_M = 0.05  # the goal handover's radius (the paper's ε), m
 HANDOVER_HOLD_S = 0.8  # ... and the time without progress that triggers it, s
 HANDOVER_PROGRESS_M = 0.001  # a goal distance this much below the best so far is progress
+
+
+class TrainedRateError(ValueError):
+    """A learned planner asked to run at a decision rate it was not trained at (one line)."""
+
+
+def check_trained_rate(name: str, actor: MLPPolicy, decision_period_s: float) -> None:
+    """Refuse a learned actor at a decision rate other than the one it was trained at.
+
+    Parameters
+    ----------
+    name : str
+        The planner's name, for the message.
+    actor : MLPPolicy
+        Its actor; :attr:`~armreflex.sw.policy_io.MLPPolicy.decision_hz` is its rate.
+    decision_period_s : float
+        The loop's decision period, s.
+
+    Raises
+    ------
+    TrainedRateError
+        ``hrl was trained at 25 Hz; --decision-hz 100 needs a model trained for it``.
+    """
+    trained, asked = actor.decision_hz, decision_hz_of(decision_period_s)
+    if abs(trained - asked) > 1e-6 * asked:
+        raise TrainedRateError(f"{name} was trained at {trained:g} Hz; --decision-hz "
+                               f"{asked:g} needs a model trained for it")
 
 
 @dataclass(frozen=True)
@@ -133,8 +182,8 @@ class HRLController:
         Accelerator backend of the local actor.
     models : Path, optional
         Folder of the shipped models (default :func:`~armreflex.common.files.models_dir`).
-    deadline_s : float
-        Watchdog deadline per decision, s.
+    deadline_s : float, optional
+        Watchdog deadline per decision, s (default: ``decision_period_s``).
     global_period_s : float
         Period of the global layer's map and deviation check, s.
     replan_distance_m : float
@@ -151,6 +200,21 @@ class HRLController:
         The prior-only floor has nothing to hand over.
     handover_hold_s : float
         Time without progress within ``goal_handover_m`` that hands over, s.
+    apf_gains : APFGains, optional
+        Gains of the observer's APF step: the actor's ``dq_hint``, the floor's action and
+        the goal handover's (default: the deployed :class:`~armreflex.sw.apf.APFGains`).
+    where_needed : bool
+        The global layer's where-needed step (:class:`~armreflex.sw.global_plan.GlobalLayer`;
+        False: the dense layer before it).
+    wrap_backend : BackendHook, optional
+        Wraps the backend that answers the decisions (the actor's; the floor's
+        :class:`~armreflex.sw.prior.PriorBackend`), inside the watchdog; the goal
+        handover's prior is not wrapped.
+    apf_rows : APFRows, optional
+        Extra rows of the observer's APF step (:data:`armreflex.sw.local_obs.APFRows`).
+    decision_period_s : float
+        The loop's decision period, s (module docstring, "Rates"); the world it runs
+        in must have the same (:meth:`reset` checks).
     """
 
     def __init__(
@@ -160,13 +224,19 @@ class HRLController:
         image: AcceleratorImage | None,
         backend: str = "fixed",
         models: Path | None = None,
-        deadline_s: float = 0.04,
-        global_period_s: float = 0.4,
+        deadline_s: float | None = None,
+        global_period_s: float = GLOBAL_PERIOD_S,
         replan_distance_m: float = 0.25,
         stall_s: float = STALL_S,
         realtime: bool = False,
         goal_handover_m: float | None = GOAL_HANDOVER_M,
         handover_hold_s: float = HANDOVER_HOLD_S,
+        *,
+        apf_gains: APFGains | None = None,
+        where_needed: bool = True,
+        wrap_backend: BackendHook | None = None,
+        apf_rows: APFRows | None = None,
+        decision_period_s: float = REFERENCE_PERIOD_S,
     ) -> None:
         if goal_handover_m is not None and not (goal_handover_m > 0 and handover_hold_s > 0):
             raise ValueError(f"goal_handover_m={goal_handover_m}, handover_hold_s="
@@ -180,27 +250,34 @@ class HRLController:
                                      interlock=InterlockConfig(),
                                      action_max_rad=actor.action_scale)
         self.image = image
+        self.decision_period_s = float(decision_period_s)
+        self.max_dq_rad = max_dq_rad(self.decision_period_s)
+        if deadline_s is None:
+            deadline_s = self.decision_period_s
         if backend == "rtl":
             # Icarus simulates ~5000 cycles/s, so one decision of the simulated hardware
             # takes ~0.15 s of wall time; the hardware's own time is its cycle count.
             deadline_s = max(deadline_s, RTL_SIM_DEADLINE_S)
-        prior = PriorBackend(image)
+        self._prior = PriorBackend(image, self.max_dq_rad)
         if spec.prior_only:
             self.backend_name = "prior"
-            engine: Backend = prior
             goal_handover_m = None
-        else:
-            engine = make_backend(backend, image, actor)
-        self._prior = prior
+        engine: Backend = self._prior if spec.prior_only else make_backend(backend, image, actor)
+        if wrap_backend is not None:
+            engine = wrap_backend(engine)
         self.goal_handover_m, self.handover_hold_s = goal_handover_m, float(handover_hold_s)
         self._handover = _Handover()
         self.handovers = 0
         self.watchdog = Watchdog(engine, deadline_s, realtime=realtime)
         models = models_dir(models)
         self.observer = LocalObserver(spec.predictor, spec.weights, str(models / "lstm.pt"),
-                                      interlock_slots=image.n_obstacles)
+                                      max_dq_rad=self.max_dq_rad,
+                                      interlock_slots=image.n_obstacles,
+                                      gains=gains_at_period(apf_gains, self.decision_period_s),
+                                      apf_rows=apf_rows)
         policy = MLPPolicy.load(models / GLOBAL_POLICY) if spec.hierarchical else None
-        self.global_layer = GlobalLayer(policy, global_period_s, replan_distance_m)
+        self.global_layer = GlobalLayer(policy, global_period_s, replan_distance_m,
+                                        where_needed=where_needed)
         self.stall_s = stall_s
         self.task = ReachTask(stall_s=stall_s)
         self.status_counts = np.zeros(3, dtype=np.int64)
@@ -235,23 +312,65 @@ class HRLController:
     def shipped(cls, name: str, backend: str = "fixed", models: Path | None = None,
                 **kwargs: Any) -> HRLController:
         """The shipped planner ``name`` (a key of :data:`SPECS`) from ``models``."""
-        models = models_dir(models)
         if name not in SPECS:
             raise ValueError(f"unknown learned planner {name!r}; choose from {sorted(SPECS)}")
-        spec = SPECS[name]
+        return cls.from_spec(SPECS[name], name, backend, models, **kwargs)
+
+    @classmethod
+    def from_spec(cls, spec: PlannerSpec, name: str, backend: str = "fixed",
+                  models: Path | None = None, **kwargs: Any) -> HRLController:
+        """A planner of ``spec``'s files in ``models``, named ``name``: a shipped one or a
+        variant (e.g. ``dataclasses.replace(SPECS["apf"], predictor="cv")``).
+
+        Parameters
+        ----------
+        spec : PlannerSpec
+            Its actor (and image) file, predictor, weights, hierarchy, interlock, floor.
+        name : str
+            The planner's name (:attr:`name`).
+        backend : {"fixed", "float", "rtl"}
+        models : Path, optional
+            Default :func:`~armreflex.common.files.models_dir`.
+        **kwargs
+            The constructor's other arguments.
+
+        Raises
+        ------
+        TrainedRateError
+            A learned actor (not the floor) at a ``decision_period_s`` it was not trained at.
+        ValueError
+            The actor's accelerator image is missing.
+        """
+        models = models_dir(models)
         actor = MLPPolicy.load(models / spec.actor)
+        if not spec.prior_only:
+            check_trained_rate(name, actor,
+                               kwargs.get("decision_period_s", REFERENCE_PERIOD_S))
         image_path = models / spec.image
         if not image_path.is_file():
             raise ValueError(f"{image_path}: no accelerator image; run: armreflex quantize "
                              f"{models / spec.actor} --out {image_path}")
-        ctl = cls(spec, actor, load_image(image_path), backend, models, **kwargs)
+        image = load_planner_image(image_path, obs_layout_version=OBS_LAYOUT_VERSION,
+                                   n_spheres=N_SPHERES, n_obstacles=K_OBSTACLES)
+        ctl = cls(spec, actor, image, backend, models, **kwargs)
         ctl.name = name
         return ctl
 
     # -- planner interface ----------------------------------------------------------------
 
     def reset(self, world: Any) -> None:
-        """Plan the episode's waypoints and clear the per-episode state."""
+        """Plan the episode's waypoints and clear the per-episode state.
+
+        Raises
+        ------
+        ValueError
+            The world decides at another period than the controller.
+        """
+        period = getattr(getattr(world, "config", None), "decision_period_s", None)
+        if period is not None and period != self.decision_period_s:
+            raise ValueError(f"{self.name}: built for {decision_hz_of(self.decision_period_s):g}"
+                             f" Hz decisions, but the world decides at "
+                             f"{decision_hz_of(period):g} Hz")
         self._counts_at_reset = self._counts()
         self._handover = _Handover()
         self.observer.reset()
@@ -347,10 +466,22 @@ class _Handover:
     on: bool = False
 
 
-def make_learned_planner(name: str, backend: str = "fixed",
-                         realtime: bool = False) -> HRLController:
-    """Build a learned planner (or the ``apf`` floor) by its CLI name (see :data:`SPECS`)."""
-    return HRLController.shipped(name, backend, realtime=realtime)
+def make_learned_planner(name: str, backend: str = "fixed", realtime: bool = False,
+                         options: PlannerOptions | None = None) -> HRLController:
+    """Build a learned planner (or the ``apf`` floor) by its CLI name (see :data:`SPECS`).
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`SPECS`.
+    backend : {"fixed", "float", "rtl"}
+    realtime : bool
+        Hold late decisions (the demo).
+    options : PlannerOptions, optional
+        Settings beyond the name (default: the deployed ones).
+    """
+    kwargs = options.controller_kwargs() if options is not None else {}
+    return HRLController.shipped(name, backend, realtime=realtime, **kwargs)
 
 
 def spec_for_actor(actor: MLPPolicy) -> PlannerSpec:

@@ -1,10 +1,12 @@
-"""One seeded closed-loop episode of any planner, and the planner factory.
+"""One seeded closed-loop episode of any planner.
 
 :func:`run_episode` is the loop every evaluation, the demo, the quantiser's
 closed-loop check and the latency benchmark run: reset the world and the
 planner, then ``act`` and ``step`` until the episode ends. Metrics come from
 :mod:`armreflex.sim.metrics` only. The multi-episode driver (seeds, worker
-processes, tables) is :mod:`armreflex.app.evaluate`.
+processes, tables) is :mod:`armreflex.app.evaluate`. Planners are built by name
+in :mod:`armreflex.sw.planners` (:func:`make_planner`, :data:`PLANNERS`,
+:class:`PlannerOptions`, re-exported here).
 """
 
 from __future__ import annotations
@@ -18,6 +20,10 @@ import numpy as np
 from armreflex.sim.metrics import EpisodeMetrics
 from armreflex.sim.scene import Scene
 from armreflex.sim.world import World
+from armreflex.sw.planners import PLANNERS, PlannerOptions, make_planner
+
+__all__ = ["PLANNERS", "EpisodeResult", "Planner", "PlannerOptions", "make_planner",
+           "run_episode"]
 
 
 class Planner(Protocol):
@@ -35,9 +41,6 @@ class Planner(Protocol):
     # (late decisions, holds, interlock stops, replans …), added to its row.
 
 
-PLANNERS = ("apf", "astar-apf", "ompl", "hrl", "sac-only", "ddpg", "hrl-nointerlock",
-            "hrl-nolstm", "hrl-fixed", "astar-attract")
-"""Every planner :func:`make_planner` builds, by CLI name."""
 
 
 @dataclass
@@ -70,41 +73,6 @@ class EpisodeResult:
     frames: list[np.ndarray] = field(default_factory=list)
     frame_times_s: list[float] = field(default_factory=list)
     stats: dict[str, int] = field(default_factory=dict)
-
-
-def make_planner(name: str, backend: str = "float", realtime: bool = False) -> Planner:
-    """Build a planner by its CLI name (one of :data:`PLANNERS`).
-
-    Parameters
-    ----------
-    name : str
-        ``astar-apf`` (the tuned A*+APF baseline), ``astar-attract`` (A*
-        without repulsion), ``ompl`` (RRT-Connect), or a planner of
-        :data:`armreflex.sw.controller.SPECS`: ``apf`` (the prior-only floor),
-        ``hrl``, ``hrl-nointerlock``, ``hrl-nolstm``, ``hrl-fixed``,
-        ``sac-only``, ``ddpg``.
-    backend : {"float", "fixed", "rtl"}
-        Accelerator backend of the local actor (learned planners only).
-    realtime : bool
-        Hold decisions that miss their wall-clock deadline (the demo). Off
-        for evaluation: results then do not depend on the machine's load.
-    """
-    if name in ("astar-apf", "astar-attract"):
-        from armreflex.sw.apf import APFGains
-        from armreflex.sw.astar_apf import TUNED_GAINS, AStarAPFPlanner
-
-        if name == "astar-attract":  # the APF ablation: no repulsion
-            return AStarAPFPlanner(gains=APFGains(rep_scale=0.0))
-        return AStarAPFPlanner(gains=TUNED_GAINS)
-    if name == "ompl":
-        from armreflex.sw.ompl_planner import OMPLPlanner
-
-        return OMPLPlanner()
-    from armreflex.sw.controller import SPECS, make_learned_planner
-
-    if name in SPECS:
-        return make_learned_planner(name, backend=backend, realtime=realtime)
-    raise ValueError(f"unknown planner {name!r}; choose one of {list(PLANNERS)}")
 
 
 def run_episode(

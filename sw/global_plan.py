@@ -294,7 +294,7 @@ class GlobalLayer:
        goal alone is the plan. On an open map the dense line of waypoints
        0.1 m apart only slows a local layer down (the goal is what it would
        steer to anyway); on dynamic-fast the floor went from 66.5 % to
-       80.5 % behind it (n = 200, README: "Waypoints where needed"), and
+       80.5 % behind it (n = 200, ``experiments/waypoints_where_needed.py``), and
        where the map needs a route (cluttered) the waypoints are the same.
 
     The PPO layer is what decides the route: a straight start–goal line

@@ -39,9 +39,10 @@ arm spheres with moving obstacles, so the table is not in its input.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 from armreflex.common.files import models_dir
@@ -49,6 +50,18 @@ from armreflex.sw import observation as obsmod
 from armreflex.sw.apf import APFGains, apf_step
 from armreflex.sw.backends import SafetyInput
 from armreflex.sw.fuzzy import FIXED_WEIGHTS, FuzzyWeights
+
+if TYPE_CHECKING:
+    from armreflex.sim.world import WorldState
+
+APFRows: TypeAlias = Callable[["WorldState", np.ndarray], tuple[np.ndarray, np.ndarray]]
+"""An observer's extra APF rows (:attr:`LocalObserver.apf_rows`, the planner option
+:attr:`armreflex.sw.planners.PlannerOptions.apf_rows`): called with the decision's
+snapshot and the tracker's predicted centres of the moving obstacles, (M, 5, 3) m at
++0.1 … +0.5 s, it returns ``(arm_points, obstacle_points)``, (K, 3) m each: K more
+(closest arm point, obstacle point) pairs the APF step repels along, after the snapshot's
+own. It changes the hint (and so the floor's action), not the observation's obstacle rows
+or the interlock input."""
 
 PREDICTORS = ("lstm", "cv", "none")
 WEIGHT_MODES = ("fuzzy", "fixed")
@@ -113,6 +126,10 @@ class LocalObserver:
     gains : APFGains, optional
         Gains of the APF step ``dq_hint`` (default: :class:`~armreflex.sw.apf.APFGains`'
         defaults, the deployed prior).
+    apf_rows : APFRows, optional
+        More rows for the APF step (see :data:`APFRows`), asked for at every decision
+        with moving obstacles when there is a predictor (``predictor != "none"``);
+        default none, the deployed prior.
     """
 
     def __init__(
@@ -123,6 +140,7 @@ class LocalObserver:
         max_dq_rad: float = 0.1,
         interlock_slots: int = obsmod.K_OBSTACLES,
         gains: APFGains | None = None,
+        apf_rows: APFRows | None = None,
     ) -> None:
         if predictor not in PREDICTORS:
             raise ObserverConfigError(f"predictor={predictor!r}: expected one of {PREDICTORS}")
@@ -135,6 +153,7 @@ class LocalObserver:
         self.max_dq_rad = max_dq_rad
         self.interlock_slots = interlock_slots
         self.gains = gains
+        self.apf_rows = apf_rows
         self._fuzzy = FuzzyWeights()
         self._tracker = _make_tracker(predictor, lstm_path)
 
@@ -166,34 +185,48 @@ class LocalObserver:
         q, ee, goal = st.q, st.ee_pos, st.goal_pos
         dist, arm, near = st.clearance_m, st.arm_points_m, st.obstacle_points_m
         pos, vel, dyn = st.obstacle_positions, st.obstacle_velocities, st.dynamic_mask
-        disp = np.zeros_like(pos)
-        n_dyn = int(dyn.sum())
+        n = len(pos)
+        # the obstacle rows and then the table's (a static obstacle for the nearest-obstacle
+        # rule: no velocity, no predicted displacement), built in place once
+        rel = np.empty((n + 1, 3))
+        vel_rows, disp_rows = np.zeros((n + 1, 3)), np.zeros((n + 1, 3))
+        vel_rows[:n] = vel
+        disp = disp_rows[:n]
+        moving_idx = np.flatnonzero(dyn)
+        n_dyn = len(moving_idx)
         if self._tracker is not None and n_dyn:
-            self._tracker.update(st.time_s, pos[dyn])
-            disp[dyn] = self._tracker.predicted_displacement()
-        d_min = float(dist.min()) if len(dist) else math.inf
+            self._tracker.update(st.time_s, pos[moving_idx])
+            disp[moving_idx] = self._tracker.predicted_displacement()
+        d_min = float(dist.min()) if n else math.inf
         to_goal = goal - ee
         dist_goal = math.sqrt(to_goal.dot(to_goal))  # np.linalg.norm's value, without its wrapper
         if self.weight_mode == "fixed":
             weights = np.asarray(FIXED_WEIGHTS, dtype=np.float64)
         else:
-            v = vel[dyn]
-            speed = float(np.sqrt(np.add.reduce(v * v, axis=1)).mean()) if n_dyn else 0.0
+            v = vel[moving_idx]
+            # ndarray.mean's value (its sum, then / n) without its wrapper
+            speed = float(np.add.reduce(np.sqrt(np.add.reduce(v * v, axis=1)))) / n_dyn \
+                if n_dyn else 0.0
             weights = self._fuzzy.weights(n_dyn, speed, dist_goal)
         table_m, table_arm, table_pt = st.table_clearance_m, st.table_arm_point_m, st.table_point_m
-        hint = apf_step(q, ee, waypoint, goal, arm, near, self.gains,
+        rows_arm, rows_near = arm, near
+        if self.apf_rows is not None and self._tracker is not None and n_dyn:
+            extra_arm, extra_near = self.apf_rows(st, self._tracker.predict())
+            rows_arm = np.vstack([np.reshape(arm, (-1, 3)), extra_arm])
+            rows_near = np.vstack([np.reshape(near, (-1, 3)), extra_near])
+        hint = apf_step(q, ee, waypoint, goal, rows_arm, rows_near, self.gains,
                         max_dq_rad=self.max_dq_rad, frames=st.dh_frames, spheres_m=st.spheres_m,
                         table=(table_arm, table_pt))
-        # the table is the last row: a static obstacle for the nearest-obstacle rule
-        rel = np.vstack([near - arm, table_pt - table_arm])
-        still = np.zeros((1, 3))
+        np.subtract(near, arm, out=rel[:n])
+        np.subtract(table_pt, table_arm, out=rel[n])
         order = obsmod.nearest_obstacles(rel)
-        obs = obsmod.encode(
-            q, ee, waypoint, hint, rel, np.vstack([vel, still]), np.vstack([disp, still]),
-            min(d_min, table_m), weights, max_dq_rad=self.max_dq_rad, order=order,
-        )
-        moving = order[np.append(dyn, False)[order]][: self.interlock_slots]
-        safety = SafetyInput.padded(np.array(st.spheres_m), pos[moving], pos[moving] + disp[moving],
+        obs = obsmod.encode(q, ee, waypoint, hint, rel, vel_rows, disp_rows,
+                            min(d_min, table_m), weights, max_dq_rad=self.max_dq_rad, order=order)
+        is_moving = np.zeros(n + 1, dtype=bool)  # the table row does not move
+        is_moving[:n] = dyn
+        moving = order[is_moving[order]][: self.interlock_slots]
+        cur = pos[moving]
+        safety = SafetyInput.padded(np.array(st.spheres_m), cur, cur + disp[moving],
                                     self.interlock_slots)
         state = LocalState(ee, d_min, dist, dyn, weights, dist_goal, disp, table_m)
         return obs, state, safety

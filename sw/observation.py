@@ -147,6 +147,26 @@ def nearest_obstacles(obstacle_rel_m: np.ndarray) -> np.ndarray:
 
 _PAD_BLOCK = np.array([0.0, 0.0, PAD_DISTANCE_M * REL_SCALE, 0.0, 0.0, 0.0,
                        0.0, 0.0, PAD_DISTANCE_M * REL_SCALE, 0.0])
+# the fields' slices, looked up once (encode runs every decision)
+_Q, _WP, _HINT = FIELDS["q"].slice, FIELDS["ee_to_waypoint"].slice, FIELDS["dq_hint"].slice
+_BLOCKS = slice(FIELDS["obs0_rel"].start, FIELDS["obs0_rel"].start + K_OBSTACLES * OBSTACLE_BLOCK)
+_CLEARANCE, _WEIGHTS = FIELDS["clearance"].start, FIELDS["fuzzy_weights"].slice
+
+
+def _scale_vector() -> np.ndarray:
+    """Each value's normalisation factor (``dq_hint`` is divided by ``max_dq`` apart: 1)."""
+    scale = np.ones(OBS_DIM)
+    scale[_Q] = Q_SCALE
+    scale[_WP] = POS_SCALE
+    block = np.array([REL_SCALE] * 3 + [VEL_SCALE] * 3 + [REL_SCALE] * 3 + [1.0])
+    scale[_BLOCKS] = np.tile(block, K_OBSTACLES)
+    scale[_CLEARANCE] = CLEARANCE_SCALE
+    return scale
+
+
+_SCALE = _scale_vector()
+_PAD_RAW = np.array([0.0, 0.0, PAD_DISTANCE_M, 0.0, 0.0, 0.0, 0.0, 0.0, PAD_DISTANCE_M, 0.0])
+"""A padding row before the scaling: ``_PAD_RAW · scale`` is :data:`_PAD_BLOCK`, bit for bit."""
 
 
 def encode(
@@ -192,12 +212,15 @@ def encode(
     -------
     ndarray, shape (OBS_DIM,), float32
     """
-    obs = np.zeros(OBS_DIM, dtype=np.float64)
-    rel_wp = np.asarray(waypoint, dtype=np.float64) - np.asarray(ee_pos, dtype=np.float64)
-    obs[FIELDS["q"].slice] = np.asarray(q, dtype=np.float64) * Q_SCALE
-    obs[FIELDS["ee_to_waypoint"].slice] = rel_wp * POS_SCALE
-    hint = np.clip(np.asarray(dq_hint_rad, dtype=np.float64), -max_dq_rad, max_dq_rad)
-    obs[FIELDS["dq_hint"].slice] = hint / max_dq_rad
+    # the raw values are written in place into one vector and normalised by one product
+    # (each value's product is the one a field-by-field encoder would make, so the same
+    # bits); np.minimum/np.maximum are np.clip's values without its wrapper
+    raw = np.empty(OBS_DIM, dtype=np.float64)
+    raw[_Q] = np.asarray(q, dtype=np.float64)
+    np.subtract(np.asarray(waypoint, dtype=np.float64), np.asarray(ee_pos, dtype=np.float64),
+                out=raw[_WP])
+    hint = np.maximum(np.asarray(dq_hint_rad, dtype=np.float64), -max_dq_rad)
+    np.divide(np.minimum(hint, max_dq_rad, out=hint), max_dq_rad, out=raw[_HINT])
 
     rel = np.asarray(obstacle_rel_m, dtype=np.float64).reshape(-1, 3)
     vel = np.asarray(obstacle_vel_mps, dtype=np.float64).reshape(-1, 3)
@@ -206,14 +229,15 @@ def encode(
         order = nearest_obstacles(rel)
     order = np.asarray(order)[:K_OBSTACLES]
     n = len(order)
-    blocks = np.empty((K_OBSTACLES, OBSTACLE_BLOCK))
-    blocks[:n, 0:3] = rel[order] * REL_SCALE
-    blocks[:n, 3:6] = vel[order] * VEL_SCALE
-    blocks[:n, 6:9] = (rel[order] + disp[order]) * REL_SCALE
+    blocks = raw[_BLOCKS].reshape(K_OBSTACLES, OBSTACLE_BLOCK)
+    rel_k = rel[order]
+    blocks[:n, 0:3] = rel_k
+    blocks[:n, 3:6] = vel[order]
+    np.add(rel_k, disp[order], out=blocks[:n, 6:9])
     blocks[:n, 9] = 1.0
-    blocks[n:] = _PAD_BLOCK
-    base = FIELDS["obs0_rel"].start
-    obs[base:base + K_OBSTACLES * OBSTACLE_BLOCK] = blocks.reshape(-1)
-    obs[FIELDS["clearance"].slice] = float(clearance_m) * CLEARANCE_SCALE
-    obs[FIELDS["fuzzy_weights"].slice] = np.asarray(fuzzy_weights, dtype=np.float64)
-    return np.clip(obs, -CLIP, CLIP).astype(np.float32)
+    blocks[n:] = _PAD_RAW
+    raw[_CLEARANCE] = float(clearance_m)
+    raw[_WEIGHTS] = np.asarray(fuzzy_weights, dtype=np.float64)
+    raw *= _SCALE
+    np.maximum(raw, -CLIP, out=raw)
+    return np.minimum(raw, CLIP, out=raw).astype(np.float32)

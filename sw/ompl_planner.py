@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from armreflex.sim import kinematics as kin
 from armreflex.sim.scene import arm_clearance_estimate
-from armreflex.sw.apf import APFGains, apf_step
+from armreflex.sw.apf import GAINS_PERIOD_S, APFGains, apf_step, gains_at_period
 from armreflex.sw.astar_apf import resample
 
 logger = logging.getLogger(__name__)
@@ -247,6 +247,10 @@ class OMPLPlanner:
     obstacles the path grazes (its repulsion and the Jacobian attraction find
     an equilibrium there), so the joint path is followed in joint space.
 
+    At a decision period other than 40 ms the tracking step and the repulsion are
+    the 40 ms ones scaled by ``period / 0.04`` (the same velocity field,
+    :meth:`armreflex.sw.apf.APFGains.at_period`), clipped to the world's bound.
+
     Parameters
     ----------
     config : OMPLConfig, optional
@@ -330,12 +334,15 @@ class OMPLPlanner:
         ahead = self._dense[self._k:self._k + 4 * self.lookahead]
         self._k += int(np.argmin(np.max(np.abs(ahead - q), axis=1)))
         target = self._dense[min(self._k + self.lookahead, len(self._dense) - 1)]
-        max_dq = world.config.max_dq_rad
+        max_dq, period = world.config.max_dq_rad, world.config.decision_period_s
         moving = np.asarray(st.dynamic_mask, dtype=bool)
         repulsion = apf_step(q, st.ee_pos, st.ee_pos, st.goal_pos, st.arm_points_m[moving],
-                             st.obstacle_points_m[moving], self.gains, max_dq,
-                             frames=st.dh_frames, spheres_m=st.spheres_m)
-        return np.clip(np.clip(target - q, -max_dq, max_dq) + repulsion, -max_dq, max_dq)
+                             st.obstacle_points_m[moving], gains_at_period(self.gains, period),
+                             max_dq, frames=st.dh_frames, spheres_m=st.spheres_m)
+        track = target - q
+        if period != GAINS_PERIOD_S:
+            track = track * (period / GAINS_PERIOD_S)
+        return np.clip(np.clip(track, -max_dq, max_dq) + repulsion, -max_dq, max_dq)
 
     def _blocked(self, world: Any, st: Any) -> bool:
         """Whether a moving obstacle, where it is sensed now, blocks the rest of the path."""

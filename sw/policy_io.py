@@ -14,6 +14,10 @@ runs them with torch: ReLU hidden layers, then an output head:
   output is exactly the prior, so a residual actor starts at the prior's
   level (the local SAC layer and its ablations).
 
+A policy's ``meta.decision_hz`` records the decision rate it was trained at
+(:attr:`MLPPolicy.decision_hz`; files written before rates were a setting lack it and
+were all trained at 25 Hz).
+
 This keeps ``armreflex demo`` and ``armreflex eval`` free of the SB3 training
 code, and it is the single definition of the float actor used by the float
 backend and the quantiser.
@@ -33,6 +37,9 @@ from armreflex.common.files import write_atomic
 
 POLICY_FORMAT_VERSION = 1
 HEADS = ("tanh", "argmax", "linear", "residual")
+TRAINED_HZ_DEFAULT = 25.0
+"""The decision rate of a policy whose ``meta`` records none, Hz (every model trained
+before the rate was a setting ran at 25 Hz)."""
 
 
 class PolicyFileError(ValueError):
@@ -56,7 +63,8 @@ class MLPPolicy:
     residual_index : int
         Start of the prior step in the observation, for the residual head (-1 otherwise).
     meta : dict
-        Free-form metadata (observation layout version, source model, …).
+        Free-form metadata (observation layout version, source model, the decision
+        rate it was trained at as ``decision_hz``, …).
     """
 
     weights: list[np.ndarray]
@@ -91,6 +99,14 @@ class MLPPolicy:
                 for w, b in zip(self.weights, self.biases, strict=True)
             ]
         return self._layers
+
+    @property
+    def decision_hz(self) -> float:
+        """The decision rate the policy was trained at, Hz (``meta.decision_hz``, else 25)."""
+        hz = self.meta.get("decision_hz", TRAINED_HZ_DEFAULT)
+        if isinstance(hz, bool) or not isinstance(hz, int | float) or not hz > 0:
+            raise PolicyFileError(f"policy meta.decision_hz={hz!r}: must be a rate in Hz > 0")
+        return float(hz)
 
     @property
     def obs_dim(self) -> int:
@@ -174,13 +190,15 @@ class MLPPolicy:
             if not (np.all(np.isfinite(weights[i])) and np.all(np.isfinite(biases[i]))):
                 raise PolicyFileError(f"{path}: layer {i} holds NaN or Inf")
         try:
-            return MLPPolicy(
+            policy = MLPPolicy(
                 weights, biases, header["head"], float(header["action_scale"]),
                 header.get("meta", {}), float(header.get("residual_gain", 0.0)),
                 int(header.get("residual_index", -1)),
             )
-        except (TypeError, ValueError, KeyError) as exc:
+            _ = policy.decision_hz  # a bad recorded rate is refused here, with the path
+        except (TypeError, ValueError, KeyError, AttributeError) as exc:
             raise PolicyFileError(f"{path}: {exc}") from None
+        return policy
 
 
 def residual_action(obs: np.ndarray, net: np.ndarray, gain: float, index: int) -> np.ndarray:

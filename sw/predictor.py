@@ -227,17 +227,31 @@ class LSTMPredictor:
         A trained network (it is put in eval mode).
     engine : {"numpy", "torch"}
         ``"numpy"`` (the default) runs the recurrence in float32 numpy with
-        weights copied once at construction (a later change of ``net`` is
-        not seen): at this size (≤ 5 obstacles, 64 hidden units, 19 steps)
-        torch's per-call overhead costs more than the arithmetic. It is not
-        bit-identical to torch's kernel (another summation order; tests bound
-        the difference of the predicted positions at 1e-5 m, about 1e-7 m
-        measured). ``"torch"`` calls the aten LSTM kernel directly: bit for
-        bit :class:`LSTMNet`'s result. The attribute may be changed between
-        calls.
+        the weights exported once at construction into numpy arrays
+        (:func:`_numpy_weights`; a later change of ``net`` is not seen), so no
+        torch call is made per decision: at this size (≤ 5 obstacles, 64
+        hidden units, 19 steps) torch's per-call overhead costs more than the
+        arithmetic. It is not bit-identical to torch's kernel (another
+        summation order; tests bound the difference of the predicted positions
+        at 1e-5 m, about 1e-7 m measured). ``"torch"`` calls the aten LSTM
+        kernel directly: bit for bit :class:`LSTMNet`'s result. The attribute
+        may be changed between calls.
 
     Notes
     -----
+    The numpy engine's cost is numpy's per-call overhead, not its arithmetic,
+    so each step is one matmul and eight in-place ufuncs on a state kept
+    transposed, (hidden, N) (:meth:`_head_numpy`). Its values are those of
+    its first, step-by-step form bit for bit (``tests/test_predictor.py``
+    keeps that form as the reference): every element goes through the same
+    float32 operations in the same order, and the matmuls are the same calls
+    on the same layouts (BLAS's summation order depends on the shapes: one
+    column goes to ``sgemv``, a few to one ``sgemm`` kernel, more to another,
+    so merging the calls would change bits). The window is run whole at every
+    decision: the network starts each 19-step window from a zero state on
+    inputs relative to the newest position, so no step of the last decision's
+    window can be reused (a streaming LSTM would be another model).
+
     The torch engine runs in ``torch.inference_mode`` and does not change
     torch's thread count, so a caller that wants single-threaded inference
     calls ``torch.set_num_threads(1)`` once. Both engines keep the last
@@ -318,68 +332,92 @@ class LSTMPredictor:
             dv = torch.nn.functional.linear(h_n[-1], head.weight, head.bias).numpy()
         return dv.astype(np.float64)
 
+    def _input_projection(self, x: np.ndarray) -> np.ndarray:
+        """``W_ih x_t + b`` of every step, (T, 4·hid, N) float32, from ``x`` (N, T, 9) float32."""
+        return np.matmul(self._np[0], x.transpose(1, 2, 0)) + self._np[2]
+
     def _head_numpy(self, x: np.ndarray) -> np.ndarray:
         """LSTM + head in float32 numpy (see :func:`_numpy_weights` for the gate layout).
 
-        The state is kept transposed, (hidden, N), so that every gate is a
-        contiguous row block of one array and each step is one matmul and a
-        few in-place ufuncs (numpy's per-call cost, not the arithmetic, sets
-        the time here).
+        The state is kept transposed, (hidden, N), in one buffer with the gates
+        (rows i, f, o, g, then the cell c), so that every gate is a contiguous
+        row block and ``c·f`` and ``i·g`` are one multiply of the blocks
+        ``(g, c)`` and ``(i, f)``. At the first step ``h = 0``, so the
+        recurrent matmul (exact zeros) is left out.
         """
-        w_ih, w_hh, b, w_out, b_out = self._np
+        w_hh, w_out, b_out = self._np[1], self._np[3], self._np[4]
         hid = w_hh.shape[1]
         n, steps = x.shape[0], x.shape[1]
-        # the input projection of every step at once: (T, 4·hid, N)
-        zx = np.matmul(w_ih, x.astype(np.float32).transpose(1, 2, 0)) + b
-        z = np.empty((4 * hid, n), dtype=np.float32)
-        c = np.zeros((hid, n), dtype=np.float32)
+        zx = self._input_projection(np.ascontiguousarray(x, dtype=np.float32))
+        buf = np.zeros((5 * hid, n), dtype=np.float32)
         h = np.zeros((hid, n), dtype=np.float32)
-        tmp = np.empty((hid, n), dtype=np.float32)
-        sig, g_g = z[: 3 * hid], z[3 * hid:]
-        i_g, f_g, o_g = z[:hid], z[hid: 2 * hid], z[2 * hid: 3 * hid]
+        prod = np.empty((2 * hid, n), dtype=np.float32)
+        z, sig, c = buf[: 4 * hid], buf[: 3 * hid], buf[4 * hid:]
+        o_g, i_f, g_c = buf[2 * hid: 3 * hid], buf[: 2 * hid], buf[3 * hid:]
+        ig, cf = prod[:hid], prod[hid:]
+        # the ufuncs bound once and called with positional outputs: numpy's call
+        # overhead is most of each step's cost at this size
+        matmul, add, multiply, tanh = np.matmul, np.add, np.multiply, np.tanh
+        z[...] = zx[0]
         for t in range(steps):
-            np.matmul(w_hh, h, out=z)
-            z += zx[t]
-            np.tanh(z, out=z)  # i, f, o were pre-scaled by 1/2: σ(x) = (1 + tanh(x/2)) / 2
-            sig *= 0.5
-            sig += 0.5
-            c *= f_g
-            np.multiply(i_g, g_g, out=tmp)
-            c += tmp
-            np.tanh(c, out=h)
-            h *= o_g
+            if t:
+                matmul(w_hh, h, z)
+                add(z, zx[t], z)
+            tanh(z, z)  # i, f, o were pre-scaled by 1/2: σ(x) = (1 + tanh(x/2)) / 2
+            multiply(sig, 0.5, sig)
+            add(sig, 0.5, sig)
+            multiply(g_c, i_f, prod)  # g·i and c·f
+            add(cf, ig, c)  # c·f + i·g
+            tanh(c, h)
+            multiply(h, o_g, h)
         return (w_out @ h + b_out).T.astype(np.float64)
 
-    def _forward_np(self, history: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`LSTMNet.forward` with the features and the decoding in numpy.
+    def _features(self, history: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The LSTM's float32 inputs (N, H-1, 9), the velocities (N, H-1, 3) and the origin.
 
-        The recurrence runs in the configured engine (tests check both
-        against ``LSTMNet.forward``).
+        The values of :meth:`LSTMNet.forward`'s features, computed in float64
+        in the frame of the last position (float32 then loses nothing) and
+        rounded once to float32.
         """
-        history = _check_history(history, 2)
-        last = self._last
-        if last is not None and history.shape == last[0].shape and np.array_equal(history,
-                                                                                  last[0]):
-            return last[1].copy(), last[2].copy()
         cfg = self.config
         h = _pad_front(history, self.history_len)
         origin = h[:, -1:, :]
-        h = h - origin  # frame at the last position: float32 then loses nothing
-        vel = np.diff(h, axis=1) / cfg.dt_s
-        acc = np.zeros_like(vel)
-        acc[:, 1:] = np.diff(vel, axis=1) / cfg.dt_s
-        x = np.concatenate(
-            (vel / cfg.vel_scale_mps, acc / cfg.acc_scale_mps2, h[:, 1:] / cfg.pos_scale_m),
-            axis=2,
-        )
-        if self._engine == "numpy":
-            dv = self._head_numpy(x)
-        else:
-            dv = self._head_torch(x)
-        v_hat = vel[:, -1:, :] + dv.reshape(-1, cfg.horizon_steps, 3) * cfg.vel_scale_mps
-        p_hat = origin + cfg.dt_s * np.cumsum(v_hat, axis=1)
-        self._last = (history.copy(), v_hat.copy(), p_hat.copy())
-        return v_hat, p_hat
+        h = h - origin
+        vel = np.subtract(h[:, 1:], h[:, :-1])
+        vel /= cfg.dt_s
+        x = np.empty((*vel.shape[:2], N_FEATURES), dtype=np.float32)
+        np.divide(vel, cfg.vel_scale_mps, out=x[:, :, 0:3])
+        x[:, 0, 3:6] = 0.0
+        acc = np.subtract(vel[:, 1:], vel[:, :-1])
+        acc /= cfg.dt_s
+        np.divide(acc, cfg.acc_scale_mps2, out=x[:, 1:, 3:6])
+        np.divide(h[:, 1:], cfg.pos_scale_m, out=x[:, :, 6:9])
+        return x, vel, origin
+
+    def _forward_np(self, history: np.ndarray, checked: bool = False
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`LSTMNet.forward` with the features and the decoding in numpy.
+
+        The recurrence runs in the configured engine (tests check both
+        against ``LSTMNet.forward``). ``checked``: ``history`` is a finite
+        float64 (N, H, 3) array already (the tracker's).
+        """
+        if not checked:
+            history = _check_history(history, 2)
+        last = self._last
+        if last is not None and history.shape == last[0].shape and (history == last[0]).all():
+            return last[1].copy(), last[2].copy()
+        cfg = self.config
+        x, vel, origin = self._features(history)
+        dv = self._head_numpy(x) if self._engine == "numpy" else self._head_torch(x)
+        v_hat = dv.reshape(-1, cfg.horizon_steps, 3)
+        v_hat *= cfg.vel_scale_mps
+        v_hat += vel[:, -1:, :]
+        p_hat = np.cumsum(v_hat, axis=1)
+        p_hat *= cfg.dt_s
+        p_hat += origin
+        self._last = (history.copy(), v_hat, p_hat)
+        return v_hat.copy(), p_hat.copy()
 
     def predict(self, history: np.ndarray) -> np.ndarray:
         """See :class:`Predictor`; shorter histories are front-padded with their first sample."""
@@ -479,7 +517,7 @@ class ObstacleTracker:
             On a changed obstacle count, a non-increasing time or bad values.
         """
         p = np.asarray(positions_m, dtype=np.float64).reshape(-1, 3)
-        if not np.all(np.isfinite(p)):
+        if not np.isfinite(p).all():
             raise PredictorError("ObstacleTracker.update: non-finite position")
         if self._n is not None and p.shape[0] != self._n:
             raise PredictorError(
@@ -491,7 +529,9 @@ class ObstacleTracker:
             )
         past = self._positions
         if self._times:
-            speed = np.linalg.norm(p - past[-1], axis=1) / (time_s - self._times[-1])
+            step = p - past[-1]
+            # np.linalg.norm(step, axis=1)'s own reduction, without its wrapper
+            speed = np.sqrt(np.add.reduce(step * step, axis=1)) / (time_s - self._times[-1])
             jumped = speed > self.max_speed_mps
             if jumped.any():
                 past[:, jumped] = p[jumped]
@@ -520,22 +560,30 @@ class ObstacleTracker:
         pos = self._positions  # (T, N, 3)
         if len(self._times) == 1:
             return np.repeat(pos[:1], self.history_len, axis=0).transpose(1, 0, 2)
-        t = np.asarray(self._times)
+        t = np.array(self._times)
         grid = t[-1] - self._offsets
-        # np.interp clamps outside [t0, t_end]: the start-up padding
-        idx = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 2)
-        w = np.clip((grid - t[idx]) / (t[idx + 1] - t[idx]), 0.0, 1.0)[:, None, None]
+        # np.interp clamps outside [t0, t_end]: the start-up padding. np.minimum/np.maximum
+        # are np.clip's values (finite inputs) without its wrapper: this runs every decision
+        idx = np.minimum(np.maximum(np.searchsorted(t, grid, side="right") - 1, 0), len(t) - 2)
+        t0 = t[idx]
+        w = np.minimum(np.maximum((grid - t0) / (t[idx + 1] - t0), 0.0), 1.0)[:, None, None]
         return (pos[idx] * (1.0 - w) + pos[idx + 1] * w).transpose(1, 0, 2)
 
     def predict(self) -> np.ndarray:
         """(N, 5, 3) predicted positions at +0.1 … +0.5 s after the latest update."""
         if self._n == 0:
             return np.zeros((0, HORIZON_STEPS, 3))
-        return self.predictor.predict(self.history())
+        return self._predict(self.history())
 
     def predicted_displacement(self) -> np.ndarray:
         """(N, 3) predicted displacement at the 0.5 s horizon (the observation's pred_rel shift)."""
         if self._n == 0:
             return np.zeros((0, 3))
         h = self.history()
-        return self.predictor.predict(h)[:, -1] - h[:, -1]
+        return self._predict(h)[:, -1] - h[:, -1]
+
+    def _predict(self, history: np.ndarray) -> np.ndarray:
+        """The predictor on a history of this tracker (finite float64: not checked again)."""
+        if isinstance(self.predictor, LSTMPredictor):
+            return self.predictor._forward_np(history, checked=True)[1]
+        return self.predictor.predict(history)

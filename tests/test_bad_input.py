@@ -110,6 +110,13 @@ SCENE_CASES = {
         scene_text(top="time_limit_s = 1e9"),
         ["time_limit_s", "1000000000.0", f"{MAX_TIME_LIMIT_S}"],
     ),
+    "decision rate 30 Hz in [world]": (
+        scene_text(top="[world]\ndecision_hz = 30"),
+        ["world.decision_hz", "30 Hz", "whole number of 200 Hz physics steps"],
+    ),
+    "typo in [world]": (
+        scene_text(top="[world]\ndecision_rate = 100"), ["world.decision_rate", "unknown field"],
+    ),
     "typo in [sampling]": (
         scene_text(sampling="max_try = 5"),
         ["sampling.max_try", "unknown field"],
@@ -201,6 +208,21 @@ OPTION_CASES: dict[str, tuple[list[str], list[str]]] = {
     "dropout 1.5": ([*EVAL, "--dropout", "1.5"], ["--dropout", "1.5"]),
     "sensor noise 1 m": ([*EVAL, "--sensor-noise-m", "1"], ["--sensor-noise-m", "1"]),
     "sensor rate 0": ([*EVAL, "--sensor-rate-hz", "0"], ["--sensor-rate-hz", "0"]),
+    "decision rate 30 Hz": (
+        [*EVAL, "--decision-hz", "30"], ["--decision-hz", "30 Hz", "whole number of 200 Hz"]
+    ),
+    "decision rate 200 Hz": ([*EVAL, "--decision-hz", "200"], ["--decision-hz", "25-100 Hz"]),
+    "decision rate not a number": ([*EVAL, "--decision-hz", "fast"], ["--decision-hz", "'fast'"]),
+    "demo decision rate 33 Hz": (["demo", "--decision-hz", "33"], ["--decision-hz", "33 Hz"]),
+    "bench decision rate 1000 Hz": (["bench", "--decision-hz", "1000"], ["--decision-hz", "1000"]),
+    "hrl at 100 Hz": (
+        ["eval", "--planner", "hrl", "--scene", "static", "--decision-hz", "100"],
+        ["error: hrl was trained at 25 Hz; --decision-hz 100 needs a model trained for it"],
+    ),
+    "demo hrl at 100 Hz": (
+        ["demo", "--planner", "hrl", "--decision-hz", "100", "--out", "{tmp}/o"],
+        ["hrl was trained at 25 Hz; --decision-hz 100", "--planner apf --no-compare"],
+    ),
     "hw verify 1e9 vectors": (
         ["hw", "verify", "--vectors", "1000000000"], ["--vectors", "1000000000", "100000"]
     ),

@@ -4,20 +4,21 @@ from __future__ import annotations
 
 import pytest
 from armreflex.app import bench as bench_mod
+from armreflex.app import bench_cells, bench_tables
 
 
 @pytest.fixture()
 def counted(monkeypatch):
     """Counts the episodes the bench actually evaluates (blocks of 2 seeds)."""
-    monkeypatch.setattr(bench_mod, "BLOCK", 2)
+    monkeypatch.setattr(bench_cells, "BLOCK", 2)
     calls: list[tuple[int, int]] = []
-    real = bench_mod.evaluate
+    real = bench_cells.evaluate
 
     def evaluate(planner, scene, *, episodes, seed, **kw):
         calls.append((seed, episodes))
         return real(planner, scene, episodes=episodes, seed=seed, **kw)
 
-    monkeypatch.setattr(bench_mod, "evaluate", evaluate)
+    monkeypatch.setattr(bench_cells, "evaluate", evaluate)
     return calls
 
 
@@ -36,7 +37,7 @@ def test_a_longer_cell_reuses_a_shorter_ones_blocks(tmp_path, counted) -> None:
 
 def test_a_changed_model_file_is_measured_again(tmp_path, counted, monkeypatch) -> None:
     bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", "static")
-    monkeypatch.setattr(bench_mod, "_fingerprint", lambda planner, scene: "another model")
+    monkeypatch.setattr(bench_cells, "_fingerprint", lambda planner, scene: "another model")
     bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", "static")
     assert counted == [(1000, 1), (1000, 1)]
 
@@ -119,18 +120,41 @@ def test_targets_check_fixed_against_float_on_every_headline_scene(tmp_path, mon
     assert verdict["cluttered"] is False and verdict["static"] is True
 
 
-def test_a_loss_to_a_baseline_says_whether_the_intervals_part(tmp_path) -> None:
+def test_a_loss_to_a_baseline_says_whether_the_intervals_part() -> None:
     """The verdict names the baseline HRL loses to, with n, and whether it is within noise."""
     def cell(rate, ci, n):
         return {"success_rate": rate, "success_rate_ci95": ci, "n_episodes": n,
                 "collision_moving_rate": 0.0}
 
-    b = bench_mod.Bench(20, 1000, 1, tmp_path)
     close = {"apf": cell(0.98, (0.95, 0.99), 200), "hrl": cell(0.995, (0.972, 0.999), 200),
              "ddpg": cell(1.0, (0.839, 1.0), 20)}
-    text = b._verdict("dynamic", close)[0]
+    text = bench_tables.verdict("dynamic", close)[0]
     assert "DDPG" in text and "**loses**" in text and "within the 95 % intervals" in text
     far = {**close, "hrl": cell(0.735, (0.67, 0.791), 200),
            "ddpg": cell(0.865, (0.811, 0.906), 200)}
-    assert "outside the 95 % intervals" in b._verdict("dynamic-fast", far)[0]
-    assert "loses" not in b._verdict("static", {**close, "ddpg": cell(0.9, (0.7, 0.97), 20)})[0]
+    assert "outside the 95 % intervals" in bench_tables.verdict("dynamic-fast", far)[0]
+    weaker = {**close, "ddpg": cell(0.9, (0.7, 0.97), 20)}
+    assert "loses" not in bench_tables.verdict("static", weaker)[0]
+
+
+def test_a_table_is_written_from_the_cells_the_bench_holds(tmp_path, counted) -> None:
+    """The split keeps the report path: cells → a table → bench.md and bench.json."""
+    import json
+
+    b = bench_mod.Bench(1, 1000, 1, tmp_path / "rep")
+    out = b.table_scene("static", methods=("apf",), title="Table 1 — static scene")
+    assert out["apf"]["n_episodes"] == 1 and counted == [(1000, 1)]
+    b.write(1.0)
+    md = (tmp_path / "rep" / "bench.md").read_text()
+    assert "### Table 1 — static scene" in md
+    assert "| prior only (APF step as the action) | 1 |" in md
+    data = json.loads((tmp_path / "rep" / "bench.json").read_text())
+    assert data["scenes"]["static"]["apf"]["n_episodes"] == 1 and data["episodes"] == 1
+
+
+def test_the_public_names_stay_importable_from_the_bench() -> None:
+    """Other modules (the seeds table, the report commands) import these from app.bench."""
+    for name in ("Bench", "FLOOR", "BLOCK", "METHODS", "HEADLINE_SCENES", "HEADLINE_METHODS",
+                 "TARGET_COMPARISONS", "COUNTERS", "TABLES", "_fingerprint", "main"):
+        assert hasattr(bench_mod, name), name
+    assert issubclass(bench_mod.Bench, bench_cells.CellCache)

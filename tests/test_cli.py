@@ -205,3 +205,60 @@ def test_rtl_demo_states_the_board_time_of_its_simulated_cycles():
     slower = board_time_line(load_image(root / "models/local_sac_image.npz"),
                              [rep["compute_cycles"] + 81] * 3)  # +81 cycles at 81.25 MHz
     assert f"{rep['compute_us_at_sys_clk'] + 81 / 81.25:.3f} µs of compute" in slower
+
+
+# --- the decision rate (issue 34, item 1) ------------------------------------------------
+
+
+def _rate_run(capsys, tmp_path, *extra):
+    out = tmp_path / "res.json"
+    code, _, err = _run(capsys, ["eval", "--planner", "apf", "--scene", "dynamic-fast",
+                                 "--episodes", "1", "--seed", "1000", "--json", str(out),
+                                 "--quiet", *extra])
+    assert code == 0, err
+    return json.loads(out.read_text())
+
+
+def test_eval_runs_the_floor_at_100_hz_and_the_sensor_follows(capsys, tmp_path):
+    data = _rate_run(capsys, tmp_path, "--decision-hz", "100")
+    row = data["per_episode"][0]
+    assert data["decision_hz"] == 100 and data["sensor"]["rate_hz"] == 100.0
+    assert row["episode_time_s"] == pytest.approx(0.01 * row["n_decisions"])
+    apart = _rate_run(capsys, tmp_path, "--decision-hz", "100", "--sensor-rate-hz", "25")
+    assert apart["decision_hz"] == 100 and apart["sensor"]["rate_hz"] == 25.0
+    default = _rate_run(capsys, tmp_path)
+    assert default["decision_hz"] == 25 and default["sensor"]["rate_hz"] == 25.0
+    assert default["per_episode"][0]["episode_time_s"] == pytest.approx(
+        0.04 * default["per_episode"][0]["n_decisions"])
+
+
+def test_a_scenes_world_rate_is_the_default_and_the_option_overrides_it(capsys, tmp_path):
+    scene = Path(__file__).resolve().parents[1] / "sim" / "scenes" / "dynamic-fast.toml"
+    fifty = tmp_path / "fifty.toml"
+    fifty.write_text(scene.read_text() + "\n[world]\ndecision_hz = 50\n")
+    data = _rate_run(capsys, tmp_path, "--scene", str(fifty))
+    assert data["decision_hz"] == 50 and data["sensor"]["rate_hz"] == 50.0
+    assert _rate_run(capsys, tmp_path, "--scene", str(fifty),
+                     "--decision-hz", "25")["decision_hz"] == 25
+
+
+def test_demo_at_100_hz_shows_the_floor_at_both_rates_and_says_why(capsys, tmp_path):
+    scene = Path(__file__).resolve().parents[1] / "sim" / "scenes" / "dynamic-fast.toml"
+    text, n = re.subn(r"(?m)^time_limit_s = .*$", "time_limit_s = 0.4", scene.read_text())
+    assert n == 1
+    short = tmp_path / "short.toml"
+    short.write_text(text)
+    out = tmp_path / "out"
+    code, stdout, err = _run(capsys, ["demo", "--decision-hz", "100", "--scene", str(short),
+                                      "--out", str(out)])
+    assert code == 0, err
+    assert ("demo: hrl was trained at 25 Hz; --decision-hz 100 needs a model trained for it: "
+            "the demo shows the floor at 25 Hz beside the floor at 100 Hz") in stdout
+    assert "apf (floor) at 25 Hz beside apf (floor) at 100 Hz" in stdout
+    assert "(10 decisions)" in stdout and "(40 decisions)" in stdout
+    for name in ("apf_25hz", "apf_100hz"):
+        assert (out / f"path_{name}.png").is_file()
+    code, stdout, err = _run(capsys, ["demo", "--decision-hz", "100", "--scene", str(short),
+                                      "--planner", "apf", "--no-compare", "--out", str(out)])
+    assert code == 0, err
+    assert "apf (floor) at 100 Hz on scene" in stdout and "beside" not in stdout

@@ -12,7 +12,7 @@ from armreflex.sim.occupancy import OccupancyGrid
 from armreflex.sw.fuzzy import FIXED_WEIGHTS
 from armreflex.sw.global_plan import MOVES, global_observation, plan_with_policy
 from armreflex.sw.observation import FIELDS, OBS_DIM
-from armreflex.training import envs, registration
+from armreflex.training import envs, registration, train_config
 from armreflex.training.envs import (
     EnvConfigError,
     GlobalPlanEnv,
@@ -294,3 +294,66 @@ def test_random_maps_share_the_scene_grid_convention():
     assert rand.shape == scene.shape
     np.testing.assert_array_equal(rand.origin_m, scene.origin_m)
     np.testing.assert_array_equal(rand.centre_of((3, 4, 5)), scene.centre_of((3, 4, 5)))
+
+
+# --- the decision rate: [world] decision_hz (issue 34, item 1) ----------------------------
+
+LOCAL_RUN = "[run]\nalgo = 'sac'\nenv = 'local'\n"
+
+
+def test_the_local_env_runs_at_its_decision_rate():
+    env = LocalAvoidEnv({**FAST, "decision_hz": 100, "max_dq_rad": 0.025,
+                         "sensor_noise_m": [0.0, 0.005]})
+    try:
+        assert env.world.config.decision_period_s == 0.01
+        assert env._observer.max_dq_rad == 0.025 and env._observer.gains.k_att == 0.125
+        env.reset(seed=3)
+        assert env.world.config.sensor_config.rate_hz == 100.0  # the sensor follows the rate
+        q0 = env.world.q.copy()
+        env.step(np.array([1.0, -1.0, 0.5, 0.0, -0.5, 2.0], dtype=np.float32))
+        np.testing.assert_allclose(env.world.q - q0, [0.025, -0.025, 0.0125, 0.0, -0.0125,
+                                                      0.025], atol=1e-9)
+        assert env.world.time_s == pytest.approx(0.01)
+    finally:
+        env.close()
+    assert LocalEnvConfig().decision_hz == 25 and LocalEnvConfig().max_dq_rad == 0.1
+
+
+@pytest.mark.parametrize(("values", "match"), [
+    ({"decision_hz": 100}, r"env\.max_dq_rad=0\.1: must be the joint-step bound at "
+                           r"decision_hz = 100, 0\.025 rad"),
+    ({"decision_hz": 30}, r"env\.decision_hz: 30 Hz is not a whole number of 200 Hz"),
+    ({"decision_hz": 25, "max_dq_rad": 0.05}, r"env\.max_dq_rad=0\.05"),
+])
+def test_a_rate_and_a_step_bound_that_do_not_fit_are_refused(values, match):
+    with pytest.raises(EnvConfigError, match=match):
+        LocalEnvConfig.from_mapping(values)
+
+
+def _config(tmp_path, text):
+    path = tmp_path / "run.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_training_config_sets_the_rate_in_its_world_table(tmp_path):
+    assert train_config.decision_hz(train_config.load_config(_config(tmp_path, LOCAL_RUN))) == 25
+    cfg = train_config.load_config(_config(
+        tmp_path, LOCAL_RUN + "[world]\ndecision_hz = 100\n[env]\nmax_dq_rad = 0.025\n"))
+    assert train_config.decision_hz(cfg) == 100
+    assert train_config.env_config(cfg).decision_hz == 100
+    assert train_config.env_config(cfg, evaluation=True).decision_hz == 100
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("[world]\ndecision_hz = 30\n", r"run\.toml: \[world\] decision_hz=30: 30 Hz is not a "
+                                   r"whole number of 200 Hz physics steps"),
+    ("[world]\ndecision_hz = 10\n", r"\[world\] decision_hz=10: .*25-100 Hz"),
+    ("[world]\ndecision_rate = 100\n", r"\[world\] unknown key\(s\) \['decision_rate'\]"),
+    ("[world]\ndecision_hz = 100\n", r"\[env\] env\.max_dq_rad=0\.1: must be the joint-step"),
+    ("[env]\ndecision_hz = 100\n", r"\[env\] decision_hz: .*\[world\] decision_hz"),
+])
+def test_a_bad_world_table_is_refused_with_one_line(tmp_path, text, match):
+    with pytest.raises(train_config.TrainConfigError, match=match) as exc:
+        train_config.load_config(_config(tmp_path, LOCAL_RUN + text))
+    assert "\n" not in str(exc.value)

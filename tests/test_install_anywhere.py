@@ -56,6 +56,20 @@ def test_the_installed_copy_and_its_packaged_models_are_used(installed):
     assert (Path(models) / "local_sac_image.npz").is_file()
 
 
+def test_the_installed_root_registers_the_envs_and_has_a_version(installed):
+    """``import armreflex`` from the wheel: its own ``__init__``, the envs, the version."""
+    site, elsewhere, env = installed
+    code = ("import sys, importlib.metadata as md, gymnasium as gym, armreflex; "
+            "print(armreflex.__file__); print(armreflex.__version__ == md.version('armreflex')); "
+            "print('armreflex/LocalAvoid-v0' in gym.registry, 'torch' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=elsewhere, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    root, same_version, registered, torch = done.stdout.split()
+    assert root == str(site / "armreflex" / "__init__.py")
+    assert (same_version, registered, torch) == ("True", "True", "False")
+
+
 def test_demo_eval_verify_and_a_bench_table_run_from_another_folder(installed):
     _, elsewhere, _ = installed
     demo = _run(installed, "demo", "--scene", "static", "--seed", "3", "--out", "demo")

@@ -15,6 +15,7 @@ FORBIDDEN = {
     "rtl": {"sim", "sw", "training", "app"},
     "sw": {"training", "app"},
     "training": {"app"},
+    "armreflex_pkg": {"common", "hw_model", "sim", "rtl", "sw", "app"},  # the root: the env ids
 }
 
 

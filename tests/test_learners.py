@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from armreflex.sw.policy_io import MLPPolicy
-from armreflex.training import cli, learners
+from armreflex.training import building, cli, learners
 from armreflex.training.learners import TrainConfigError, load_config
 
 SAC_SMOKE = """
@@ -136,7 +136,7 @@ def test_off_policy_smoke_save_load_resume(tmp_path, algo, env, predictor, per):
         # its source is the config's run, not the file name: planners treat it as that run's
         assert MLPPolicy.load(shipped / f"{name}.npz").meta["source"] == \
             f"{load_config(cfg)['run']['name']}.zip"
-        milestone = learners._algo_class(algo, bool(per)).load(ckpt / "model_100.zip")
+        milestone = building.algo_class(algo, bool(per)).load(ckpt / "model_100.zip")
         obs = np.random.default_rng(1).uniform(-1, 1, (4, 69)).astype(np.float32)
         np.testing.assert_allclose(MLPPolicy.load(shipped / f"{name}.npz")(obs),
                                    0.1 * milestone.predict(obs, deterministic=True)[0],
@@ -151,7 +151,7 @@ def test_off_policy_smoke_save_load_resume(tmp_path, algo, env, predictor, per):
             "learning_steps"] == 100
 
     # the exported float policy is the model's deterministic action, in rad
-    model = learners._algo_class(algo, bool(per)).load(out)
+    model = building.algo_class(algo, bool(per)).load(out)
     policy = MLPPolicy.load(out.with_suffix(".npz"))
     obs = np.random.default_rng(0).uniform(-1, 1, (8, 69)).astype(np.float32)
     action, _ = model.predict(obs, deterministic=True)
@@ -224,8 +224,8 @@ def test_stop_at_ends_the_run_early_on_the_whole_schedule(tmp_path):
     assert json.loads((ckpt / "state.json").read_text())["learning_steps"] == 100
     meta = json.loads(str(np.load(ckpt / "replay_buffer.npz")["meta"]))
     assert 0.6 < meta["beta"] < 0.9  # 0.4 + 0.6 * 136/240: not the 1.0 of a run's end
-    stopped = learners._algo_class("sac", True).load(out)
-    milestone = learners._algo_class("sac", True).load(ckpt / "model_100.zip")
+    stopped = building.algo_class("sac", True).load(out)
+    milestone = building.algo_class("sac", True).load(ckpt / "model_100.zip")
     for a, b in zip(stopped.policy.state_dict().values(),
                     milestone.policy.state_dict().values(), strict=True):
         assert a.equal(b)
@@ -267,7 +267,7 @@ def test_bad_configs(tmp_path, text, match):
 
 def test_shipped_configs_load():
     for name in ("local", "local_nolstm", "local_fixed", "sac_only", "ddpg", "global",
-                 "local_gamma99", "local_where_needed"):
+                 "local_where_needed"):  # experiment configs: tests/test_experiments.py
         cfg = load_config(cli.CONFIG_DIR / f"{name}.toml")
         assert cfg["run"]["algo"] in learners.ALGOS
     full = load_config(cli.CONFIG_DIR / "local.toml")
@@ -366,3 +366,33 @@ def test_ship_wall_time_of_a_resumed_run_end(tmp_path):
     assert _wall_at(curve, 300, state) == 3.5  # the run's end: the checkpoint's wall time
     with pytest.raises(TrainConfigError, match="no row at 250"):
         _wall_at(curve, 250, state)
+
+
+def test_the_learner_is_split_by_concern_and_keeps_its_names():
+    """One module per concern (config, building, callbacks, warm start, evaluation, export,
+    manifest); ``armreflex.training.learners`` still gives what its importers use."""
+    import inspect
+
+    from armreflex.training import (
+        callbacks,
+        evaluation,
+        export,
+        manifest,
+        train_config,
+        warm_start,
+    )
+
+    assert inspect.isclass(callbacks.TrainCallback)  # a top-level class, not a closure
+    assert callbacks.TrainCallback.__qualname__ == "TrainCallback"
+    for module, names in ((train_config, ("load_config", "TrainConfigError", "hint_slice")),
+                          (building, ("make_env", "make_vec_env", "build_model", "load_model")),
+                          (warm_start, ("warm_start", "HintPolicy")),
+                          (evaluation, ("evaluate_model", "validate_policy")),
+                          (export, ("export_model", "export_policy")),
+                          (manifest, ("manifest_entry", "evaluate_reference"))):
+        for name in names:
+            assert getattr(learners, name) is getattr(module, name), name
+    for name in ("VALIDATION_FILE", "BEST_POLICY_FILE", "ALGOS", "TrainingInterrupted",
+                 "_load_for_resume", "_sb3_logger", "_sigterm_as_interrupt",
+                 "_export_with_config", "_forget_pending_steps"):
+        assert hasattr(learners, name), name

@@ -87,3 +87,68 @@ def test_one_flange_query_and_no_closest_point_query_per_decision(world, monkeyp
 def test_bad_interlock_slots_raise():
     with pytest.raises(ObserverConfigError, match="interlock_slots"):
         LocalObserver("none", "fixed", interlock_slots=0)
+
+
+def _encode_reference(q, ee, waypoint, hint, rel, vel, disp, clearance_m, weights, max_dq_rad):
+    """The encoder's first, field-by-field form (zeros, np.clip, one block table)."""
+    f = obsmod.FIELDS
+    obs = np.zeros(obsmod.OBS_DIM)
+    obs[f["q"].slice] = q * obsmod.Q_SCALE
+    obs[f["ee_to_waypoint"].slice] = (waypoint - ee) * obsmod.POS_SCALE
+    obs[f["dq_hint"].slice] = np.clip(hint, -max_dq_rad, max_dq_rad) / max_dq_rad
+    order = np.argsort(np.linalg.norm(rel, axis=1), kind="stable")[:obsmod.K_OBSTACLES]
+    n, k = len(order), obsmod.K_OBSTACLES
+    blocks = np.empty((k, obsmod.OBSTACLE_BLOCK))
+    blocks[:n, 0:3] = rel[order] * obsmod.REL_SCALE
+    blocks[:n, 3:6] = vel[order] * obsmod.VEL_SCALE
+    blocks[:n, 6:9] = (rel[order] + disp[order]) * obsmod.REL_SCALE
+    blocks[:n, 9] = 1.0
+    pad = obsmod.PAD_DISTANCE_M * obsmod.REL_SCALE
+    blocks[n:] = [0.0, 0.0, pad, 0.0, 0.0, 0.0, 0.0, 0.0, pad, 0.0]
+    base = f["obs0_rel"].start
+    obs[base:base + k * obsmod.OBSTACLE_BLOCK] = blocks.reshape(-1)
+    obs[f["clearance"].slice] = float(clearance_m) * obsmod.CLEARANCE_SCALE
+    obs[f["fuzzy_weights"].slice] = weights
+    return np.clip(obs, -obsmod.CLIP, obsmod.CLIP).astype(np.float32)
+
+
+def test_encode_is_its_field_by_field_form_bit_for_bit():
+    """One scaled vector, in-place fields and min/max for np.clip change no bit, with
+    fewer and more obstacles than rows, clipped values and signed zeros."""
+    rng = np.random.default_rng(11)
+    for trial in range(200):
+        n = trial % 9
+        q = rng.uniform(-7.0, 7.0, 6)
+        ee, wp = rng.uniform(-1.0, 1.0, 3), rng.uniform(-3.0, 3.0, 3)
+        hint = rng.uniform(-0.2, 0.2, 6) * (trial % 2)  # all -0.0/0.0 every other trial
+        rel = rng.normal(scale=1.5, size=(n, 3))
+        vel, disp = rng.normal(scale=2.0, size=(n, 3)), rng.normal(scale=0.3, size=(n, 3))
+        if n:
+            rel[0] = -0.0
+        w = rng.dirichlet(np.ones(3))
+        clearance = float(rng.uniform(-0.1, 3.0))
+        want = _encode_reference(q, ee, wp, -hint, rel, vel, disp, clearance, w, 0.1)
+        got = obsmod.encode(q, ee, wp, -hint, rel, vel, disp, clearance, w, max_dq_rad=0.1)
+        assert got.dtype == np.float32
+        np.testing.assert_array_equal(got.view(np.int32), want.view(np.int32))
+
+
+def test_observation_is_the_reference_encoding_of_the_snapshot(world):
+    """observe's in-place rows (obstacles, then the table) encode what the snapshot holds."""
+    observer = LocalObserver("cv", "fixed")
+    for _ in range(4):
+        world.step(np.full(6, 0.03))
+        obs, state, _ = observer.observe(world, world.goal_pos)
+        st = world.snapshot()
+        rel = np.vstack([st.obstacle_points_m - st.arm_points_m,
+                         st.table_point_m - st.table_arm_point_m])
+        zero = np.zeros((1, 3))
+        hint = obs[obsmod.FIELDS["dq_hint"].slice].astype(np.float64) * 0.1
+        want = _encode_reference(st.q, st.ee_pos, world.goal_pos, hint, rel,
+                                 np.vstack([st.obstacle_velocities, zero]),
+                                 np.vstack([state.pred_disp, zero]),
+                                 min(state.d_min, state.table_m), state.weights, 0.1)
+        skip = obsmod.FIELDS["dq_hint"].slice  # the hint is the APF step's (tested there)
+        np.testing.assert_array_equal(np.delete(obs, np.r_[skip]), np.delete(want, np.r_[skip]))
+    moving = st.dynamic_mask  # the predicted displacements were not all zero
+    assert np.abs(state.pred_disp[moving]).max() > 0 and not state.pred_disp[~moving].any()

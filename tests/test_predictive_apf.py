@@ -1,22 +1,17 @@
-"""scripts/predictive_apf.py: APF rows at the predicted closest approach, an experiment."""
+"""experiments/predictive_apf.py: APF rows at the predicted closest approach, an experiment."""
 
 from __future__ import annotations
 
-import importlib
-import sys
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+from test_experiments import load_experiment
 
 
 @pytest.fixture
-def pa(monkeypatch):
-    monkeypatch.syspath_prepend(str(SCRIPTS))
-    return importlib.import_module("predictive_apf")
+def pa():
+    return load_experiment("predictive_apf")
 
 
 def _state(clearance: list[float]) -> SimpleNamespace:
@@ -74,23 +69,44 @@ def test_level_rows_never_push_down(pa):
     np.testing.assert_allclose(np.linalg.norm(away), np.hypot(0.2, 0.2) - 0.15, atol=1e-12)
 
 
-def test_the_patch_lives_in_its_block_only(pa):
-    from armreflex.sw import controller, local_obs
+def test_the_rows_reach_the_planners_only_through_their_options(pa):
+    from armreflex.sw import local_obs
+    from armreflex.sw.planners import PlannerOptions, make_planner, unregister_planner
 
     observe, step = local_obs.LocalObserver.observe, local_obs.apf_step
-    with pa.predictive_hint():
-        assert local_obs.apf_step is not step and "apf-cv" in controller.SPECS
-        assert controller.SPECS["apf-cv"].predictor == "cv"
-        assert controller.SPECS["apf-cv"].prior_only
+    rows = pa.PredictiveRows(0.05, True, True)
+    pa.register_cv_floor()
+    try:
+        cv = make_planner("apf-cv", "fixed", options=PlannerOptions(apf_rows=rows))
+        deployed = make_planner("apf", "fixed")
+        try:
+            assert cv.spec.predictor == "cv" and cv.spec.prior_only and cv.name == "apf-cv"
+            assert cv.observer.apf_rows == rows and deployed.observer.apf_rows is None
+        finally:
+            cv.close()
+            deployed.close()
+    finally:
+        unregister_planner("apf-cv")
+    # the library is as it was: nothing was swapped
     assert local_obs.LocalObserver.observe is observe and local_obs.apf_step is step
-    assert "apf-cv" not in controller.SPECS
+
+
+def test_the_hook_calls_the_rows_with_the_predicted_centres(pa):
+    state = _state([0.55, 0.35, 1.0])
+    t = np.arange(1, 6)[:, None]
+    passing = np.hstack([-0.6 + 0.2 * t, np.full((5, 1), 0.3), np.zeros((5, 1))])
+    receding = np.hstack([np.full((5, 1), 0.5 + 0.1 * t), np.zeros((5, 2))])
+    fut = np.stack([passing, receding])
+    got = pa.PredictiveRows()(state, fut)
+    want = pa.closest_approach_rows(fut, state)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("argv, field", [(["--episodes", "0"], "--episodes 0"),
                                          (["--min-distance", "0"], "--min-distance 0"),
                                          (["--planners", "nope"], "--planners 'nope'")])
-def test_bad_arguments_fail_in_one_line(pa, monkeypatch, capsys, argv, field):
-    monkeypatch.setattr(sys, "argv", ["predictive_apf.py", *argv])
-    assert pa.main() == 2
+def test_bad_arguments_fail_in_one_line(pa, capsys, argv, field):
+    assert pa.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"error: {field}")

@@ -274,3 +274,80 @@ def test_tracker_buffer_matches_a_plain_list_history() -> None:
             want = np.stack([[np.interp(grid, times, np.asarray(samples)[:, i, ax])
                               for ax in range(3)] for i in range(2)], axis=0).transpose(0, 2, 1)
             np.testing.assert_allclose(tr.history(), want, rtol=0, atol=1e-12)
+
+
+def _reference_head(pred: LSTMPredictor, x: np.ndarray) -> np.ndarray:
+    """The numpy engine's first form: every step's matmul and gate ufuncs, one by one."""
+    w_ih, w_hh, b, w_out, b_out = pred._np
+    hid = w_hh.shape[1]
+    n, steps = x.shape[0], x.shape[1]
+    zx = np.matmul(w_ih, x.astype(np.float32).transpose(1, 2, 0)) + b
+    z = np.empty((4 * hid, n), dtype=np.float32)
+    c = np.zeros((hid, n), dtype=np.float32)
+    h = np.zeros((hid, n), dtype=np.float32)
+    tmp = np.empty((hid, n), dtype=np.float32)
+    sig, g_g = z[: 3 * hid], z[3 * hid:]
+    i_g, f_g, o_g = z[:hid], z[hid: 2 * hid], z[2 * hid: 3 * hid]
+    for t in range(steps):
+        np.matmul(w_hh, h, out=z)
+        z += zx[t]
+        np.tanh(z, out=z)
+        sig *= 0.5
+        sig += 0.5
+        c *= f_g
+        np.multiply(i_g, g_g, out=tmp)
+        c += tmp
+        np.tanh(c, out=h)
+        h *= o_g
+    return (w_out @ h + b_out).T.astype(np.float64)
+
+
+def _reference_forward(pred: LSTMPredictor, history: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The first form of the features and the decoding around :func:`_reference_head`."""
+    cfg = pred.config
+    h = history[:, -pred.history_len:]
+    origin = h[:, -1:, :]
+    h = h - origin
+    vel = np.diff(h, axis=1) / cfg.dt_s
+    acc = np.zeros_like(vel)
+    acc[:, 1:] = np.diff(vel, axis=1) / cfg.dt_s
+    x = np.concatenate((vel / cfg.vel_scale_mps, acc / cfg.acc_scale_mps2,
+                        h[:, 1:] / cfg.pos_scale_m), axis=2)
+    dv = _reference_head(pred, x)
+    v_hat = vel[:, -1:, :] + dv.reshape(-1, cfg.horizon_steps, 3) * cfg.vel_scale_mps
+    return v_hat, origin + cfg.dt_s * np.cumsum(v_hat, axis=1)
+
+
+def test_numpy_engine_is_its_step_by_step_form_bit_for_bit() -> None:
+    """The fused gate buffer, the skipped first recurrent matmul (h = 0) and the in-place
+    features and decoding change no bit of the engine's result."""
+    pred = LSTMPredictor.load()
+    rng = np.random.default_rng(6)
+    for trial in range(60):
+        n = 1 + trial % 6
+        h = np.cumsum(rng.normal(scale=[0.003, 0.03, 0.1][trial % 3],
+                                 size=(n, pred.history_len, 3)), axis=1)
+        h += rng.uniform(-1.5, 1.5, size=(n, 1, 3))
+        if trial % 10 == 0:
+            h[0] = h[0, -1]  # an obstacle at rest: zero features
+        x, _, _ = pred._features(h)
+        np.testing.assert_array_equal(pred._head_numpy(x), _reference_head(pred, x))
+        v_ref, p_ref = _reference_forward(pred, h)
+        pred._last = None
+        v, p = pred.predict_with_velocity(h)
+        np.testing.assert_array_equal(v, v_ref)
+        np.testing.assert_array_equal(p, p_ref)
+
+
+def test_tracker_prediction_is_the_predictor_on_its_history() -> None:
+    """The tracker's unchecked path to the LSTM gives what ``predict`` gives."""
+    pred, other = LSTMPredictor.load(), LSTMPredictor.load()
+    tracker = ObstacleTracker(pred)
+    rng = np.random.default_rng(8)
+    for k in range(60):
+        tracker.update(0.04 * k, 0.01 * k + rng.normal(scale=0.005, size=(3, 3)))
+        disp = tracker.predicted_displacement()
+        h = tracker.history()
+        ref = other.predict(h)
+        np.testing.assert_array_equal(disp, ref[:, -1] - h[:, -1])
+        np.testing.assert_array_equal(tracker.predict(), ref)

@@ -1,16 +1,12 @@
-"""scripts/random_residual.py: the learned correction with random signs, a control."""
+"""experiments/random_residual.py: the learned correction with random signs, a control;
+and the backend hook that wraps the float actor (sw.backends.WrapFloatActor)."""
 
 from __future__ import annotations
-
-import importlib
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from armreflex.sw.policy_io import MLPPolicy
-
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+from test_experiments import load_experiment
 
 
 def _actor(head: str = "residual") -> MLPPolicy:
@@ -21,9 +17,8 @@ def _actor(head: str = "residual") -> MLPPolicy:
                      residual_index=2 if head == "residual" else -1)
 
 
-def test_the_correction_keeps_its_size_and_gets_random_signs(monkeypatch):
-    monkeypatch.syspath_prepend(str(SCRIPTS))
-    rr = importlib.import_module("random_residual")
+def test_the_correction_keeps_its_size_and_gets_random_signs():
+    rr = load_experiment("random_residual")
     actor = _actor()
     flipped = rr.SignFlipped(actor)
     obs = np.random.default_rng(0).uniform(-0.3, 0.3, (200, 10)).astype(np.float32)
@@ -37,30 +32,31 @@ def test_the_correction_keeps_its_size_and_gets_random_signs(monkeypatch):
         rr.SignFlipped(_actor("tanh"))
 
 
-def test_bad_episode_count_fails_in_one_line(monkeypatch, capsys):
-    monkeypatch.syspath_prepend(str(SCRIPTS))
-    rr = importlib.import_module("random_residual")
-    monkeypatch.setattr(sys, "argv", ["random_residual.py", "--episodes", "0"])
-    assert rr.main() == 2
+def test_bad_episode_count_fails_in_one_line(capsys):
+    rr = load_experiment("random_residual")
+    assert rr.main(["--episodes", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: --episodes 0")
 
 
-def test_the_float_patch_wraps_the_actor_in_its_block_only(monkeypatch):
-    monkeypatch.syspath_prepend(str(SCRIPTS))
-    fp = importlib.import_module("float_patch")
-    from armreflex.common.files import models_dir
-    from armreflex.hw_model.image import load_image
+def test_the_backend_hook_wraps_the_actor_of_that_planner_only():
     from armreflex.sw import backends
+    from armreflex.sw.backends import WrapFloatActor
+    from armreflex.sw.planners import PlannerOptions, make_planner
 
-    image = load_image(models_dir() / "local_sac_image.npz")
-    actor = MLPPolicy.load(models_dir() / "local_sac.npz")
     real = backends.FloatBackend
-    with fp.wrapped_float_actor(lambda a: ("wrapped", a)) as patched:
-        assert backends.FloatBackend is patched and issubclass(patched, real)
-        assert backends.make_backend("float", image, actor).actor == ("wrapped", actor)
-    assert backends.FloatBackend is real
-    assert backends.make_backend("float", image, actor).actor is actor
-    with pytest.raises(RuntimeError), fp.wrapped_float_actor(lambda a: a):
-        raise RuntimeError("the patch is undone on an error too")
-    assert backends.FloatBackend is real
+    hooked = make_planner("hrl", "float", options=PlannerOptions(
+        wrap_backend=WrapFloatActor(lambda a: ("wrapped", a))))
+    plain = make_planner("hrl", "float")
+    try:
+        engine, actor = hooked.watchdog.backend, plain.watchdog.backend.actor
+        assert isinstance(engine, real) and engine.actor[0] == "wrapped"
+        assert isinstance(engine.actor[1], MLPPolicy) and engine.actor[1] is not actor
+        assert isinstance(actor, MLPPolicy)  # the other planner keeps its actor
+    finally:
+        hooked.close()
+        plain.close()
+    assert backends.FloatBackend is real  # no class was swapped
+    with pytest.raises(ValueError, match="fixed backend has no float actor"):
+        make_planner("hrl", "fixed", options=PlannerOptions(
+            wrap_backend=WrapFloatActor(lambda a: a)))

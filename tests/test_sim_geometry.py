@@ -126,3 +126,68 @@ def test_static_scene_snapshot_uses_pybullet_for_static_shapes():
         st, cl = w.snapshot(), w.clearance()
         np.testing.assert_array_equal(st.clearance_m, cl.per_obstacle_m)
         np.testing.assert_array_equal(st.arm_points_m, cl.arm_points)
+
+
+def _segments_reference(links: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """capsule_segments' first form: the gathered frames, then base_to_world."""
+    F = links[geometry.CAPSULE_LINKS]
+    R, t = F[:, :3, :3], F[:, :3, 3]
+    a = np.einsum("cij,cj->ci", R, geometry._CAP_P0) + t
+    b = np.einsum("cij,cj->ci", R, geometry._CAP_P1) + t
+    return kin.base_to_world(a), kin.base_to_world(b)
+
+
+def _table_reference(a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """table_closest's first form: the masked ends and the radius along the up vector."""
+    mask = geometry._TABLE_ENDS
+    ends = np.stack([a, b], axis=1)[mask]
+    radii = np.broadcast_to(geometry.CAPSULE_RADII_M[:, None], mask.shape)[mask]
+    d = ends[:, 2] - radii - kin.TABLE_TOP_Z
+    k = int(np.argmin(d))
+    arm = ends[k] - radii[k] * np.array([0.0, 0.0, 1.0])
+    return float(d[k]), arm, np.array([arm[0], arm[1], kin.TABLE_TOP_Z])
+
+
+def _nearest_reference(a, b, centres, radii):
+    """nearest_capsule_points' first form: np.clip, and np.where for every normal."""
+    ab = b - a
+    ac = centres[None, :, :] - a[:, None, :]
+    t = np.clip((ac @ ab[:, :, None])[:, :, 0] / np.einsum("ck,ck->c", ab, ab)[:, None], 0, 1)
+    v = ac - t[:, :, None] * ab[:, None, :]
+    d = np.sqrt(np.einsum("cnk,cnk->cn", v, v)) - geometry.CAPSULE_RADII_M[:, None]
+    d = d - radii[None, :]
+    best = np.argmin(d, axis=0)
+    cols = np.arange(d.shape[1])
+    v = v[best, cols]
+    norm = np.sqrt(np.einsum("nk,nk->n", v, v))
+    n = np.where(norm[:, None] > 1e-12, v / np.maximum(norm, 1e-12)[:, None], [0.0, 0.0, 1.0])
+    foot = centres - v
+    return (d[best, cols], best, foot + geometry.CAPSULE_RADII_M[best, None] * n,
+            centres - radii[:, None] * n)
+
+
+def test_fast_geometry_is_its_first_form_bit_for_bit():
+    """The in-place segments, the precomputed table ends and the normal's fast path
+    change no bit (signed zeros included), over random arms and spheres."""
+    rng = np.random.default_rng(9)
+    for trial in range(300):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        q[trial % 6] = 0.0
+        links = kin.link_frames(q)
+        a, b = geometry.capsule_segments(links)
+        a_ref, b_ref = _segments_reference(links)
+        for got, want in ((a, a_ref), (b, b_ref)):
+            np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
+        d, arm_pt, table_pt = geometry.table_closest(a, b)
+        d_ref, arm_ref, table_ref = _table_reference(a, b)
+        assert d == d_ref
+        np.testing.assert_array_equal(arm_pt.view(np.int64), arm_ref.view(np.int64))
+        np.testing.assert_array_equal(table_pt.view(np.int64), table_ref.view(np.int64))
+        n = 1 + trial % 5
+        centres = rng.uniform([-0.8, -0.8, -0.1], [0.9, 0.8, 1.0], (n, 3))
+        if trial % 7 == 0:
+            centres[0] = a[2] + 0.3 * (b[2] - a[2])  # on a capsule axis: no normal
+        radii = rng.uniform(0.02, 0.1, n)
+        got = geometry.nearest_capsule_points(a, b, geometry.CAPSULE_RADII_M, centres, radii)
+        for x, y in zip(got, _nearest_reference(a, b, centres, radii), strict=True):
+            np.testing.assert_array_equal(x, y)

@@ -38,6 +38,7 @@ goal_region = [[0.35, 0.3, 0.15], [0.6, 0.5, 0.45]]
 radius_m = 0.05
 motion = {{ kind = "turning", bounds = [[0.3, -0.3, 0.2], [0.7, 0.3, 0.5]] }}
 """
+MOTION = 'motion = { kind = "turning", bounds = [[0.3, -0.3, 0.2], [0.7, 0.3, 0.5]] }'
 
 
 def test_bundled_scenes_load_with_expected_counts():
@@ -176,6 +177,12 @@ def test_malformed_toml(tmp_path):
         ),
         ("[sampling]", "[sampling]\nmax_try = 5", "sampling.max_try"),
         ('shape = "box"', 'shape = "box"\ncolor = 1', "static_obstacles[0].color"),
+        # the loop's settings: [world] decision_hz, supported rates only
+        (MOTION, MOTION + "\n[world]\ndecision_hz = 30", "world.decision_hz"),
+        (MOTION, MOTION + "\n[world]\ndecision_hz = 200", "world.decision_hz"),
+        (MOTION, MOTION + '\n[world]\ndecision_hz = "fast"', "world.decision_hz"),
+        (MOTION, MOTION + "\n[world]\ndecision_rate = 25", "world.decision_rate"),
+        ('name = "t"', 'name = "t"\nworld = 100', "world"),
     ],
 )
 def test_invalid_fields(tmp_path, old, new, field):
@@ -228,3 +235,10 @@ def test_start_region_too_far_for_ik(tmp_path):
     s = load_scene(_write(tmp_path, text))
     with pytest.raises(SceneError, match=r"sampling\.start_region"):
         sample_task(s, np.random.default_rng(0))
+
+
+def test_a_scene_sets_its_decision_rate_in_its_world_table(tmp_path):
+    assert load_scene(_write(tmp_path, GOOD)).decision_hz is None  # the default: 25 Hz
+    s = load_scene(_write(tmp_path, GOOD.replace(MOTION, MOTION + "\n[world]\ndecision_hz = 100")))
+    assert s.decision_hz == 100
+    assert all(load_scene(n).decision_hz is None for n in list_scenes())  # shipped: 25 Hz

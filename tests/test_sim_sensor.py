@@ -52,3 +52,45 @@ def test_noise_and_dropout_are_seeded_and_counted():
 def test_bad_settings_are_refused(kwargs, field):
     with pytest.raises(SensorConfigError, match=field):
         SensorConfig(**kwargs)
+
+
+class _MaskedSensor(ObstacleSensor):
+    """The sensor's first update: every sample through the received mask."""
+
+    def update(self, time_s, true_positions_m):
+        if self._next_s > time_s + 1e-9:
+            return
+        period = self.config.period_s
+        self._next_s += period * (np.floor((time_s + 1e-9 - self._next_s) / period) + 1)
+        truth = np.asarray(true_positions_m, dtype=np.float64).reshape(-1, 3)
+        self.samples += 1
+        got = np.ones(len(truth), dtype=bool)
+        if self.config.dropout > 0:
+            got = self._rng.random(len(truth)) >= self.config.dropout
+            self.dropped += int((~got).sum())
+        if not got.any():
+            return
+        new = self._noisy(truth[got])
+        dt = time_s - self._last_t[got]
+        self._vel[got] = (new - self._pos[got]) / dt[:, None]
+        self._pos[got] = new
+        self._last_t[got] = time_s
+
+
+@pytest.mark.parametrize("cfg", [SensorConfig(), SensorConfig(rate_hz=10.0, noise_m=0.01),
+                                 SensorConfig(noise_m=0.005, dropout=0.3),
+                                 SensorConfig(dropout=0.05)])
+def test_update_without_masks_is_the_masked_update_bit_for_bit(cfg):
+    """All samples received: the unmasked update's reports are the masked one's."""
+    fast, ref = ObstacleSensor(cfg), _MaskedSensor(cfg)
+    rng = np.random.default_rng(3)
+    truth = rng.uniform(-1.0, 1.0, (4, 3))
+    fast.reset(7, truth)
+    ref.reset(7, truth)
+    for k in range(1, 120):
+        truth = truth + rng.normal(scale=0.02, size=truth.shape)
+        fast.update(0.04 * k, truth)
+        ref.update(0.04 * k, truth)
+        np.testing.assert_array_equal(fast.positions, ref.positions)
+        np.testing.assert_array_equal(fast.velocities, ref.velocities)
+    assert (fast.samples, fast.dropped) == (ref.samples, ref.dropped)

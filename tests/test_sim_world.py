@@ -5,7 +5,14 @@ import math
 import numpy as np
 import pytest
 from armreflex.sim import kinematics as kin
+from armreflex.sim.rates import (
+    SUPPORTED_DECISION_HZ,
+    RateError,
+    check_decision_hz,
+    decision_period_s,
+)
 from armreflex.sim.scene import load_scene
+from armreflex.sim.sensor import SensorConfig
 from armreflex.sim.world import World, WorldConfig, WorldConfigError
 
 EMPTY = """
@@ -111,7 +118,7 @@ def test_dq_clipped_and_bad_actions_rejected(empty):
 
 
 def test_dynamic_mode_respects_velocity_limit(empty):
-    w = World(_free(kinematic=False, max_dq_rad=0.3))  # asks for 7.5 rad/s
+    w = World(_free(kinematic=False, max_joint_speed_rps=7.5))  # 0.3 rad per 40 ms
     w.reset(empty, 1)
     vmax = np.zeros(6)
     for _ in range(25):
@@ -257,7 +264,85 @@ def test_static_occupancy(tmp_path):
 def test_bad_config():
     with pytest.raises(WorldConfigError, match="decision_period_s"):
         WorldConfig(decision_period_s=0.033)
-    with pytest.raises(WorldConfigError, match="max_dq_rad"):
-        WorldConfig(max_dq_rad=float("nan"))
+    with pytest.raises(WorldConfigError, match="max_joint_speed_rps"):
+        WorldConfig(max_joint_speed_rps=float("nan"))
+    with pytest.raises(WorldConfigError, match="sensor"):
+        WorldConfig(sensor=25.0)
     with pytest.raises(RuntimeError, match="reset"):
         World().step(np.zeros(6))
+
+
+@pytest.mark.parametrize("hz, steps, bound", [(25, 8, 0.1), (50, 4, 0.05), (100, 2, 0.025)])
+def test_the_decision_rate_sets_the_step_bound_and_the_sensor_rate(hz, steps, bound):
+    cfg = WorldConfig(decision_period_s=decision_period_s(hz))
+    assert cfg.physics_steps_per_decision == steps
+    assert cfg.max_dq_rad == pytest.approx(bound, abs=1e-15)
+    assert cfg.max_dq_rad / cfg.decision_period_s == pytest.approx(2.5)  # the top joint speed
+    assert cfg.sensor_config == SensorConfig(rate_hz=float(hz))
+    assert cfg.decision_hz == pytest.approx(hz)
+    # set apart, the sensor keeps its own rate
+    apart = WorldConfig(decision_period_s=decision_period_s(hz), sensor=SensorConfig(rate_hz=10))
+    assert apart.sensor_config.rate_hz == 10
+
+
+def test_at_25_hz_the_bound_and_the_sensor_are_exactly_the_old_defaults():
+    cfg = WorldConfig(decision_period_s=decision_period_s(25))
+    assert cfg.decision_period_s == 0.04 and cfg == WorldConfig()
+    assert cfg.max_dq_rad == 0.1  # bit for bit, not approximately
+    assert cfg.sensor_config == SensorConfig()
+
+
+def test_a_step_at_100_hz_is_clipped_to_its_bound_and_lasts_10_ms(empty):
+    w = World(_free(kinematic=True, decision_period_s=decision_period_s(100)))
+    w.reset(empty, 0)
+    q0 = w.q
+    w.step(np.array([1.0, -1.0, 0.01, 0.0, 0.0, 0.0]))
+    np.testing.assert_allclose(w.q - q0, [0.025, -0.025, 0.01, 0.0, 0.0, 0.0], atol=1e-12)
+    assert w.time_s == pytest.approx(0.01)
+    w.close()
+
+
+@pytest.mark.parametrize("value, needle", [(30, "whole number of 200 Hz"), (200, "25-100 Hz"),
+                                           (10, "25-100 Hz"), (2.5, "whole number of Hz"),
+                                           (True, "whole number of Hz"), ("25", "whole number")])
+def test_unsupported_decision_rates_are_refused_with_one_line(value, needle):
+    with pytest.raises(RateError, match=needle) as exc:
+        check_decision_hz(value, "--decision-hz")
+    assert str(exc.value).startswith("--decision-hz: ") and "\n" not in str(exc.value)
+    assert check_decision_hz(100.0, "x") == 100 and SUPPORTED_DECISION_HZ == (25, 40, 50, 100)
+
+
+def test_cloned_motion_models_step_ahead_without_moving_the_world():
+    w = World(WorldConfig(kinematic=True))
+    w.reset("dynamic-fast", 3)
+    before = w.obstacle_positions
+    clones = w.clone_motion_models()
+    assert len(clones) == int(w.dynamic_mask.sum()) > 0
+    np.testing.assert_array_equal([c.position for c in clones], before[w.dynamic_mask])
+    for c in clones:
+        for _ in range(50):
+            c.step(0.005)
+    np.testing.assert_array_equal(w.obstacle_positions, before)  # the world's models unmoved
+    assert not np.array_equal([c.position for c in clones], before[w.dynamic_mask])
+    w.step(np.zeros(6))  # and the world's own models still step as before
+    assert not np.array_equal(w.obstacle_positions, before)
+    w.close()
+
+
+def test_the_world_is_composed_of_its_parts():
+    """The arm, the obstacle field and the physics client are separate objects; the world's
+    public state reads through them (the panda-gym split of robot, task and physics)."""
+    from armreflex.sim.arm import UR5Arm
+    from armreflex.sim.obstacle_field import ObstacleField
+    from armreflex.sim.physics import Physics
+
+    w = World(WorldConfig(kinematic=True))
+    w.reset("assembly", 0)
+    assert isinstance(w._arm, UR5Arm) and isinstance(w._field, ObstacleField)
+    assert isinstance(w._physics, Physics) and w.client_id == w._physics.client_id
+    np.testing.assert_array_equal(w.q, w._arm.q)
+    np.testing.assert_array_equal(w.obstacle_positions, w._field.positions())
+    assert w.arm_id == w._arm.body_id and w.n_obstacles == len(w._field.obstacle_ids)
+    w.close()
+    assert w.client_id == -1
+    w.close()  # idempotent

@@ -65,7 +65,7 @@ def test_bad_arguments_fail_cleanly() -> None:
 
 
 def test_targeted_config_loads_and_its_data_holds_every_kind(tmp_path: Path) -> None:
-    cfg = lstm_training.load_config(REPO / "training" / "configs" / "lstm_targeted.toml")
+    cfg = lstm_training.load_config(REPO / "experiments" / "configs" / "lstm_targeted.toml")
     assert {"reach", "dwell"} <= set(cfg.data.kinds) and cfg.data.speed_mps[1] >= 1.0
     bad = tmp_path / "bad.toml"
     bad.write_text("[data]\narm_speed_mps = [0.3, 0.1]\n")

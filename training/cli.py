@@ -38,10 +38,12 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import tempfile
 from pathlib import Path
 
-from armreflex.common.distributed import DistributedError
-from armreflex.common.files import models_dir
+from armreflex.common.distributed import DistributedError, ray_map
+from armreflex.common.files import models_dir, write_atomic
+from armreflex.sw.policy_io import MLPPolicy
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
@@ -79,40 +81,69 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
         "ddpg": "end-to-end DDPG baseline",
     }
     for target, text in helps.items():
-        p = sub.add_parser(target, help=text)
-        p.add_argument("--config", type=Path, default=None,
-                       help="training config (TOML); default: the shipped one")
-        p.add_argument("--seed", type=int, default=None, help="seed (default: the config's)")
-        steps_help = ("training steps (default: the config's)" if target == "lstm" else
-                      "learning (RL) steps after the warm start, resumed ones included "
-                      "(default: the config's [run] total_steps; the run ends at [run] stop_at "
-                      "when that is smaller)")
-        p.add_argument("--steps", type=int, default=None, help=steps_help)
-        out_default = "lstm.pt" if target == "lstm" else "<config [run] name>.zip"
-        p.add_argument("--out", type=Path, default=None,
-                       help=f"output model file (default: <models dir>/{out_default})")
-        p.add_argument("--resume", action="store_true",
-                       help="continue from the checkpoint; exit 2 if there is none "
-                            "(default: start fresh)")
-        p.add_argument("--no-progress", action="store_true",
-                       help="no progress bars (default: shown)")
-        if target != "lstm":
-            p.add_argument("--seeds", type=_seed_list, default=None, metavar="K,K,…",
-                           help="a sweep: one run per seed, <out stem>_seed<K>.zip "
-                           "(default: one run with --seed)")
-            p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                           help="run the sweep's runs as Ray tasks: alone, on a private "
-                           "instance; with ADDRESS (HOST:PORT or 'auto'), on that cluster "
-                           "(default: one after another here)")
-            p.add_argument("--eval-episodes", type=int, default=None,
-                           help="evaluation episodes per scene (default: the config's)")
-            p.add_argument("--manifest", type=Path, default=None,
-                           help="manifest to update (default: <out dir>/manifest.json)")
-        if target == "local":
-            p.add_argument("--variant", choices=sorted(LOCAL_VARIANTS), default="full",
-                           help="full system or an ablation (ignored with --config; "
-                                "default: full)")
-        p.set_defaults(func=run_train, train_target=target)
+        _add_training_target(sub, target, text)
+    _add_export_parser(sub)
+    _add_ship_parser(sub)
+    _add_promote_parser(sub)
+    return train
+
+
+def _add_training_target(sub: argparse._SubParsersAction, target: str, text: str) -> None:
+    """The parser of one training target (``lstm``, ``local``, ``global``, ``ddpg``).
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The ``train`` parser's subparsers.
+    target : str
+        The target's name; ``lstm`` has no sweep or evaluation options, ``local``
+        has ``--variant``.
+    text : str
+        Its help line.
+    """
+    p = sub.add_parser(target, help=text)
+    p.add_argument("--config", type=Path, default=None,
+                   help="training config (TOML); default: the shipped one")
+    p.add_argument("--seed", type=int, default=None, help="seed (default: the config's)")
+    steps_help = ("training steps (default: the config's)" if target == "lstm" else
+                  "learning (RL) steps after the warm start, resumed ones included "
+                  "(default: the config's [run] total_steps; the run ends at [run] stop_at "
+                  "when that is smaller)")
+    p.add_argument("--steps", type=int, default=None, help=steps_help)
+    out_default = "lstm.pt" if target == "lstm" else "<config [run] name>.zip"
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"output model file (default: <models dir>/{out_default})")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the checkpoint; exit 2 if there is none "
+                        "(default: start fresh)")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bars (default: shown)")
+    if target != "lstm":
+        _add_sweep_options(p)
+    if target == "local":
+        p.add_argument("--variant", choices=sorted(LOCAL_VARIANTS), default="full",
+                       help="full system or an ablation (ignored with --config; "
+                            "default: full)")
+    p.set_defaults(func=run_train, train_target=target)
+
+
+def _add_sweep_options(p: argparse.ArgumentParser) -> None:
+    """The RL targets' ``--seeds``, ``--ray``, ``--eval-episodes`` and ``--manifest``."""
+    p.add_argument("--seeds", type=_seed_list, default=None, metavar="K,K,…",
+                   help="a sweep: one run per seed, <out stem>_seed<K>.zip "
+                   "(default: one run with --seed)")
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run the sweep's runs as Ray tasks: alone, on a private "
+                   "instance; with ADDRESS (HOST:PORT or 'auto'), on that cluster "
+                   "(default: one after another here)")
+    p.add_argument("--eval-episodes", type=int, default=None,
+                   help="evaluation episodes per scene (default: the config's)")
+    p.add_argument("--manifest", type=Path, default=None,
+                   help="manifest to update (default: <out dir>/manifest.json)")
+
+
+def _add_export_parser(sub: argparse._SubParsersAction) -> None:
+    """``armreflex train export``: a saved model as a policy ``.npz``."""
     p = sub.add_parser("export", help="a saved model (run output, checkpoint, milestone) "
                                       "as a policy .npz, as the run exports it")
     p.add_argument("model", type=Path, help="SB3 .zip (e.g. runs/X/local_sac.ckpt/model.zip)")
@@ -123,6 +154,10 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
                    help="deploy the residual head with gain G in (0, 1] instead of the "
                         "config's (the same weights, a smaller or larger correction)")
     p.set_defaults(func=run_export, train_target="export")
+
+
+def _add_ship_parser(sub: argparse._SubParsersAction) -> None:
+    """``armreflex train ship``: install a run's milestone in the models folder."""
     p = sub.add_parser("ship", help="install a run's milestone model_<N>.zip in the models "
                                     "folder: model, policy, manifest entry, logs")
     p.add_argument("checkpoint", type=Path, help="the run's checkpoint folder (<out>.ckpt)")
@@ -137,13 +172,16 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
                    help="also ship the run's last checkpoint and replay buffer "
                         "(default: logs only)")
     p.set_defaults(func=run_ship, train_target="ship")
+
+
+def _add_promote_parser(sub: argparse._SubParsersAction) -> None:
+    """``armreflex train promote``: install a staging folder over the models folder."""
     p = sub.add_parser("promote", help="install a staging folder's models (and seeds/) over "
                                        "the models folder, with their manifest entries")
     p.add_argument("staging", type=Path, help="staging folder, e.g. models/candidates/300k")
     p.add_argument("--models", type=Path, default=None,
                    help="models folder to install into (default: the resolved models folder)")
     p.set_defaults(func=run_promote, train_target="promote")
-    return train
 
 
 def run_ship(args: argparse.Namespace) -> int:
@@ -153,6 +191,7 @@ def run_ship(args: argparse.Namespace) -> int:
     if args.eval_episodes is not None and args.eval_episodes < 0:
         return _error(f"--eval-episodes {args.eval_episodes}: must be >= 0")
     try:
+        # deferred: the training stack (envs, SB3, torch) loads only when a command runs
         from armreflex.training.learners import load_config
         from armreflex.training.ship import ship_milestone
 
@@ -168,7 +207,7 @@ def run_ship(args: argparse.Namespace) -> int:
 def run_promote(args: argparse.Namespace) -> int:
     """Handler of ``armreflex train promote``; returns the process exit code."""
     try:
-        from armreflex.training.ship import promote
+        from armreflex.training.ship import promote  # deferred: the training stack
 
         names = promote(args.staging, models_dir(args.models))
     except (ValueError, OSError) as exc:
@@ -183,13 +222,11 @@ def run_export(args: argparse.Namespace) -> int:
     if args.out.suffix != ".npz":
         return _error(f"--out {args.out}: a policy file ends in .npz")
     try:
-        from armreflex.training.learners import export_model
+        from armreflex.training.learners import export_model  # deferred: the training stack
 
         path = export_model(args.model, args.config, args.out, args.residual_gain)
     except (ValueError, FileNotFoundError) as exc:
         return _error(str(exc))
-    from armreflex.sw.policy_io import MLPPolicy
-
     hint = "" if MLPPolicy.load(path).head == "argmax" else (
         f"; quantise it with: armreflex quantize {path} "
         f"--out {path.with_name(path.stem + '_image.npz')}")
@@ -217,9 +254,7 @@ def _seed_list(text: str) -> list[int]:
 def _sweep_task(config: str, seed: int, steps: int | None, eval_episodes: int | None,
                 file_name: str) -> dict:
     """One run of a sweep in a (Ray) worker: train in a private folder, return its files."""
-    import tempfile
-
-    from armreflex.training.learners import train
+    from armreflex.training.learners import train  # deferred: the training stack, in a worker
 
     with tempfile.TemporaryDirectory(prefix="armreflex-sweep-") as d:
         out = Path(d) / file_name
@@ -231,7 +266,7 @@ def _sweep_task(config: str, seed: int, steps: int | None, eval_episodes: int | 
 
 def _run_sweep(args: argparse.Namespace, config: Path) -> list[dict]:
     """Every seed of ``--seeds``: locally one by one, or as Ray tasks."""
-    from armreflex.common.files import write_atomic
+    # deferred: the training stack (envs, SB3, torch) loads only when a command runs
     from armreflex.training.checkpoint import update_manifest
     from armreflex.training.learners import load_config, train
 
@@ -243,8 +278,6 @@ def _run_sweep(args: argparse.Namespace, config: Path) -> list[dict]:
         return [train(config, seed=s, steps=args.steps, out_path=outs[s], resume=args.resume,
                       progress=not args.no_progress, manifest_path=manifest,
                       eval_episodes=args.eval_episodes) for s in args.seeds]
-    from armreflex.common.distributed import ray_map
-
     entries = []
     argsets = [(str(config), s, args.steps, args.eval_episodes, outs[s].name)
                for s in args.seeds]
@@ -270,7 +303,7 @@ def _error(message: str) -> int:
 
 
 def _interrupted(exc: KeyboardInterrupt, lstm_checkpoint: Path | None) -> int:
-    from armreflex.training.learners import TrainingInterrupted
+    from armreflex.training.learners import TrainingInterrupted  # deferred: the training stack
 
     if isinstance(exc, TrainingInterrupted):
         where, kept = f" during the {exc.phase}", exc.checkpoint
@@ -304,7 +337,7 @@ def run_train(args: argparse.Namespace) -> int:
     lstm_checkpoint = None
     try:
         if args.train_target == "lstm":
-            from armreflex.training import lstm
+            from armreflex.training import lstm  # deferred: torch
 
             out = args.out or models_dir() / "lstm.pt"
             lstm_config = config if (args.config is not None or config.is_file()) else None
@@ -314,7 +347,7 @@ def run_train(args: argparse.Namespace) -> int:
                             progress=not args.no_progress)
             print(f"wrote {out}")
             return 0
-        from armreflex.training.learners import load_config, train
+        from armreflex.training.learners import load_config, train  # deferred: the training stack
 
         cfg = load_config(config)
         expected = {"local": ("local", "end_to_end"), "global": ("global",),
@@ -361,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m armreflex.training.cli local …`` (same as ``armreflex train local …``)."""
     parser = argparse.ArgumentParser(prog="armreflex")
     add_train_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["train", *(argv if argv is not None else __import__("sys").argv[1:])])
+    args = parser.parse_args(["train", *(argv if argv is not None else sys.argv[1:])])
     return args.func(args)
 
 

@@ -23,6 +23,12 @@ a top view of its map.
       paper. SB3's SAC squashes its Gaussian with tanh into a symmetric unit
       box, so the unit box is the natural policy output and the scale is the
       paper's bound (``WorldConfig.max_dq_rad``).
+    * Rate: ``decision_hz`` (a training config's ``[world] decision_hz``, default
+      25 Hz; :mod:`armreflex.sim.rates`) sets the world's decision period, the
+      sensor's rate and the APF step behind ``dq_hint``
+      (:meth:`armreflex.sw.apf.APFGains.at_period`); ``max_dq_rad`` must be that
+      rate's bound (2.5 rad/s × period: 0.1 rad at 25 Hz, 0.025 rad at 100 Hz), the
+      normalisation the deployed controller uses at that rate.
     * Waypoints: a path from the start to the goal (straight-line
       subdivision, or A* over the static occupancy grid when
       ``armreflex.sw.astar_apf`` is available and ``waypoints = "astar"``),
@@ -102,10 +108,17 @@ import gymnasium as gym
 import numpy as np
 from armreflex.sim import kinematics as kin
 from armreflex.sim.occupancy import OccupancyGrid
+from armreflex.sim.rates import (
+    DEFAULT_DECISION_HZ,
+    RateError,
+    check_decision_hz,
+    decision_period_s,
+    max_dq_rad,
+)
 from armreflex.sim.sensor import MAX_NOISE_M, SensorConfig
 from armreflex.sim.task import ReachTask
 from armreflex.sw import observation as obsmod
-from armreflex.sw.apf import APFGains
+from armreflex.sw.apf import APFGains, gains_at_period
 from armreflex.sw.global_plan import MOVES, GlobalLayer, global_obs_dim, global_observation
 from armreflex.sw.local_obs import PREDICTORS, WEIGHT_MODES, LocalObserver, ObserverConfigError
 from armreflex.sw.policy_io import residual_action
@@ -214,7 +227,11 @@ class LocalEnvConfig:
     time_limit_s : float
         Episode time limit, s (0 = the world's / scene's default).
     max_dq_rad : float
-        Action scale, rad per decision.
+        Action scale, rad per decision: the joint-step bound at ``decision_hz``
+        (:func:`armreflex.sim.rates.max_dq_rad`; 0.1 rad at 25 Hz).
+    decision_hz : int
+        The decision rate, Hz (a training config's ``[world] decision_hz``; one of
+        :data:`armreflex.sim.rates.SUPPORTED_DECISION_HZ`).
     collision_penalty, reach_bonus : float
         Terminal extras (not in the paper), see the module docstring.
     progress_gain : float
@@ -249,6 +266,7 @@ class LocalEnvConfig:
     goal_tol_m: float = 0.02
     time_limit_s: float = 10.0
     max_dq_rad: float = 0.1
+    decision_hz: int = DEFAULT_DECISION_HZ
     collision_penalty: float = 20.0
     reach_bonus: float = 10.0
     progress_gain: float = 10.0
@@ -293,6 +311,24 @@ class LocalEnvConfig:
             rw.RewardParams.from_mapping(dict(self.reward))
         except rw.RewardConfigError as exc:
             raise EnvConfigError(f"env.reward: {exc}") from None
+        self._check_rate()
+
+    def _check_rate(self) -> None:
+        """``decision_hz`` is supported and ``max_dq_rad`` is its joint-step bound."""
+        try:
+            hz = check_decision_hz(self.decision_hz, "decision_hz")
+        except RateError as exc:
+            raise EnvConfigError(f"env.{exc}") from None
+        bound = max_dq_rad(decision_period_s(hz))
+        if abs(self.max_dq_rad - bound) > 1e-12:
+            raise EnvConfigError(
+                f"env.max_dq_rad={self.max_dq_rad!r}: must be the joint-step bound at "
+                f"decision_hz = {hz}, {bound:g} rad (2.5 rad/s x {1e3 / hz:g} ms)")
+
+    @property
+    def decision_period_s(self) -> float:
+        """The decision period, s."""
+        return decision_period_s(self.decision_hz)
 
     @classmethod
     def from_mapping(cls, values: dict[str, Any]) -> LocalEnvConfig:
@@ -315,10 +351,12 @@ def line_waypoints(start: np.ndarray, goal: np.ndarray, spacing_m: float) -> lis
     return [start + (goal - start) * (i / n) for i in range(1, n + 1)]
 
 
-def _default_world(max_dq_rad: float, goal_tolerance_m: float = 0.02) -> Any:
+def _default_world(decision_hz: int = DEFAULT_DECISION_HZ,
+                   goal_tolerance_m: float = 0.02) -> Any:
+    """A kinematic world at ``decision_hz`` (its joint-step bound the rate's)."""
     from armreflex.sim.world import World, WorldConfig
 
-    return World(WorldConfig(kinematic=True, max_dq_rad=max_dq_rad,
+    return World(WorldConfig(kinematic=True, decision_period_s=decision_period_s(decision_hz),
                              goal_tolerance_m=goal_tolerance_m))
 
 
@@ -349,7 +387,7 @@ class LocalAvoidEnv(gym.Env):
             {"collision_penalty": config.collision_penalty, "reach_bonus": config.reach_bonus,
              **dict(config.reward)}
         )
-        self.world = world if world is not None else _default_world(config.max_dq_rad,
+        self.world = world if world is not None else _default_world(config.decision_hz,
                                                                     config.goal_tol_m)
         self.observation_space = gym.spaces.Box(
             -obsmod.CLIP, obsmod.CLIP, (obsmod.OBS_DIM,), np.float32
@@ -360,7 +398,8 @@ class LocalAvoidEnv(gym.Env):
                      else None)
             self._observer = LocalObserver(config.predictor, config.weights,
                                            config.lstm_path or None, config.max_dq_rad,
-                                           gains=gains)
+                                           gains=gains_at_period(gains,
+                                                                 config.decision_period_s))
         except ObserverConfigError as exc:
             raise EnvConfigError(f"env.{exc}") from None
         self.task = ReachTask(eps_m=config.waypoint_eps_m, goal_tolerance_m=config.goal_tol_m,
@@ -432,7 +471,8 @@ class LocalAvoidEnv(gym.Env):
             ep_seed = int(self.np_random.integers(TRAIN_SEED_BASE, 2**31 - 1))
         lo, hi = self.config.sensor_noise_m
         if hi > 0 and hasattr(self.world, "set_sensor"):
-            self.world.set_sensor(SensorConfig(noise_m=float(self.np_random.uniform(lo, hi))))
+            self.world.set_sensor(SensorConfig(rate_hz=float(self.config.decision_hz),
+                                               noise_m=float(self.np_random.uniform(lo, hi))))
         self.world.reset(scene, seed=int(ep_seed))
         self._scene = scene
         self._steps = 0
@@ -662,7 +702,7 @@ def random_grid(rng: np.random.Generator, shape: tuple[int, ...], origin_m: np.n
 
 def scene_grid(scene: str, resolution_m: float) -> OccupancyGrid:
     """The static occupancy grid of a scene (through a kinematic ``World``)."""
-    world = _default_world(0.1)
+    world = _default_world()
     try:
         world.reset(scene, seed=0)
         return world.static_occupancy(resolution_m)

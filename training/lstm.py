@@ -74,6 +74,7 @@ import numpy as np
 import torch
 from armreflex.common.files import write_atomic, write_json
 from armreflex.sim.motion import ALL_KINDS, MOTION_KINDS, TARGETED_KINDS, sample_trajectories
+from armreflex.sim.scene import load_scene
 from armreflex.sw.predictor import (
     HORIZON_STEPS,
     PREDICTION_DT_S,
@@ -84,6 +85,7 @@ from armreflex.sw.predictor import (
     Predictor,
 )
 from armreflex.training.trajectories import scene_trajectories, targeted_trajectories
+from tqdm import tqdm
 
 log = logging.getLogger(__name__)
 
@@ -367,8 +369,6 @@ def evaluate_scenes(
     motions the bench's planners meet, the targeted ``reach`` and ``dwell``
     included, without the physics or the sensor.
     """
-    from armreflex.sim.scene import load_scene
-
     H = getattr(predictor, "history_len", 20)
     cv = ConstantVelocityPredictor()
     out: dict[str, dict[str, Any]] = {}
@@ -466,92 +466,169 @@ def train_lstm(
     manifest_path = (Path(manifest_path) if manifest_path is not None
                      else out_path.with_name(f"{out_path.stem}_manifest.json"))
     torch.set_num_threads(cfg.train.threads)
-    ckpt = checkpoint_path(cfg, seed)
-
-    torch.manual_seed(seed)
-    net = LSTMNet(cfg.model)
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.train.lr)
-    rng = np.random.default_rng(seed)
-    step, wall_before, cpu_before, losses = 0, 0.0, 0.0, []
-    if resume and ckpt.is_file():
-        try:
-            state = torch.load(ckpt, map_location="cpu", weights_only=True)
-        except Exception as exc:  # torch raises several types for a bad file
-            kind = exc.__class__.__name__
-            raise LSTMTrainError(f"{ckpt}: unreadable checkpoint ({kind})") from exc
-        same = isinstance(state, dict) and state.get("config") == cfg.as_dict()
-        if not same or state.get("seed") != seed:
-            raise LSTMTrainError(f"{ckpt}: checkpoint was made with another config or seed")
-        try:
-            net.load_state_dict(state["model"])
-            opt.load_state_dict(state["optimizer"])
-            rng.bit_generator.state = state["numpy_rng"]
-            torch.set_rng_state(state["torch_rng"])
-            step, wall_before, losses = state["step"], state["wall_s"], list(state["losses"])
-            cpu_before = state["cpu_s"]
-        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
-            raise LSTMTrainError(f"{ckpt}: incomplete or corrupt checkpoint ({exc})") from exc
-        log.info("resumed %s at step %d", ckpt, step)
+    run = _TrainRun.fresh(cfg, seed)
+    if resume and run.ckpt.is_file():
+        run.resume()
     elif resume:  # no silent fresh start: the caller asked to continue something
-        raise LSTMTrainError(f"--resume: no checkpoint at {ckpt}; run without --resume "
+        raise LSTMTrainError(f"--resume: no checkpoint at {run.ckpt}; run without --resume "
                              "to start fresh")
 
     t_data = time.perf_counter()
     traj = training_trajectories(cfg, seed)
     log.info("training data %s in %.1f s", traj.shape, time.perf_counter() - t_data)
-    H = cfg.model.history_len
-    t0, c0 = time.perf_counter(), time.process_time()
+    run.t0, run.c0 = time.perf_counter(), time.process_time()
+    run.fit(traj, progress, max_steps_this_run)
+    wall_s, cpu_s = run.wall_s(), run.cpu_s()
+    run.save_checkpoint()
+    if run.step < cfg.train.steps:
+        log.info("stopped at step %d of %d; checkpoint %s", run.step, cfg.train.steps, run.ckpt)
+        return {"complete": False, "step": run.step, "checkpoint": str(run.ckpt)}
+    return _finish(run, out_path, manifest_path, report_dir, wall_s, cpu_s)
 
-    def save_checkpoint() -> None:
-        write_atomic(ckpt, lambda tmp: torch.save({
-            "config": cfg.as_dict(), "seed": seed, "step": step,
-            "wall_s": wall_before + time.perf_counter() - t0,
-            "cpu_s": cpu_before + time.process_time() - c0,
-            "model": net.state_dict(), "optimizer": opt.state_dict(),
-            "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-            "losses": losses,
+
+@dataclass
+class _TrainRun:
+    """One LSTM training run's state: model, optimiser, RNGs, progress and clocks.
+
+    ``wall_before`` / ``cpu_before`` are the times of the runs resumed from;
+    ``t0`` / ``c0`` the clocks at this call's first optimiser step.
+    """
+
+    cfg: LSTMTrainConfig
+    seed: int
+    ckpt: Path
+    net: LSTMNet
+    opt: torch.optim.Optimizer
+    rng: np.random.Generator
+    step: int = 0
+    wall_before: float = 0.0
+    cpu_before: float = 0.0
+    losses: list[list[float]] = field(default_factory=list)
+    t0: float = 0.0
+    c0: float = 0.0
+
+    @classmethod
+    def fresh(cls, cfg: LSTMTrainConfig, seed: int) -> _TrainRun:
+        """A new run: the network initialised from ``seed``, Adam, the batch RNG."""
+        torch.manual_seed(seed)
+        net = LSTMNet(cfg.model)
+        opt = torch.optim.Adam(net.parameters(), lr=cfg.train.lr)
+        return cls(cfg, seed, checkpoint_path(cfg, seed), net, opt, np.random.default_rng(seed))
+
+    def resume(self) -> None:
+        """Continue from :attr:`ckpt` (model, optimiser, RNGs, step, times, losses).
+
+        Raises
+        ------
+        LSTMTrainError
+            An unreadable or incomplete checkpoint, or one of another config or seed.
+        """
+        ckpt = self.ckpt
+        try:
+            state = torch.load(ckpt, map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch raises several types for a bad file
+            kind = exc.__class__.__name__
+            raise LSTMTrainError(f"{ckpt}: unreadable checkpoint ({kind})") from exc
+        same = isinstance(state, dict) and state.get("config") == self.cfg.as_dict()
+        if not same or state.get("seed") != self.seed:
+            raise LSTMTrainError(f"{ckpt}: checkpoint was made with another config or seed")
+        try:
+            self.net.load_state_dict(state["model"])
+            self.opt.load_state_dict(state["optimizer"])
+            self.rng.bit_generator.state = state["numpy_rng"]
+            torch.set_rng_state(state["torch_rng"])
+            self.step, self.wall_before = state["step"], state["wall_s"]
+            self.losses = list(state["losses"])
+            self.cpu_before = state["cpu_s"]
+        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+            raise LSTMTrainError(f"{ckpt}: incomplete or corrupt checkpoint ({exc})") from exc
+        log.info("resumed %s at step %d", ckpt, self.step)
+
+    def wall_s(self) -> float:
+        """Wall time of the run so far, resumed runs included, s."""
+        return self.wall_before + time.perf_counter() - self.t0
+
+    def cpu_s(self) -> float:
+        """CPU time of the run so far, resumed runs included, s."""
+        return self.cpu_before + time.process_time() - self.c0
+
+    def save_checkpoint(self) -> None:
+        """Write the checkpoint atomically (everything :meth:`resume` reads)."""
+        write_atomic(self.ckpt, lambda tmp: torch.save({
+            "config": self.cfg.as_dict(), "seed": self.seed, "step": self.step,
+            "wall_s": self.wall_s(), "cpu_s": self.cpu_s(),
+            "model": self.net.state_dict(), "optimizer": self.opt.state_dict(),
+            "numpy_rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+            "losses": self.losses,
         }, tmp))
 
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=cfg.train.steps, initial=step, desc="lstm", unit="step")
-    net.train()
-    running = []
-    start_step = step
-    budget = cfg.train.steps if max_steps_this_run is None else max_steps_this_run
-    while step < cfg.train.steps and step - start_step < budget:
-        for g in opt.param_groups:
-            g["lr"] = _lr(cfg.train, step)
-        w = torch.from_numpy(_batch(traj, cfg, rng).astype(np.float32))
-        _, p_hat = net(w[:, :H])
-        loss = position_loss(p_hat, w[:, H:], cfg.train.loss)
-        opt.zero_grad()
+    def optimiser_step(self, traj: np.ndarray) -> torch.Tensor:
+        """One step on a fresh batch of ``traj`` at the scheduled learning rate; its loss."""
+        H = self.cfg.model.history_len
+        for g in self.opt.param_groups:
+            g["lr"] = _lr(self.cfg.train, self.step)
+        w = torch.from_numpy(_batch(traj, self.cfg, self.rng).astype(np.float32))
+        _, p_hat = self.net(w[:, :H])
+        loss = position_loss(p_hat, w[:, H:], self.cfg.train.loss)
+        self.opt.zero_grad()
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.train.grad_clip)
-        opt.step()
-        step += 1
-        running.append(loss.item())
-        if step % cfg.train.log_every == 0 or step == cfg.train.steps:
-            losses.append([step, float(np.mean(running))])
-            log.info("step %d loss (%s) %.3e", step, cfg.train.loss, losses[-1][1])
-            running = []
-        if step % cfg.train.checkpoint_every == 0:
-            save_checkpoint()
-        if bar is not None:
-            bar.update(1)
-            if step % 50 == 0:
-                bar.set_postfix(loss=f"{loss.item():.2e}")
-    if bar is not None:
-        bar.close()
-    wall_s = wall_before + time.perf_counter() - t0
-    cpu_s = cpu_before + time.process_time() - c0
-    save_checkpoint()
-    if step < cfg.train.steps:
-        log.info("stopped at step %d of %d; checkpoint %s", step, cfg.train.steps, ckpt)
-        return {"complete": False, "step": step, "checkpoint": str(ckpt)}
+        torch.nn.utils.clip_grad_norm_(self.net.parameters(), self.cfg.train.grad_clip)
+        self.opt.step()
+        return loss
 
+    def fit(self, traj: np.ndarray, progress: bool, max_steps_this_run: int | None) -> None:
+        """Optimise up to ``[train] steps`` (at most ``max_steps_this_run`` in this call).
+
+        The loss curve gets the mean loss every ``log_every`` steps and at the
+        last step; a checkpoint is written every ``checkpoint_every`` steps.
+        """
+        t = self.cfg.train
+        bar = None
+        if progress:
+            bar = tqdm(total=t.steps, initial=self.step, desc="lstm", unit="step")
+        self.net.train()
+        running = []
+        start_step = self.step
+        budget = t.steps if max_steps_this_run is None else max_steps_this_run
+        while self.step < t.steps and self.step - start_step < budget:
+            loss = self.optimiser_step(traj)
+            self.step += 1
+            running.append(loss.item())
+            if self.step % t.log_every == 0 or self.step == t.steps:
+                self.losses.append([self.step, float(np.mean(running))])
+                log.info("step %d loss (%s) %.3e", self.step, t.loss, self.losses[-1][1])
+                running = []
+            if self.step % t.checkpoint_every == 0:
+                self.save_checkpoint()
+            if bar is not None:
+                bar.update(1)
+                if self.step % 50 == 0:
+                    bar.set_postfix(loss=f"{loss.item():.2e}")
+        if bar is not None:
+            bar.close()
+
+
+def _finish(run: _TrainRun, out_path: Path, manifest_path: Path, report_dir: str | Path | None,
+            wall_s: float, cpu_s: float) -> dict[str, Any]:
+    """Save the trained model, evaluate and time it, write its manifest (and the report).
+
+    Parameters
+    ----------
+    run : _TrainRun
+        The completed run.
+    out_path, manifest_path : Path
+        The model file and its manifest.
+    report_dir : path or None
+        Where :func:`write_prediction_report` writes, if given.
+    wall_s, cpu_s : float
+        The run's training wall and CPU time, s.
+
+    Returns
+    -------
+    dict
+        The manifest.
+    """
+    cfg, net, losses = run.cfg, run.net, run.losses
     net.eval()
     final = {"config": asdict(cfg.model), "state_dict": net.state_dict()}
     write_atomic(out_path, lambda tmp: torch.save(final, tmp))
@@ -565,8 +642,8 @@ def train_lstm(
         "file_bytes": out_path.stat().st_size,
         "n_parameters": int(sum(p.numel() for p in net.parameters())),
         "config": cfg.as_dict(),
-        "seed": int(seed),
-        "steps": int(step),
+        "seed": int(run.seed),
+        "steps": int(run.step),
         "wall_time_s": round(wall_s, 1),
         "cpu_time_s": round(cpu_s, 1),
         "threads": cfg.train.threads,
@@ -652,6 +729,12 @@ def write_prediction_report(manifest: dict[str, Any], report_dir: Path) -> None:
         "inference_ms_5_obstacles": timing, "evaluation": ev,
     }
     write_json(report_dir / "prediction.json", data)
+    lines = _heldout_table(manifest) + _straight_table(ev) + _report_notes(manifest)
+    write_atomic(report_dir / "prediction.md", "\n".join(lines))
+
+
+def _heldout_table(manifest: dict[str, Any]) -> list[str]:
+    """``prediction.md``'s title, the run's description and the held-out table, as lines."""
     cpu = manifest.get("cpu_time_s")
     cpu_text = f"{cpu} s CPU" if cpu is not None else "CPU time not recorded"
     lines = [
@@ -672,32 +755,44 @@ def write_prediction_report(manifest: dict[str, Any], report_dir: Path) -> None:
         "| rel. err LSTM (%) | rel. err CV (%) | FDE LSTM/CV |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for kind, r in ev.items():
+    for kind, r in manifest["evaluation"].items():
         lo, cv = r["lstm"], r["cv"]
         lines.append(
             f"| {kind} | {lo['n_windows']} | {lo['ade_m']:.4f} | {cv['ade_m']:.4f} "
             f"| {lo['fde_m']:.4f} | {cv['fde_m']:.4f} | {lo['rel_error_pct']:.1f} "
             f"| {cv['rel_error_pct']:.1f} | {lo['fde_m'] / max(cv['fde_m'], 1e-12):.2f} |"
         )
+    return lines
+
+
+def _straight_table(ev: dict[str, Any]) -> list[str]:
+    """The straight constant-velocity windows' table (no lines when there are none)."""
     straight = {k: r["straight"] for k, r in ev.items() if "straight" in r}
-    if straight:
-        lines += [
-            "",
-            "Straight constant-velocity windows only (the last observed step and all five "
-            "future steps equal: no bounce, stop or turn in the horizon; constant velocity "
-            "is exact there by construction):",
-            "",
-            "| motion model | fraction of windows | FDE LSTM (m) | FDE CV (m) "
-            "| rel. err LSTM (%) | rel. err CV (%) |",
-            "|---|---|---|---|---|---|",
-        ]
-        for kind, r in straight.items():
-            lines.append(
-                f"| {kind} | {r['fraction']:.2f} | {r['lstm']['fde_m']:.4f} "
-                f"| {r['cv']['fde_m']:.4f} | {r['lstm']['rel_error_pct']:.1f} "
-                f"| {r['cv']['rel_error_pct']:.1f} |"
-            )
-    lines += [
+    if not straight:
+        return []
+    lines = [
+        "",
+        "Straight constant-velocity windows only (the last observed step and all five "
+        "future steps equal: no bounce, stop or turn in the horizon; constant velocity "
+        "is exact there by construction):",
+        "",
+        "| motion model | fraction of windows | FDE LSTM (m) | FDE CV (m) "
+        "| rel. err LSTM (%) | rel. err CV (%) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for kind, r in straight.items():
+        lines.append(
+            f"| {kind} | {r['fraction']:.2f} | {r['lstm']['fde_m']:.4f} "
+            f"| {r['cv']['fde_m']:.4f} | {r['lstm']['rel_error_pct']:.1f} "
+            f"| {r['cv']['rel_error_pct']:.1f} |"
+        )
+    return lines
+
+
+def _report_notes(manifest: dict[str, Any]) -> list[str]:
+    """``prediction.md``'s reading of the tables, inference timing and reproduce line."""
+    timing = manifest.get("inference_ms_5_obstacles")
+    lines = [
         "",
         "Reading the tables. The LSTM's lead on `linear_bounce` comes from the windows with "
         "a bounce in the horizon: the motion model's box is fixed, so after one bounce in "
@@ -716,7 +811,7 @@ def write_prediction_report(manifest: dict[str, Any], report_dir: Path) -> None:
     lines += ["", "Reproduce: `python -m armreflex.training.lstm --config "
               "training/configs/lstm.toml --seed "
               f"{manifest['seed']} --out models/lstm.pt --report-dir reports`", ""]
-    write_atomic(report_dir / "prediction.md", "\n".join(lines))
+    return lines
 
 
 def _print_scene_scores(model: str, scenes: tuple[str, ...]) -> int:

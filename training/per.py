@@ -44,7 +44,8 @@ current minimum); only then are all leaves recomputed, in one vectorised
 O(N) pass.
 
 :class:`PERSAC` is SB3's ``SAC`` with a ``train()`` copied from SB3 2.9
-``SAC.train`` and three changes, each marked ``# PER:`` — the critic loss is
+``SAC.train`` (its entropy, critic and actor steps in one method each) and
+three changes, each marked ``# PER:`` — the critic loss is
 the IS-weighted mean squared TD error, TD priorities are written back, and
 β is annealed. The actor and entropy losses are unchanged (unweighted), as
 in Schaul et al., where only the value update is corrected; one change marked
@@ -65,6 +66,7 @@ import inspect
 import logging
 import textwrap
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -516,6 +518,17 @@ def bc_regularised(actor_loss: th.Tensor, q_pi: th.Tensor, actions_pi: th.Tensor
     return lam * actor_loss + fn.mse_loss(actions_pi, prior)
 
 
+@dataclass
+class _TrainStats:
+    """What one :meth:`PERSAC.train` call logs: per-gradient-step values."""
+
+    ent_coef_losses: list[float] = field(default_factory=list)
+    ent_coefs: list[float] = field(default_factory=list)
+    actor_losses: list[float] = field(default_factory=list)
+    critic_losses: list[float] = field(default_factory=list)
+    mean_weights: list[float] = field(default_factory=list)
+
+
 class PERSAC(SAC):
     """SAC with prioritised replay (SB3 has none).
 
@@ -565,7 +578,12 @@ class PERSAC(SAC):
         check_prior_slice("PERSAC", self)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        """SAC's update with IS-weighted critic loss and TD-priority write-back."""
+        """SAC's update with IS-weighted critic loss and TD-priority write-back.
+
+        SB3 2.9's ``SAC.train`` loop, its steps in :meth:`_entropy_step`,
+        :meth:`_critic_step` and :meth:`_actor_step` (in SB3's order), its
+        logging in :meth:`_record_train`.
+        """
         buffer = self.replay_buffer
         assert isinstance(buffer, PrioritizedReplayBuffer)
         self._check_prior_slice()  # a loaded model gets prior_slice from load(..., prior_slice=)
@@ -577,9 +595,7 @@ class PERSAC(SAC):
             optimizers += [self.ent_coef_optimizer]
         self._update_learning_rate(optimizers)
 
-        ent_coef_losses, ent_coefs = [], []
-        actor_losses, critic_losses, mean_weights = [], [], []
-
+        stats = _TrainStats()
         for gradient_step in range(gradient_steps):
             replay_data = buffer.sample(batch_size, env=self._vec_normalize_env)
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
@@ -590,80 +606,136 @@ class PERSAC(SAC):
             actions_pi, log_prob = self.actor.action_log_prob(replay_data.observations)
             log_prob = log_prob.reshape(-1, 1)
 
-            ent_coef_loss = None
-            if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
-                ent_coef = th.exp(self.log_ent_coef.detach())
-                assert isinstance(self.target_entropy, float)
-                ent_target = (log_prob + self.target_entropy).detach()
-                ent_coef_loss = -(self.log_ent_coef * ent_target).mean()
-                ent_coef_losses.append(ent_coef_loss.item())
-            else:
-                ent_coef = self.ent_coef_tensor
-            ent_coefs.append(ent_coef.item())
-
-            if ent_coef_loss is not None and self.ent_coef_optimizer is not None:
-                self.ent_coef_optimizer.zero_grad()
-                ent_coef_loss.backward()
-                self.ent_coef_optimizer.step()
-
-            with th.no_grad():
-                next_obs = replay_data.next_observations
-                next_actions, next_log_prob = self.actor.action_log_prob(next_obs)
-                next_q_values = th.cat(self.critic_target(next_obs, next_actions), dim=1)
-                next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
-                next_q_values = next_q_values - ent_coef * next_log_prob.reshape(-1, 1)
-                not_done = 1 - replay_data.dones
-                target_q_values = replay_data.rewards + not_done * discounts * next_q_values
-
-            current_q_values = self.critic(replay_data.observations, replay_data.actions)
-
-            # PER: IS-weighted mean squared TD error, mean(w·(q − y)²), written as the MSE
-            # of √w·q against √w·y: with all weights 1 it is SB3's loss bit for bit.
-            weights = replay_data.weights
-            root_w = weights.sqrt()
-            critic_loss = 0.5 * sum(
-                fn.mse_loss(root_w * current_q, root_w * target_q_values)
-                for current_q in current_q_values
-            )
-            assert isinstance(critic_loss, th.Tensor)
-            critic_losses.append(critic_loss.item())
-            mean_weights.append(weights.mean().item())
-
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()
-            self.critic.optimizer.step()
-
-            # PER: write |δ| (mean over the twin critics) back as priorities.
-            if buffer.mode == "td":
-                with th.no_grad():
-                    td = th.stack([(q - target_q_values).abs() for q in current_q_values]).mean(0)
-                buffer.update_priorities(replay_data.indices, td.cpu().numpy().reshape(-1))
-
-            q_values_pi = th.cat(self.critic(replay_data.observations, actions_pi), dim=1)
-            min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
-            actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
-            # PRIOR: SAC+BC regulariser toward the prior action in the observation.
-            if self.prior_alpha > 0:
-                actor_loss = bc_regularised(actor_loss, min_qf_pi, actions_pi,
-                                            replay_data.observations, self.prior_alpha,
-                                            self.prior_slice, self.prior_zero)
-            actor_losses.append(actor_loss.item())
-
-            self.actor.optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor.optimizer.step()
+            ent_coef = self._entropy_step(log_prob, stats)
+            self._critic_step(buffer, replay_data, ent_coef, discounts, stats)
+            self._actor_step(replay_data, actions_pi, log_prob, ent_coef, stats)
 
             if gradient_step % self.target_update_interval == 0:
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
                 polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
         self._n_updates += gradient_steps
+        self._record_train(buffer, stats)
 
+    def _entropy_step(self, log_prob: th.Tensor, stats: _TrainStats) -> th.Tensor:
+        """The entropy coefficient of this step, after its own update when it is learnt.
+
+        Parameters
+        ----------
+        log_prob : Tensor (B, 1)
+            Log-probabilities of the policy's actions on the batch.
+        stats : _TrainStats
+            Gets the entropy loss (when learnt) and the coefficient.
+
+        Returns
+        -------
+        Tensor
+            The coefficient used by the critic and actor losses of this step.
+        """
+        ent_coef_loss = None
+        if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
+            ent_coef = th.exp(self.log_ent_coef.detach())
+            assert isinstance(self.target_entropy, float)
+            ent_target = (log_prob + self.target_entropy).detach()
+            ent_coef_loss = -(self.log_ent_coef * ent_target).mean()
+            stats.ent_coef_losses.append(ent_coef_loss.item())
+        else:
+            ent_coef = self.ent_coef_tensor
+        stats.ent_coefs.append(ent_coef.item())
+
+        if ent_coef_loss is not None and self.ent_coef_optimizer is not None:
+            self.ent_coef_optimizer.zero_grad()
+            ent_coef_loss.backward()
+            self.ent_coef_optimizer.step()
+        return ent_coef
+
+    def _critic_step(self, buffer: PrioritizedReplayBuffer,
+                     replay_data: PrioritizedReplayBufferSamples, ent_coef: th.Tensor,
+                     discounts: th.Tensor | float, stats: _TrainStats) -> None:
+        """One critic update on the IS-weighted TD error; TD priorities written back.
+
+        Parameters
+        ----------
+        buffer : PrioritizedReplayBuffer
+            The replay buffer (its mode says whether priorities are TD errors).
+        replay_data : PrioritizedReplayBufferSamples
+            The batch, with its IS weights and flat indices.
+        ent_coef : Tensor
+            The entropy coefficient of this step.
+        discounts : Tensor or float
+            The batch's discounts (SB3's n-step buffers) or γ.
+        stats : _TrainStats
+            Gets the critic loss and the batch's mean IS weight.
+        """
+        with th.no_grad():
+            next_obs = replay_data.next_observations
+            next_actions, next_log_prob = self.actor.action_log_prob(next_obs)
+            next_q_values = th.cat(self.critic_target(next_obs, next_actions), dim=1)
+            next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
+            next_q_values = next_q_values - ent_coef * next_log_prob.reshape(-1, 1)
+            not_done = 1 - replay_data.dones
+            target_q_values = replay_data.rewards + not_done * discounts * next_q_values
+
+        current_q_values = self.critic(replay_data.observations, replay_data.actions)
+
+        # PER: IS-weighted mean squared TD error, mean(w·(q − y)²), written as the MSE
+        # of √w·q against √w·y: with all weights 1 it is SB3's loss bit for bit.
+        weights = replay_data.weights
+        root_w = weights.sqrt()
+        critic_loss = 0.5 * sum(
+            fn.mse_loss(root_w * current_q, root_w * target_q_values)
+            for current_q in current_q_values
+        )
+        assert isinstance(critic_loss, th.Tensor)
+        stats.critic_losses.append(critic_loss.item())
+        stats.mean_weights.append(weights.mean().item())
+
+        self.critic.optimizer.zero_grad()
+        critic_loss.backward()
+        self.critic.optimizer.step()
+
+        # PER: write |δ| (mean over the twin critics) back as priorities.
+        if buffer.mode == "td":
+            with th.no_grad():
+                td = th.stack([(q - target_q_values).abs() for q in current_q_values]).mean(0)
+            buffer.update_priorities(replay_data.indices, td.cpu().numpy().reshape(-1))
+
+    def _actor_step(self, replay_data: PrioritizedReplayBufferSamples, actions_pi: th.Tensor,
+                    log_prob: th.Tensor, ent_coef: th.Tensor, stats: _TrainStats) -> None:
+        """One actor update (SAC's loss, plus the behaviour-cloning term when ``prior_alpha``).
+
+        Parameters
+        ----------
+        replay_data : PrioritizedReplayBufferSamples
+            The batch.
+        actions_pi, log_prob : Tensor
+            The policy's actions on the batch and their log-probabilities (B, 1).
+        ent_coef : Tensor
+            The entropy coefficient of this step.
+        stats : _TrainStats
+            Gets the actor loss.
+        """
+        q_values_pi = th.cat(self.critic(replay_data.observations, actions_pi), dim=1)
+        min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
+        actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
+        # PRIOR: SAC+BC regulariser toward the prior action in the observation.
+        if self.prior_alpha > 0:
+            actor_loss = bc_regularised(actor_loss, min_qf_pi, actions_pi,
+                                        replay_data.observations, self.prior_alpha,
+                                        self.prior_slice, self.prior_zero)
+        stats.actor_losses.append(actor_loss.item())
+
+        self.actor.optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor.optimizer.step()
+
+    def _record_train(self, buffer: PrioritizedReplayBuffer, stats: _TrainStats) -> None:
+        """Log a :meth:`train` call's means, as SB3 does, plus β and the mean IS weight."""
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/ent_coef", np.mean(ent_coefs))
-        self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        self.logger.record("train/ent_coef", np.mean(stats.ent_coefs))
+        self.logger.record("train/actor_loss", np.mean(stats.actor_losses))
+        self.logger.record("train/critic_loss", np.mean(stats.critic_losses))
         self.logger.record("train/per_beta", buffer.beta)
-        self.logger.record("train/per_is_weight_mean", np.mean(mean_weights))
-        if len(ent_coef_losses) > 0:
-            self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
+        self.logger.record("train/per_is_weight_mean", np.mean(stats.mean_weights))
+        if len(stats.ent_coef_losses) > 0:
+            self.logger.record("train/ent_coef_loss", np.mean(stats.ent_coef_losses))

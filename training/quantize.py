@@ -28,10 +28,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from armreflex.common.files import write_json
 from armreflex.hw_model import mlp as hwm
 from armreflex.hw_model.image import AcceleratorImage, image_from_float, residual_input_scale
 from armreflex.hw_model.interlock import InterlockConfig
 from armreflex.sim import kinematics as kin
+from armreflex.sim.metrics import aggregate
+from armreflex.sim.scene import load_scene
+from armreflex.sw.controller import HRLController, spec_for_actor
 from armreflex.sw.observation import OBS_LAYOUT_VERSION
 from armreflex.sw.policy_io import MLPPolicy
 
@@ -146,8 +150,7 @@ def input_scale(actor: MLPPolicy) -> np.ndarray:
 
 def calibration_observations(actor: MLPPolicy, episodes: int, seed: int) -> np.ndarray:
     """Observations met by the float actor in seeded kinematic episodes over all scenes."""
-    from armreflex.sim.world import World, WorldConfig
-    from armreflex.sw.controller import HRLController, spec_for_actor
+    from armreflex.sim.world import World, WorldConfig  # deferred: pybullet, only for episodes
 
     spec = spec_for_actor(actor)
     world = World(WorldConfig(kinematic=True))
@@ -205,8 +208,6 @@ def action_error(actor: MLPPolicy, image: AcceleratorImage, x: np.ndarray) -> di
 
 def main(args: argparse.Namespace) -> int:
     """Entry point of ``armreflex quantize``."""
-    from armreflex.common.files import write_json
-
     t0 = time.perf_counter()
     actor = load_float_actor(args.model)
     n_calib = max(6, args.episodes if args.calibration_episodes is None
@@ -241,10 +242,8 @@ def main(args: argparse.Namespace) -> int:
 def closed_loop(model: str, actor: MLPPolicy, image: AcceleratorImage, episodes: int,
                 seed: int) -> dict:
     """Success of the float and fixed backends on the same seeded dynamic-scene episodes."""
-    from armreflex.sim.metrics import aggregate
-    from armreflex.sim.scene import load_scene
+    # deferred: pybullet (the world, and the episode runner that imports it), only for episodes
     from armreflex.sim.world import World, WorldConfig
-    from armreflex.sw.controller import HRLController, spec_for_actor
     from armreflex.sw.episode import run_episode
 
     spec = spec_for_actor(actor)

@@ -2,12 +2,13 @@
 
 ``import armreflex.training`` calls :func:`register_envs`: the entry points are
 strings, so registering loads neither torch nor pybullet; ``gym.make`` imports
-:mod:`armreflex.training.envs` when an env is first made. (``armreflex`` itself
-is a namespace package without code, and gymnasium 1.x has no plugin loader,
-so ``import armreflex.training`` is the earliest point that can register.)
+:mod:`armreflex.training.envs` when an env is first made. ``import armreflex``
+calls it too (gymnasium 1.x has no plugin loader).
 """
 
 from __future__ import annotations
+
+import gymnasium as gym
 
 LOCAL_ENV_ID = "armreflex/LocalAvoid-v0"
 GLOBAL_ENV_ID = "armreflex/GlobalPlan-v0"
@@ -21,8 +22,6 @@ ENTRY_POINTS = {
 
 def register_envs() -> None:
     """Register the three envs with gymnasium (idempotent)."""
-    import gymnasium as gym
-
     for env_id, entry in ENTRY_POINTS.items():
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=entry)

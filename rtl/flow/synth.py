@@ -24,7 +24,7 @@ from armreflex.hw_model.image import AcceleratorImage
 from armreflex.hw_model.interlock import InterlockConfig
 from armreflex.rtl.flow.export import TOP_NAME, verilog_text
 from armreflex.rtl.gateware import schedule as sch
-from armreflex.rtl.gateware.interlock import interlock_latency
+from armreflex.rtl.gateware.interlock import image_interlock_latency
 from armreflex.rtl.gateware.top import Accelerator, accelerator_latency
 
 log = logging.getLogger(__name__)
@@ -99,7 +99,7 @@ def structure(image: AcceleratorImage, lanes: int) -> dict:
         "residual": bool(image.residual),
         "cycles": accelerator_latency(image, lanes),
         "engine_cycles": sch.latency_cycles(image, lanes),
-        "interlock_cycles": interlock_latency(image.n_spheres, image.n_obstacles)
+        "interlock_cycles": image_interlock_latency(image)
         + image.act_dim,
         "multipliers": int(cells.get("$mul", 0)),
         "memories": int(design.get("num_memories", 0)),

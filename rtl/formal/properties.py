@@ -15,7 +15,9 @@ that keeps the solver fast, and their contracts compose:
 * :class:`EngineStreamSpec`: the MLP engine's ``obs``/``act`` streams;
 * :class:`InterlockSpec`: the interlock's ``geo``/``result`` streams
   (``checks="stream"``) and its status and ``min_d2`` against the definition
-  (``checks="status"``);
+  (``checks="status"``); :class:`SsmInterlockSpec` the same for the
+  speed-and-separation interlock, whose status check states hw_model's SSM
+  rule (the roots by their definition, ``r² ≤ x < (r + 1)²``);
 * :class:`GateSpec`: the ``Accelerator`` top (its gate and ``act`` stream),
   with the engine and the interlock replaced by stubs that may do anything
   their proven contracts allow (assume-guarantee).
@@ -51,17 +53,24 @@ from amaranth.hdl import (
     unsigned,
 )
 from amaranth.lib import wiring
-from armreflex.hw_model.codec import geometry_length
+from armreflex.hw_model.codec import geometry_length, image_geometry_length, valid_words
 from armreflex.hw_model.image import AcceleratorImage, random_image
 from armreflex.hw_model.interlock import D2_BITS, D2_NONE, SLOW_FRAC, InterlockConfig, Status
 from armreflex.rtl.formal.runner import FormalJob
 from armreflex.rtl.gateware import schedule as sch
-from armreflex.rtl.gateware.interlock import Interlock, interlock_latency
+from armreflex.rtl.gateware.interlock import (
+    Interlock,
+    image_interlock_latency,
+    interlock_latency,
+    make_interlock,
+)
+from armreflex.rtl.gateware.isqrt import Isqrt, isqrt_latency
 from armreflex.rtl.gateware.mlp import MlpEngine
 from armreflex.rtl.gateware.top import Accelerator
 
-__all__ = ["FORMAL_INTERLOCK", "FORMAL_LANES", "JOBS", "EngineStreamSpec", "GateSpec",
-           "InterlockSpec", "engine_response_bound", "formal_image", "interlock_response_bound"]
+__all__ = ["FORMAL_INTERLOCK", "FORMAL_LANES", "FORMAL_SSM", "JOBS", "EngineStreamSpec",
+           "GateSpec", "InterlockSpec", "SsmInterlockSpec", "engine_response_bound",
+           "formal_image", "interlock_response_bound", "ssm_response_bound"]
 
 # the tiny configuration: a 2-3-2 actor on 2 lanes (layer 0 takes two passes), 1 sphere
 # and 1 obstacle (a current and a predicted point), a 16-entry output LUT, every check on
@@ -69,10 +78,21 @@ FORMAL_INTERLOCK = InterlockConfig(stop_distance_m=0.12, slow_distance_m=0.20,
                                    pred_stop_distance_m=0.06, pred_slow_distance_m=0.10,
                                    n_spheres=1, n_obstacles=1)
 FORMAL_LANES = 2
+# the SSM check: 1 sphere and 1 obstacle, every term on (a speed floor, the retreat rule), its
+# distances a few position units (at pos_frac 12: R = 7, M_s = 3, D_min = 5) so that every
+# boundary of the rule lies inside the coordinate bound the status check assumes
+FORMAL_SSM = InterlockConfig(mode="ssm", n_spheres=1, n_obstacles=1,
+                             sphere_radii_m=(4 / 4096,), obstacle_radius_m=2 / 4096,
+                             margin_m=1 / 4096, slow_margin_m=3 / 4096,
+                             min_closing_speed_mps=0.02)
+#: |coordinate and reach words| < this in the SSM status check (Boolector did not finish the
+#: full int16 range in 10 minutes; the cosim covers the extreme words)
+FORMAL_SSM_BOUND = 128
 
 # the data that the stream checks leave free (Yosys selections, hierarchy names of the wrappers)
 CUT_ENGINE_DATA = "top.dut.output/w:lut_q"
 CUT_INTERLOCK_DATA = "top.dut/w:sq*"  # the three squarers and their sums
+CUT_SSM_DATA = "top.dut/w:prod* top.dut/w:sum_xy top.dut/w:total"  # the multipliers, the sums
 
 
 def formal_image(interlock: InterlockConfig = FORMAL_INTERLOCK) -> AcceleratorImage:
@@ -109,6 +129,11 @@ def interlock_response_bound(n_spheres: int, n_obstacles: int) -> int:
     bound is tight (one less fails).
     """
     return interlock_latency(n_spheres, n_obstacles) - geometry_length(n_spheres, n_obstacles) - 1
+
+
+def ssm_response_bound(image: AcceleratorImage) -> int:
+    """Unblocked cycles an SSM geometry waits between its last word and its result (tight)."""
+    return image_interlock_latency(image) - image_geometry_length(image) - 1
 
 
 def _check(kind):
@@ -319,10 +344,11 @@ class InterlockSpec(_Wrapper):
             raise ValueError(f"InterlockSpec: checks {checks!r} is not 'stream' or 'status'")
         self.image = image
         self.checks = checks
-        self.dut = Interlock(image if dut_image is None else dut_image)
+        self.dut = make_interlock(image if dut_image is None else dut_image)
         super().__init__()
-        self.response_bound = (interlock_response_bound(image.n_spheres, image.n_obstacles)
-                               if response_bound is None else int(response_bound))
+        default = (ssm_response_bound(image) if image.ssm is not None
+                   else interlock_response_bound(image.n_spheres, image.n_obstacles))
+        self.response_bound = default if response_bound is None else int(response_bound)
 
 
     def expected(self, m: Module, words: list) -> tuple:
@@ -351,8 +377,8 @@ class InterlockSpec(_Wrapper):
     def elaborate(self, platform):
         m = self._module()
         m.submodules.dut = il = self.dut
-        S, M = self.image.n_spheres, self.image.n_obstacles
-        n_geo = geometry_length(S, M)
+        S = self.image.n_spheres
+        n_geo = image_geometry_length(self.image)
         m.d.comb += [il.geo.valid.eq(AnySeq(1)), il.geo.payload.eq(AnySeq(signed(16))),
                      il.result.ready.eq(AnySeq(1))]
         armed = _armed(m)
@@ -371,12 +397,10 @@ class InterlockSpec(_Wrapper):
             for i, w in enumerate(shadow):
                 with m.If(pos == i):
                     m.d.sync += w.eq(il.geo.payload)
-        if self.on_axis:
-            # word i of the geometry: sphere x y z, point 0 x y z, ..., the valid words
-            with m.If(geo_beat & (pos != 3 * S) & (pos < n_geo - 1)):
-                m.d.comb += Assume(il.geo.payload == 0)
-            with m.If(geo_beat & (pos == n_geo - 1)):
-                m.d.comb += Assume(il.geo.payload == 1)
+        with m.If(geo_beat):
+            if self.on_axis:
+                self._on_axis(m, pos, il.geo.payload, S, n_geo)
+            self._restrict(m, pos, il.geo.payload, n_geo)
         stop, slow, min_d2 = self.expected(m, shadow)
         with m.If(il.result.valid):
             m.d.comb += [
@@ -386,6 +410,169 @@ class InterlockSpec(_Wrapper):
                 Assert((res.status == Status.OK) == ~(stop | slow), "OK status wrong"),
                 Assert(res.min_d2 == min_d2, "min_d2 wrong"),
             ]
+        return m
+
+
+    def _restrict(self, m: Module, pos, word, n_geo: int) -> None:
+        """The radii check takes any int16 word."""
+
+    def _on_axis(self, m: Module, pos, word, n_spheres: int, n_geo: int) -> None:
+        """Radii: one valid current point on the x axis through the sphere (word 3S free)."""
+        with m.If((pos != 3 * n_spheres) & (pos < n_geo - 1)):
+            m.d.comb += Assume(word == 0)
+        with m.If(pos == n_geo - 1):
+            m.d.comb += Assume(word == 1)
+
+
+def _wide(m: Module, name: str, value, shape) -> Signal:
+    """``value`` in a signal of ``shape`` (the gateware's width for that quantity)."""
+    s = Signal(shape, name=name)
+    m.d.comb += s.eq(value)
+    return s
+
+
+def _dot(m: Module, name: str, a: list, b: list) -> Signal:
+    """``a·b`` of three 17-bit terms as the gateware sums it: ``(a0·b0 + a1·b1) + a2·b2``."""
+    xy = _wide(m, f"{name}_xy", a[0] * b[0] + a[1] * b[1], signed(35))
+    return _wide(m, name, xy + _wide(m, f"{name}_z", a[2] * b[2], signed(34)), signed(35))
+
+
+def _spec_root(m: Module, name: str, x) -> Signal:
+    """The integer root of ``x`` by the :class:`Isqrt` block that ``isqrt_root`` proves.
+
+    The wrapper feeds it the shadow's radicand every cycle; the shadow is
+    stable for more than the block's latency before a result, so at the
+    result its output is the root of the current geometry's value.
+    """
+    root = Isqrt(D2_BITS)
+    m.submodules[name] = root
+    m.d.comb += root.x.eq(x)
+    return root.root
+
+
+class SsmInterlockSpec(InterlockSpec):
+    """The speed-and-separation interlock (:class:`~armreflex.rtl.gateware.ssm.SsmInterlock`).
+
+    The same stream properties as :class:`InterlockSpec`, and for
+    ``checks="status"`` hw_model's SSM rule
+    (:func:`armreflex.hw_model.interlock.ssm_interlock`) of the shadow
+    geometry: for every valid (sphere, obstacle) pair, with ``E = P − O``,
+    ``L`` and ``K`` the integer roots of ``E·E`` and ``W·W`` (computed by
+    :class:`~armreflex.rtl.gateware.isqrt.Isqrt` blocks of the wrapper's own,
+    which :class:`IsqrtSpec` proves to give ``r² ≤ x < (r + 1)²``: assume-guarantee,
+    as for the gate), ``A = R + K``, ``Q = L − A``:
+
+    4. STOP iff some pair has ``(Q < D_min or Q·L < U·E)`` and not
+       (retreat and ``W·E > 0``); else SLOW iff some pair has
+       ``(Q − M_s < D_min or (Q − M_s)·L < U·E)``; else OK;
+    5. ``min_d2`` is the smallest valid ``E·E`` (all ones if none is valid).
+
+    ``on_axis`` restricts the geometry to the x axis (y and z words 0) and
+    the obstacle valid, for the negative check; ``bound`` restricts every
+    coordinate and reach word to ``(-bound, bound)`` (the valid word stays free).
+    """
+
+    def __init__(self, image: AcceleratorImage, checks: str = "stream",
+                 dut_image: AcceleratorImage | None = None, response_bound: int | None = None,
+                 on_axis: bool = False, bound: int | None = None):
+        super().__init__(image, checks, dut_image, response_bound, on_axis)
+        self.bound = bound
+
+    def _restrict(self, m: Module, pos, word, n_geo: int) -> None:
+        if self.bound is not None:
+            with m.If(pos < n_geo - valid_words(self.image.n_obstacles, "ssm")):
+                m.d.comb += Assume((word > -self.bound) & (word < self.bound))
+
+    def expected(self, m: Module, words: list) -> tuple:
+        """hw_model's SSM ``(stop, slow, min_d2)`` of one decision's words, combinationally.
+
+        The products and sums are written with the gateware's operand widths
+        (17-bit operands, 35-bit sums, 18-bit ``Q`` and ``L``: the widths the
+        rule's docstring gives), so the solver meets the same multiplications
+        and need not prove two multipliers equal.
+        """
+        img, f = self.image, self.image.ssm
+        S, M = img.n_spheres, img.n_obstacles
+        blk = [words[k * 3 * S: (k + 1) * 3 * S] for k in range(2)]
+        obs = [words[6 * S + k * 3 * M: 6 * S + (k + 1) * 3 * M] for k in range(2)]
+        vbits = Cat(*words[6 * S + 6 * M:])
+        dmin = f.floor_reach(img.pos_frac)
+        stop, slow, best = [], [], None
+        for i in range(S):
+            w = [_wide(m, f"spec_w{i}_{x}", blk[1][3 * i + x], signed(17)) for x in range(3)]
+            ww = _dot(m, f"spec_ww{i}", w, w)
+            a = _wide(m, f"spec_A{i}", _spec_root(m, f"spec_K{i}", ww[:D2_BITS])
+                      + f.radius_sum()[i], unsigned(17))
+            a_m = _wide(m, f"spec_Am{i}", a + f.slow_margin, unsigned(19))
+            for j in range(M):
+                n = f"{j}_{i}"
+                e = [_wide(m, f"spec_e{n}_{x}", blk[0][3 * i + x] - obs[0][3 * j + x],
+                           signed(17)) for x in range(3)]
+                u = [_wide(m, f"spec_u{n}_{x}", obs[1][3 * j + x], signed(17)) for x in range(3)]
+                d2 = _wide(m, f"spec_d2_{n}", _dot(m, f"spec_ee{n}", e, e)[:D2_BITS],
+                           unsigned(D2_BITS))
+                c, g = _dot(m, f"spec_c{n}", e, u), _dot(m, f"spec_g{n}", e, w)
+                L = _spec_root(m, f"spec_L_{n}", d2)
+                L18 = _wide(m, f"spec_L18_{n}", L, signed(18))
+                q = _wide(m, f"spec_Q_{n}", L - a, signed(18))  # Q = L − A_i
+                qs = _wide(m, f"spec_Qs_{n}", L - a_m, signed(18))  # Q − M_s
+                hit = (q < dmin) | (q * L18 < c)
+                if f.retreat:
+                    hit = hit & ~(g > 0)
+                ok = vbits[j]
+                stop.append(ok & hit)
+                slow.append(ok & ((qs < dmin) | (qs * L18 < c)))
+                cand = Mux(ok, d2, D2_NONE)
+                best = cand if best is None else Mux(cand < best, cand, best)
+        min_d2 = Signal(unsigned(D2_BITS), name="spec_min_d2")
+        m.d.comb += min_d2.eq(best)
+        return reduce(lambda a, b: a | b, stop), reduce(lambda a, b: a | b, slow), min_d2
+
+    def _on_axis(self, m: Module, pos, word, n_spheres: int, n_geo: int) -> None:
+        """The y and z words 0 and the obstacle valid: every point and reach on the x axis."""
+        with m.If((pos < n_geo - 1) & (pos % 3 != 0)):
+            m.d.comb += Assume(word == 0)
+        with m.If(pos == n_geo - 1):
+            m.d.comb += Assume(word == 1)
+
+
+class IsqrtSpec(_Wrapper):
+    """The integer root block (:class:`~armreflex.rtl.gateware.isqrt.Isqrt`).
+
+    Any radicand in any cycle (resets included): :attr:`~Isqrt.latency`
+    cycles after ``x`` went in, ``root² ≤ x < (root + 1)²``, which only
+    ``floor(sqrt(x))`` satisfies.
+
+    Parameters
+    ----------
+    x_bits : int
+        Radicand width (34, the interlock's).
+    off_by : int
+        Add this to the root the property checks (a deliberately broken variant).
+    """
+
+    def __init__(self, x_bits: int = D2_BITS, off_by: int = 0):
+        self.dut = Isqrt(x_bits)
+        self.off_by = int(off_by)
+        super().__init__()
+
+    def elaborate(self, platform):
+        m = self._module()
+        m.submodules.dut = dut = self.dut
+        x = Signal(unsigned(dut.x_bits))
+        m.d.comb += [x.eq(AnySeq(dut.x_bits)), dut.x.eq(x)]
+        hist, filled = x, Signal(range(dut.latency + 1))
+        for k in range(dut.latency):
+            nxt = Signal.like(x, name=f"x_d{k + 1}")
+            m.d.sync += nxt.eq(hist)
+            hist = nxt
+        with m.If(filled < dut.latency):
+            m.d.sync += filled.eq(filled + 1)
+        r = Signal(unsigned(dut.root_bits + 1))
+        m.d.comb += r.eq(dut.root + self.off_by)
+        with m.If(filled == dut.latency):
+            m.d.comb += [Assert(r * r <= hist, "root squared above x"),
+                         Assert((r + 1) * (r + 1) > hist, "(root + 1) squared not above x")]
         return m
 
 
@@ -418,7 +605,7 @@ class _InterlockStub(wiring.Component):
         m = Module()
         m.d.comb += [self.geo.ready.eq(AnySeq(1)), self.result.valid.eq(AnySeq(1)),
                      self.result.payload.eq(AnySeq(self.result.payload.shape()))]
-        n_geo = geometry_length(self.image.n_spheres, self.image.n_obstacles)
+        n_geo = image_geometry_length(self.image)
         _interlock_contract(m, _armed(m), self.geo, self.result, n_geo, kind="assume")
         return m
 
@@ -556,6 +743,44 @@ def _gate(**kw) -> tuple:
     return spec, spec.ports
 
 
+def _ssm(checks: str, broken: bool = False, **kw) -> tuple:
+    img = formal_image(FORMAL_SSM)
+    dut = None
+    if broken:  # the checked block's margin one LSB wider: it stops where the rule does not
+        dut = dataclasses.replace(img, ssm=dataclasses.replace(img.ssm,
+                                                               margin=img.ssm.margin + 1))
+    bound = FORMAL_SSM_BOUND if checks == "status" else None
+    spec = SsmInterlockSpec(img, checks, dut_image=dut, on_axis=broken, bound=bound, **kw)
+    return spec, spec.ports
+
+
+def _isqrt(**kw) -> tuple:
+    spec = IsqrtSpec(**kw)
+    return spec, spec.ports
+
+
+def _ssm_jobs() -> tuple[FormalJob, ...]:
+    img = formal_image(FORMAL_SSM)
+    lat = image_interlock_latency(img)
+    root_lat = isqrt_latency(D2_BITS)
+    cut = (f"cutpoint {CUT_SSM_DATA}", "flatten", "opt_clean")
+    return (
+        FormalJob("isqrt_root", _isqrt, "bmc", root_lat + 2,
+                  what="integer root block: root² ≤ x < (root + 1)², any 34-bit x"),
+        FormalJob("isqrt_root_off_by_one", lambda: _isqrt(off_by=1), "bmc", root_lat + 2,
+                  expect="fail", fails_at="root squared above x",
+                  what="negative: the root one too large"),
+        FormalJob("ssm_stream", lambda: _ssm("stream"), "bmc", 2 * lat + 4, script=cut,
+                  what="SSM interlock geo/result handshake, one result per geometry, response"),
+        FormalJob("ssm_status", lambda: _ssm("status"), "bmc", 2 * lat,
+                  what="SSM interlock STOP/SLOW/OK and min_d2 against hw_model's rule, "
+                       "two decisions"),
+        FormalJob("ssm_status_broken_margin", lambda: _ssm("status", broken=True), "bmc",
+                  lat, expect="fail", fails_at="STOP with no pair below stop",
+                  what="negative: the SSM margin C one LSB wider than the rule's"),
+    )
+
+
 def _jobs() -> dict[str, FormalJob]:
     img = formal_image()
     lat = sch.latency_cycles(img, FORMAL_LANES)
@@ -589,6 +814,7 @@ def _jobs() -> dict[str, FormalJob]:
                   "bmc", 16, script=("flatten", "opt_clean"), expect="fail",
                   fails_at="act word is not gate(status, engine word)",
                   what="negative: the specification's slow factor one LSB off"),
+        *_ssm_jobs(),
     )
     return {job.name: job for job in jobs}
 

@@ -14,7 +14,7 @@ from amaranth.hdl import ClockDomain, ClockSignal, Instance, Module, Signal
 from amaranth.lib import wiring
 from amaranth.lib.cdc import ResetSynchronizer
 from amaranth.lib.wiring import In, Out, connect
-from armreflex.hw_model.codec import geometry_length
+from armreflex.hw_model.codec import image_geometry_length
 from armreflex.hw_model.image import AcceleratorImage
 from armreflex.hw_model.interlock import Status
 from armreflex.rtl.gateware.host_link import HostLink
@@ -97,7 +97,7 @@ class SpiAccelerator(wiring.Component):
 
     def __init__(self, image: AcceleratorImage, lanes: int) -> None:
         self.image, self.lanes = image, lanes
-        self.geo_words = geometry_length(image.n_spheres, image.n_obstacles)
+        self.geo_words = image_geometry_length(image)
         super().__init__({
             "sclk": In(1), "cs_n": In(1, init=1), "mosi": In(1),
             "miso": Out(1), "miso_oe": Out(1),

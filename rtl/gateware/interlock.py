@@ -1,6 +1,8 @@
 """The safety interlock: squared sphere–obstacle distances against two thresholds.
 
-Bit-exact with :func:`armreflex.hw_model.interlock.interlock`. Three
+The fixed-radii rule (``mode = "radii"``), bit-exact with
+:func:`armreflex.hw_model.interlock.interlock`; :func:`make_interlock` picks
+this block or the speed-and-separation one (:mod:`~.ssm`) from the image. Three
 multipliers (one MULT18X18D per axis) square a pair's (sphere, obstacle point)
 three axis differences in the same cycle, so all pairs take ``S·2M`` cycles
 after the geometry has loaded.
@@ -27,8 +29,32 @@ ResultLayout = data.StructLayout({"status": unsigned(2), "min_d2": unsigned(D2_B
 
 
 def interlock_latency(n_spheres: int, n_obstacles: int) -> int:
-    """Cycles from the first geometry word to the result beat (no stalls, both ends counted)."""
+    """Cycles of the fixed-radii interlock from the first geometry word to the result beat.
+
+    No stalls, both ends counted (:func:`image_interlock_latency` for either mode).
+    """
     return geometry_length(n_spheres, n_obstacles) + n_spheres * 2 * n_obstacles + PIPELINE_CYCLES
+
+
+def image_interlock_latency(image: AcceleratorImage) -> int:
+    """Cycles of ``image``'s interlock, either mode (radii: :func:`interlock_latency`)."""
+    if image.ssm is not None:
+        from armreflex.rtl.gateware.ssm import ssm_latency
+
+        return ssm_latency(image)
+    return interlock_latency(image.n_spheres, image.n_obstacles)
+
+
+def make_interlock(image: AcceleratorImage) -> wiring.Component:
+    """The interlock block of ``image``'s mode: :class:`Interlock` or :class:`~.ssm.SsmInterlock`.
+
+    Both have the same ``geo``/``result`` signature and a ``latency``.
+    """
+    if image.ssm is not None:
+        from armreflex.rtl.gateware.ssm import SsmInterlock
+
+        return SsmInterlock(image)
+    return Interlock(image)
 
 
 class Interlock(wiring.Component):
@@ -48,6 +74,8 @@ class Interlock(wiring.Component):
     """
 
     def __init__(self, image: AcceleratorImage):
+        if image.ssm is not None:
+            raise ValueError("Interlock: an SSM image takes SsmInterlock (make_interlock)")
         self.image = image
         super().__init__({
             "geo": In(stream.Signature(signed(fmt.ACT_BITS))),

@@ -15,7 +15,7 @@ from armreflex.hw_model import formats as fmt
 from armreflex.hw_model.image import AcceleratorImage
 from armreflex.hw_model.interlock import D2_BITS, SLOW_FRAC, Status
 from armreflex.rtl.gateware import schedule as sch
-from armreflex.rtl.gateware.interlock import Interlock, interlock_latency
+from armreflex.rtl.gateware.interlock import image_interlock_latency, make_interlock
 from armreflex.rtl.gateware.mlp import MlpEngine, config_signature
 
 ACT = signed(fmt.ACT_BITS)
@@ -28,7 +28,7 @@ def accelerator_latency(image: AcceleratorImage, lanes: int) -> int:
     done, so this is the larger of the engine's latency and the interlock's
     plus the action words.
     """
-    il_lat = interlock_latency(image.n_spheres, image.n_obstacles)
+    il_lat = image_interlock_latency(image)
     return max(sch.latency_cycles(image, lanes), il_lat + image.act_dim)
 
 
@@ -49,7 +49,8 @@ class Accelerator(wiring.Component):
     obs : In(stream.Signature(signed(16)))
         Observation words (``D_0`` per decision).
     geo : In(stream.Signature(signed(16)))
-        Geometry words (see :mod:`armreflex.rtl.gateware.interlock`).
+        Geometry words (see :mod:`armreflex.hw_model.codec`; the interlock is the
+        image's mode, :func:`~.interlock.make_interlock`).
     act : Out(stream.Signature(signed(16)))
         Gated action words (``D_L`` per decision).
     cfg : In(config_signature(...))
@@ -70,7 +71,7 @@ class Accelerator(wiring.Component):
         self.image = image
         self.lanes = lanes
         self.engine = MlpEngine(image, lanes, init_weights=init_weights)
-        self.interlock = Interlock(image)
+        self.interlock = make_interlock(image)
         super().__init__({
             "obs": In(stream.Signature(ACT)),
             "geo": In(stream.Signature(ACT)),

@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 from armreflex.common.files import cache_dir, write_atomic
-from armreflex.hw_model import codec
 from armreflex.hw_model.image import AcceleratorImage
 from armreflex.rtl.flow.export import TOP_NAME, verilog_text
 from armreflex.rtl.gateware import schedule as sch
@@ -220,7 +219,7 @@ def run(
     latency = accelerator_latency(image, lanes)
     rng = np.random.default_rng(seed)
     reset_at = np.sort(rng.choice(n, size=min(resets, n), replace=False)) if resets else []
-    geo = codec.encode_geometry(image, vec["spheres"], vec["obstacles"], vec["valid"])
+    geo = vecs.geometry(image, vec)
     with tempfile.TemporaryDirectory(dir=bdir) as td:
         inp, outp = Path(td) / "in.npz", Path(td) / "out.npz"
         np.savez(inp, obs=vec["obs"], geo=geo, reset_at=np.asarray(reset_at, dtype=np.int64),

@@ -9,7 +9,7 @@ from armreflex.hw_model import codec
 from armreflex.hw_model.image import random_image
 from armreflex.hw_model.interlock import InterlockConfig
 from armreflex.rtl.gateware import schedule as sch
-from armreflex.rtl.gateware.interlock import interlock_latency
+from armreflex.rtl.gateware.interlock import image_interlock_latency, interlock_latency
 from armreflex.rtl.gateware.top import Accelerator, accelerator_latency
 from armreflex.rtl.harness import vectors
 from armreflex.rtl.harness.streams import StreamDriver, amaranth_decision
@@ -18,7 +18,7 @@ from armreflex.rtl.harness.streams import StreamDriver, amaranth_decision
 def run_top(image, lanes, vec, seed=None):
     """Every vector through the top; per decision the reply and the ``cycles`` register."""
     dut = Accelerator(image, lanes)
-    geo = codec.encode_geometry(image, vec["spheres"], vec["obstacles"], vec["valid"])
+    geo = vectors.geometry(image, vec)
     rng = None if seed is None else np.random.default_rng(seed)
     replies = []
 
@@ -95,3 +95,36 @@ def test_residual_top_gates_the_sum(seed):
     assert latency == accelerator_latency(img, 4) == sch.latency_cycles(img, 4)
     if seed is None:
         assert {r.cycles for r in replies} == {latency}
+
+
+def _ssm_cfg(n_spheres: int, n_obstacles: int) -> InterlockConfig:
+    return InterlockConfig(mode="ssm", n_spheres=n_spheres, n_obstacles=n_obstacles,
+                           sphere_radii_m=tuple(0.05 + 0.01 * i for i in range(n_spheres)),
+                           min_closing_speed_mps=0.8)
+
+
+@pytest.mark.parametrize("seed", [None, 4], ids=["no-stall", "backpressure"])
+def test_ssm_top_engine_bound(seed):
+    """SSM beside a residual actor: the gate acts on the SSM status, the engine sets the time."""
+    img = random_image(12, (16, 8), seed=2, act_dim=3, lut_bits=8, interlock=_ssm_cfg(2, 2),
+                       residual_gain=0.5, residual_index=4,
+                       input_scale=np.full(12, 3276.8))
+    assert sch.latency_cycles(img, 4) > image_interlock_latency(img) + img.act_dim
+    vec = vectors.random_vectors(img, 30, seed=6)
+    replies, latency = run_top(img, 4, vec, seed)
+    _check(img, vec, replies)
+    assert set(vectors.expected(img, vec)["status"].tolist()) == {0, 1, 2}
+    assert latency == accelerator_latency(img, 4) == sch.latency_cycles(img, 4)
+    if seed is None:
+        assert {r.cycles for r in replies} == {latency}
+
+
+def test_ssm_top_interlock_bound():
+    img = random_image(4, (4,), seed=3, act_dim=2, lut_bits=6, interlock=_ssm_cfg(4, 3))
+    il_bound = image_interlock_latency(img) + img.act_dim
+    assert il_bound > sch.latency_cycles(img, 2)
+    vec = vectors.random_vectors(img, 16, seed=2)
+    replies, latency = run_top(img, 2, vec)
+    _check(img, vec, replies)
+    assert latency == accelerator_latency(img, 2) == il_bound
+    assert {r.cycles for r in replies} == {latency}

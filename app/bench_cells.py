@@ -1,0 +1,212 @@
+"""The bench's cells and their cache: which cells run how many episodes, and blocks of seeds.
+
+A *cell* is one planner on one scene with one backend, evaluated on seeds
+``seed … seed+N−1`` through :func:`armreflex.app.evaluate.evaluate`. The
+headline cells (:data:`HEADLINE_METHODS` on :data:`HEADLINE_SCENES`, and
+:data:`TARGET_COMPARISONS`) run the ``target_episodes``, every other cell
+``episodes``. :class:`CellCache` evaluates a cell in blocks of :data:`BLOCK`
+consecutive seeds and caches each block as ``<out>/cells/<hash>.json``, keyed
+by planner, scene, backend, its seeds and :func:`_fingerprint` (the code, the
+scene file and the model files involved), so a longer run reuses a shorter
+one's episodes, an interrupted bench resumes at its last block, and a
+retrained model or an edited scene is re-measured.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+from armreflex.app.evaluate import episode_metrics, evaluate
+from armreflex.common.files import models_dir, write_json
+from armreflex.hw_model.image import load_image
+from armreflex.sim.metrics import aggregate
+from armreflex.sim.scene import resolve_scene_path
+from armreflex.sw.controller import GLOBAL_POLICY, SPECS
+
+METHODS = ("apf", "astar-apf", "ompl", "ddpg", "sac-only", "hrl")
+"""Rows of every scene table: the floor, the baselines, then the learned planners."""
+HEADLINE_SCENES = ("static", "dynamic", "dynamic-fast", "goal-blocked", "cluttered",
+                   "warehouse")
+HEADLINE_METHODS = ("apf", "hrl")
+"""The rows of the headline cells: the prior-only floor and the full HRL."""
+GLOBAL_LAYER_SCENES = ("cluttered", "warehouse", "narrow")
+"""Scenes where the global layer must earn its place: HRL beats SAC only there."""
+PREDICTION_SCENES = ("dynamic-fast", "goal-blocked")
+"""Scenes where the LSTM must earn its place: full HRL beats the no-LSTM variant there."""
+TARGET_COMPARISONS = (*(("sac-only", sc) for sc in GLOBAL_LAYER_SCENES), ("hrl", "narrow"),
+                      ("apf", "narrow"), ("sac-only", "dynamic-fast"),
+                      *(("hrl-nolstm", sc) for sc in PREDICTION_SCENES),
+                      *(("ddpg", sc) for sc in ("dynamic-fast", "goal-blocked", "cluttered",
+                                                "warehouse")))
+"""Cells the targets compare HRL with (it beats SAC only where the global layer should
+count, the no-LSTM variant where prediction should), HRL's own and the floor's cells where
+that scene is not a headline one, SAC only on dynamic-fast (where a 20-episode cell put
+it far above HRL), and DDPG, the end-to-end baseline that scores highest on the validation
+seeds, on the hard scenes and warehouse: headline counts too."""
+BLOCK = 20
+"""Consecutive seeds per cached block of a cell."""
+COUNTERS = (("late_decisions", "late"), ("holds", "holds"), ("interlock_stops", "stops"),
+            ("replans", "replans"), ("goal_handovers", "handovers"))
+"""Per-episode counters summed in the tables (key in the row, column label)."""
+PRIOR_IMAGE_FIELDS = ("obs_layout_version", "n_spheres", "n_obstacles", "pos_frac", "stop_sq",
+                      "slow_sq", "slow_factor", "action_max_rad")
+"""What the prior-only floor reads of its image (:class:`armreflex.sw.prior.PriorBackend`:
+the interlock, its slots and the slow gate; the actor's weights are unused)."""
+
+
+class CellCache:
+    """Evaluates cells in cached blocks of seeds (see the module docstring).
+
+    Parameters
+    ----------
+    episodes, seed, workers : int
+        Episodes per cell, first seed, processes.
+    out : Path
+        Output folder; the blocks go to ``<out>/cells/``.
+    target_episodes : int
+        Episodes of every headline cell; at least ``episodes``.
+    fresh : bool
+        Ignore the cached blocks (and overwrite them).
+    ray : str, optional
+        Run the cells' episodes as Ray tasks (see :mod:`armreflex.common.distributed`).
+    decision_hz : int, optional
+        The loop's decision rate (``--decision-hz``; default: each scene's, else 25 Hz);
+        a rate other than 25 Hz is part of the cache keys.
+
+    Attributes
+    ----------
+    cells : dict
+        The cells this run asked for, by a key of planner, scene, backend, episodes,
+        seed and models folder.
+    used : set of Path
+        The block files this run read or wrote (:meth:`prune` keeps only those).
+    """
+
+    def __init__(self, episodes: int, seed: int, workers: int, out: Path,
+                 target_episodes: int = 0, fresh: bool = False,
+                 ray: str | None = None, decision_hz: int | None = None) -> None:
+        self.episodes, self.seed, self.workers, self.out = episodes, seed, workers, out
+        self.ray = ray
+        self.decision_hz = decision_hz
+        # 25 Hz keeps the keys of the cells cached before the rate was a setting
+        self._rate_key = "" if decision_hz in (None, 25) else f"@{decision_hz}Hz"
+        self.target_episodes = max(target_episodes, episodes)
+        self.fresh = fresh
+        self.cells: dict[str, dict[str, Any]] = {}
+        self.used: set[Path] = set()
+
+    def episodes_for(self, planner: str, scene: str) -> int:
+        """Episodes of the cell ``planner`` × ``scene``: the headline count for headline cells."""
+        headline = ((planner in HEADLINE_METHODS and scene in HEADLINE_SCENES)
+                    or (planner, scene) in TARGET_COMPARISONS)
+        return self.target_episodes if headline else self.episodes
+
+    def cell(self, planner: str, scene: str, backend: str = "fixed",
+             episodes: int | None = None) -> dict[str, Any]:
+        """Evaluate one cell, or reuse it from this run or the cell cache.
+
+        The cell's seeds are evaluated in blocks of :data:`BLOCK`; each block is
+        cached (``<out>/cells/``) under a key of planner, scene, backend, its
+        seeds and the SHA-256 of the code, the scene file and the model files
+        involved, so a longer run reuses a shorter one's episodes, an
+        interrupted bench resumes, and a retrained model or an edited scene is
+        re-measured.
+
+        Returns
+        -------
+        dict
+            ``planner``, ``scene``, ``backend``, ``realtime``, ``sensor``,
+            ``episodes``, ``seed``, ``wall_time_s``, ``aggregate``
+            (:func:`armreflex.sim.metrics.aggregate`), ``blocks`` (their cache
+            keys) and ``per_episode`` (the rows, in seed order).
+        """
+        n = episodes or self.episodes_for(planner, scene)
+        key = f"{planner}@{scene}/{backend}/{n}/{self.seed}/{models_dir()}{self._rate_key}"
+        if key in self.cells:
+            return self.cells[key]
+        fp = _fingerprint(planner, scene)
+        blocks = [self._block(planner, scene, backend, start,
+                              min(BLOCK, self.seed + n - start), fp)
+                  for start in range(self.seed, self.seed + n, BLOCK)]
+        rows = [e for b in blocks for e in b["per_episode"]]
+        res = {**{k: blocks[0][k] for k in ("planner", "scene", "backend", "realtime",
+                                            "sensor")},
+               "episodes": n, "seed": self.seed,
+               "wall_time_s": round(sum(float(b["wall_time_s"]) for b in blocks), 2),
+               "aggregate": aggregate([episode_metrics(e) for e in rows]),
+               "blocks": [b["cell_key"] for b in blocks], "per_episode": rows}
+        self.cells[key] = res
+        return res
+
+    def _block(self, planner: str, scene: str, backend: str, start: int, n: int,
+               fp: str) -> dict[str, Any]:
+        """Seeds ``start … start+n−1`` of a cell, from the cache or evaluated and cached."""
+        key = f"{planner}@{scene}/{backend}/{start}+{n}/{fp}{self._rate_key}"
+        path = self.out / "cells" / (hashlib.sha256(key.encode()).hexdigest()[:20] + ".json")
+        self.used.add(path)
+        if path.is_file() and not self.fresh:
+            return json.loads(path.read_text())
+        res = evaluate(planner, scene, episodes=n, seed=start, backend=backend,
+                       workers=self.workers, progress=True, ray_address=self.ray,
+                       decision_hz=self.decision_hz)
+        res["cell_key"] = key
+        write_json(path, res)
+        return res
+
+    def agg(self, planner: str, scene: str, backend: str = "fixed",
+            episodes: int | None = None) -> dict[str, Any]:
+        """A cell's aggregate, plus the per-episode counters summed over its episodes.
+
+        Each counter of :data:`COUNTERS` gives ``<key>_total`` (None where no row has it).
+        """
+        res = self.cell(planner, scene, backend, episodes)
+        out = dict(aggregate([episode_metrics(e) for e in res["per_episode"]]))
+        for key, _ in COUNTERS:
+            vals = [e[key] for e in res["per_episode"] if key in e]
+            out[f"{key}_total"] = int(sum(vals)) if vals else None
+        return out
+
+    def prune(self) -> int:
+        """Delete the cached blocks this run did not use (old code or models); their count."""
+        stale = [p for p in (self.out / "cells").glob("*.json") if p not in self.used]
+        for p in stale:
+            p.unlink()
+        return len(stale)
+
+
+def _fingerprint(planner: str, scene: str) -> str:
+    """SHA-256 over the packages' source, the scene's TOML and the model files a planner uses.
+
+    Only the cell's own scene file counts, so editing one scene re-measures
+    that scene's cells and no other.
+    """
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent.parent
+    files = []
+    for package in ("common", "hw_model", "sim", "sw"):
+        files += sorted((root / package).rglob("*.py"))
+    for f in files:
+        h.update(f.read_bytes())
+    h.update(resolve_scene_path(scene).read_bytes())
+    spec = SPECS.get(planner)
+    if spec is not None:
+        prior_only = bool(spec.prior_only and spec.actor)
+        names = [GLOBAL_POLICY, "lstm.pt"]
+        names += [spec.actor, spec.image] if spec.actor and not prior_only else []
+        for name in names:
+            f = models_dir() / name
+            h.update(f.read_bytes() if f.is_file() else b"missing")
+        if prior_only:
+            h.update(_prior_image_key(models_dir() / spec.image))
+    return h.hexdigest()[:16]
+
+
+def _prior_image_key(path: Path) -> bytes:
+    """The image fields the floor uses, as bytes: retraining the actor keeps its cells."""
+    if not path.is_file():
+        return b"missing"
+    image = load_image(path)
+    return repr([(f, getattr(image, f)) for f in PRIOR_IMAGE_FIELDS]).encode()
