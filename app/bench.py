@@ -65,6 +65,8 @@ from armreflex.app.bench_cells import (
     CellCache,
     _fingerprint,
 )
+from armreflex.app.bench_headroom import headroom_table
+from armreflex.app.bench_rates import rate_table
 from armreflex.app.bench_tables import (
     ABLATIONS,
     BACKENDLESS,
@@ -84,8 +86,8 @@ __all__ = [
 ]
 
 HARD_SCENES = ("dynamic-fast", "goal-blocked", "cluttered")
-TABLES = ("static", "dynamic", "hard", "latency", "ablation", "industrial", "welding",
-          "prediction", "apf", "targets", "seeds")
+TABLES = ("static", "dynamic", "hard", "headroom", "rates", "latency", "ablation",
+          "industrial", "welding", "prediction", "apf", "targets", "seeds")
 
 
 class Bench(CellCache):
@@ -115,8 +117,10 @@ class Bench(CellCache):
 
     def __init__(self, episodes: int, seed: int, workers: int, out: Path,
                  target_episodes: int = 0, fresh: bool = False,
-                 ray: str | None = None, decision_hz: int | None = None) -> None:
-        super().__init__(episodes, seed, workers, out, target_episodes, fresh, ray, decision_hz)
+                 ray: str | None = None, decision_hz: int | None = None,
+                 interlock: str | None = None) -> None:
+        super().__init__(episodes, seed, workers, out, target_episodes, fresh, ray, decision_hz,
+                         interlock)
         self.sections: list[str] = []
         self.data: dict[str, Any] = {"episodes": episodes, "seed": seed,
                                      "target_episodes": self.target_episodes}
@@ -147,6 +151,16 @@ class Bench(CellCache):
     def apf(self) -> None:
         """Safe distance with and without the potential field's repulsion (dynamic scene)."""
         md, self.data["apf"] = tables.apf_table(self)
+        self.sections.append(md)
+
+    def headroom(self) -> None:
+        """The MPC teacher and its oracle on the hard scenes, the oracle's failures classified."""
+        md, self.data["headroom"] = headroom_table(self, HARD_SCENES, PREDICTION_SCENES)
+        self.sections.append(md)
+
+    def rates(self) -> None:
+        """The loop at 25, 50 and 100 Hz, with the fixed radii and with SSM."""
+        md, self.data["rates"] = rate_table(self)
         self.sections.append(md)
 
     def targets(self) -> None:
@@ -218,6 +232,10 @@ def run_tables(bench: Bench, only: set[str], seed: int) -> None:
     if "hard" in only:
         for scene in HARD_SCENES:
             bench.table_scene(scene, title=f"Hard scene: {scene}")
+    if "headroom" in only:
+        bench.headroom()
+    if "rates" in only:
+        bench.rates()
     if "latency" in only:
         bench.table_latency(("apf", "astar-apf", "ompl", "ddpg", "hrl"), ("fixed", "float"))
     if "ablation" in only:
@@ -242,7 +260,8 @@ def main(args: argparse.Namespace) -> int:
     bench = Bench(args.episodes, args.seed, args.workers, Path(args.out),
                   target_episodes=args.target_episodes, fresh=args.fresh,
                   ray=getattr(args, "ray", None),
-                  decision_hz=getattr(args, "decision_hz", None))
+                  decision_hz=getattr(args, "decision_hz", None),
+                  interlock=getattr(args, "interlock", None))
     t0 = time.perf_counter()
     run_tables(bench, only, args.seed)
     bench.write(time.perf_counter() - t0)

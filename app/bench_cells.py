@@ -25,9 +25,17 @@ from armreflex.hw_model.image import load_image
 from armreflex.sim.metrics import aggregate
 from armreflex.sim.scene import resolve_scene_path
 from armreflex.sw.controller import GLOBAL_POLICY, SPECS
+from armreflex.sw.mpc_config import CONFIG_FILE as MPC_CONFIG
 
-METHODS = ("apf", "astar-apf", "ompl", "ddpg", "sac-only", "hrl")
-"""Rows of every scene table: the floor, the baselines, then the learned planners."""
+MPC_METHODS = ("mpc-cv", "mpc", "mpc-oracle")
+"""The sampling MPC (:mod:`armreflex.sw.mpc`): constant-velocity and LSTM prediction, then
+the privileged true-future oracle, a measuring instrument (never a baseline to beat)."""
+PRIVILEGED = ("mpc-oracle",)
+"""Rows that see what no robot could (the obstacles' true future): the headroom, left out
+of every "best planner" comparison."""
+METHODS = ("apf", "astar-apf", "ompl", "ddpg", "sac-only", "hrl", *MPC_METHODS)
+"""Rows of every scene table: the floor, the baselines, the learned planners, then the MPC
+teacher and its oracle."""
 HEADLINE_SCENES = ("static", "dynamic", "dynamic-fast", "goal-blocked", "cluttered",
                    "warehouse")
 HEADLINE_METHODS = ("apf", "hrl")
@@ -40,12 +48,16 @@ TARGET_COMPARISONS = (*(("sac-only", sc) for sc in GLOBAL_LAYER_SCENES), ("hrl",
                       ("apf", "narrow"), ("sac-only", "dynamic-fast"),
                       *(("hrl-nolstm", sc) for sc in PREDICTION_SCENES),
                       *(("ddpg", sc) for sc in ("dynamic-fast", "goal-blocked", "cluttered",
-                                                "warehouse")))
+                                                "warehouse")),
+                      *((m, sc) for m in ("mpc", "mpc-cv") for sc in PREDICTION_SCENES),
+                      *(("mpc-oracle", sc) for sc in (*PREDICTION_SCENES, "cluttered")))
 """Cells the targets compare HRL with (it beats SAC only where the global layer should
 count, the no-LSTM variant where prediction should), HRL's own and the floor's cells where
 that scene is not a headline one, SAC only on dynamic-fast (where a 20-episode cell put
 it far above HRL), and DDPG, the end-to-end baseline that scores highest on the validation
-seeds, on the hard scenes and warehouse: headline counts too."""
+seeds, on the hard scenes and warehouse: headline counts too; and the MPC with and without
+the LSTM where prediction should count (does the predictor pay in the look-ahead?), and
+the MPC oracle on the three hard scenes (their headroom)."""
 BLOCK = 20
 """Consecutive seeds per cached block of a cell."""
 COUNTERS = (("late_decisions", "late"), ("holds", "holds"), ("interlock_stops", "stops"),
@@ -75,6 +87,9 @@ class CellCache:
     decision_hz : int, optional
         The loop's decision rate (``--decision-hz``; default: each scene's, else 25 Hz);
         a rate other than 25 Hz is part of the cache keys.
+    interlock : {"image", "radii", "ssm"}, optional
+        The interlock every planner's image runs under (``--interlock``; default: its
+        own); one other than the image's own is part of the cache keys.
 
     Attributes
     ----------
@@ -87,12 +102,17 @@ class CellCache:
 
     def __init__(self, episodes: int, seed: int, workers: int, out: Path,
                  target_episodes: int = 0, fresh: bool = False,
-                 ray: str | None = None, decision_hz: int | None = None) -> None:
+                 ray: str | None = None, decision_hz: int | None = None,
+                 interlock: str | None = None) -> None:
         self.episodes, self.seed, self.workers, self.out = episodes, seed, workers, out
         self.ray = ray
         self.decision_hz = decision_hz
-        # 25 Hz keeps the keys of the cells cached before the rate was a setting
+        self.interlock = interlock
+        # 25 Hz and the image's own interlock keep the keys of the cells cached before the
+        # rate and the interlock were settings
         self._rate_key = "" if decision_hz in (None, 25) else f"@{decision_hz}Hz"
+        if interlock not in (None, "image"):
+            self._rate_key += f"/interlock={interlock}"
         self.target_episodes = max(target_episodes, episodes)
         self.fresh = fresh
         self.cells: dict[str, dict[str, Any]] = {}
@@ -151,7 +171,7 @@ class CellCache:
             return json.loads(path.read_text())
         res = evaluate(planner, scene, episodes=n, seed=start, backend=backend,
                        workers=self.workers, progress=True, ray_address=self.ray,
-                       decision_hz=self.decision_hz)
+                       decision_hz=self.decision_hz, interlock=self.interlock)
         res["cell_key"] = key
         write_json(path, res)
         return res
@@ -192,7 +212,13 @@ def _fingerprint(planner: str, scene: str) -> str:
         h.update(f.read_bytes())
     h.update(resolve_scene_path(scene).read_bytes())
     spec = SPECS.get(planner)
-    if spec is not None:
+    if planner in MPC_METHODS:  # its settings, its prediction and waypoints, the floor's gate
+        h.update(MPC_CONFIG.read_bytes())
+        for name in (GLOBAL_POLICY, "lstm.pt"):
+            f = models_dir() / name
+            h.update(f.read_bytes() if f.is_file() else b"missing")
+        h.update(_prior_image_key(models_dir() / SPECS["apf"].image))
+    elif spec is not None:
         prior_only = bool(spec.prior_only and spec.actor)
         names = [GLOBAL_POLICY, "lstm.pt"]
         names += [spec.actor, spec.image] if spec.actor and not prior_only else []

@@ -23,6 +23,7 @@ from armreflex.app.bench_cells import (
     HEADLINE_SCENES,
     METHODS,
     PREDICTION_SCENES,
+    PRIVILEGED,
     TARGET_COMPARISONS,
     CellCache,
 )
@@ -42,7 +43,7 @@ LEARNED_BASELINES = ("ddpg",)
 INDUSTRIAL_SCENES = ("assembly", "warehouse", "narrow")
 ABLATIONS = ("hrl", "hrl-nolstm", "hrl-fixed", "sac-only", "hrl-nointerlock", "apf")
 FLOOR = "apf"
-BACKENDLESS = ("apf", "astar-apf", "ompl")
+BACKENDLESS = ("apf", "astar-apf", "ompl", "mpc", "mpc-cv", "mpc-oracle")
 """Planners without a learned actor: the accelerator backend does not apply."""
 TARGET_GOALS = {"static": (0.995, 0.0), "dynamic": (0.99, 0.005), "warehouse": (0.95, None)}
 """HRL's success and moving-arm collision goals per scene (None: no collision goal); the
@@ -126,7 +127,7 @@ def verdict(scene: str, out: dict[str, Any]) -> list[str]:
         d = 100 * (out[m]["success_rate"] - floor["success_rate"])
         word = "above" if d > 0 else ("level with" if d == 0 else "**below**")
         lines.append(f"{LABELS[m]} is {word} the floor ({d:+.1f} points).")
-    best = max((m for m in out if m not in LEARNED),
+    best = max((m for m in out if m not in LEARNED and m not in PRIVILEGED),
                key=lambda m: out[m]["success_rate"])
     if "hrl" in out and out[best]["success_rate"] > out["hrl"]["success_rate"]:
         kind = "baseline" if best in LEARNED_BASELINES else "hand-made planner"

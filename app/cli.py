@@ -62,10 +62,13 @@ from armreflex.sim.rates import (  # light: no numpy, no simulator
 
 PLANNERS = (
     "hrl", "apf", "sac-only", "ddpg", "astar-apf", "ompl", "hrl-nointerlock", "hrl-nolstm",
-    "hrl-fixed", "astar-attract",
+    "hrl-fixed", "astar-attract", "mpc", "mpc-cv", "mpc-oracle",
 )
 """Planner names (``armreflex.sw.episode.PLANNERS``, kept here so ``--help`` needs no import)."""
 BACKENDS = ("fixed", "float", "rtl")
+INTERLOCKS = ("image", "radii", "ssm")
+"""``--interlock`` choices (``armreflex.hw_model.interlock.INTERLOCK_CHOICES``, kept here so
+``--help`` needs no numpy)."""
 
 EXIT_OK = 0
 """Success."""
@@ -232,6 +235,7 @@ def _models_option(args: argparse.Namespace) -> Iterator[None]:
         return
     if not Path(folder).is_dir():
         raise OptionError(f"--models {folder}: no such folder")
+    # deferred: the evaluation module loads numpy and the simulator; --help needs neither
     from armreflex.app.evaluate import models_override
 
     with models_override(folder):
@@ -260,6 +264,14 @@ def _add_rate_option(p: argparse.ArgumentParser) -> None:
                    f"{DEFAULT_DECISION_HZ})")
 
 
+def _add_interlock_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--interlock", choices=INTERLOCKS, default="image",
+                   help="the interlock the planner's accelerator image runs under: its own "
+                   "(image; the shipped images: the fixed radii), the fixed radii, or "
+                   "speed-and-separation monitoring (ssm; the scene's [interlock] "
+                   "min_closing_speed_mps is its closing-speed floor)")
+
+
 def _loop_hz(args: argparse.Namespace, scene: str) -> int:
     """``--decision-hz``, else the scene's ``[world] decision_hz``, else 25 Hz."""
     if args.decision_hz is not None:
@@ -280,6 +292,7 @@ def _add_sensor_options(p: argparse.ArgumentParser) -> None:
 
 
 def _sensor(args: argparse.Namespace, decision_hz: int) -> Any:
+    # deferred: the sensor module loads numpy, for the episode commands only
     from armreflex.sim.sensor import SensorConfig, SensorConfigError
 
     options = {"rate_hz": "--sensor-rate-hz", "noise_m": "--sensor-noise-m",
@@ -304,6 +317,7 @@ def _write_output(option: str, path: str, write: Callable[[str], Any]) -> None:
 
 
 def _cmd_scenes(args: argparse.Namespace) -> int:
+    # deferred: the scene module loads numpy
     from armreflex.sim.scene import list_scenes, load_scene
 
     for name in list_scenes():
@@ -320,6 +334,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         check_writable("--json", args.json)
     decision_hz = _loop_hz(args, args.scene)
     sensor = _sensor(args, decision_hz)
+    # deferred: the evaluation loads the simulator and the planners
     from armreflex.app.evaluate import evaluate, format_table
     from armreflex.common.files import write_json
 
@@ -335,6 +350,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         realtime=args.realtime,
         sensor=sensor,
         decision_hz=decision_hz,
+        interlock=args.interlock,
     )
     print(format_table({args.planner: summary}, title=f"{args.planner} on {args.scene}"))
     if args.json:
@@ -345,17 +361,19 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     check_writable("--out", args.out, folder=True)
+    # deferred: the demo loads the simulator, the planners and the renderer
     from armreflex.app.demo import run_demo
 
     return run_demo(
         scene=args.scene, seed=args.seed, planner=args.planner, backend=args.backend, out=args.out,
-        compare=args.compare, decision_hz=args.decision_hz,
+        compare=args.compare, decision_hz=args.decision_hz, interlock=args.interlock,
     )
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     _check_seed_range(args.seed, max(args.episodes, args.target_episodes))
     check_writable("--out", args.out, folder=True)
+    # deferred: the bench loads the simulator and the planners
     from armreflex.app.bench import main as bench_main
 
     return bench_main(args)
@@ -365,6 +383,7 @@ def _cmd_quantize(args: argparse.Namespace) -> int:
     if not Path(args.model).is_file():
         raise OptionError(f"model {args.model}: no such file")
     check_writable("--out", args.out)
+    # deferred: quantisation loads torch and SB3 (the training extras)
     from armreflex.training.quantize import main as quantize_main
 
     return quantize_main(args)
@@ -417,7 +436,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true",
                         help="debug logging, and full tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_demo_parser(sub)
+    p = sub.add_parser("scenes", help="list the shipped scenes")
+    p.set_defaults(func=_cmd_scenes)
+    _add_eval_parser(sub)
+    _add_bench_parser(sub)
+    _add_quantize_parser(sub)
+    _add_module_parsers(sub)
+    return parser
 
+
+def _add_demo_parser(sub: Any) -> None:
     p = sub.add_parser("demo", help="the floor beside a planner on one hard seed: GIF and PNGs")
     p.add_argument("--scene", default="dynamic-fast", help="scene name or TOML path")
     p.add_argument("--seed", type=_seed, default=2241,
@@ -429,6 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=BACKENDS, default="fixed",
                    help="accelerator backend of the learned local layer")
     _add_rate_option(p)
+    _add_interlock_option(p)
     p.add_argument("--compare", action=argparse.BooleanOptionalAction, default=True,
                    help="run the prior-only floor (apf) on the same seed in a panel beside it "
                         "(default: True; --no-compare: the planner alone)")
@@ -437,9 +467,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_models_option(p)
     p.set_defaults(func=_cmd_demo)
 
-    p = sub.add_parser("scenes", help="list the shipped scenes")
-    p.set_defaults(func=_cmd_scenes)
 
+def _add_eval_parser(sub: Any) -> None:
     p = sub.add_parser("eval", help="aggregate metrics over seeded episodes")
     p.add_argument("--planner", choices=PLANNERS, required=True, help="planner to evaluate")
     p.add_argument("--scene", required=True, help="scene name or TOML path")
@@ -456,6 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the aggregate and per-episode metrics to this JSON file")
     _add_ray_option(p)
     _add_rate_option(p)
+    _add_interlock_option(p)
     _add_sensor_options(p)
     p.add_argument("--realtime", action="store_true",
                    help="hold decisions that miss their wall-clock deadline (the decision "
@@ -466,6 +496,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_models_option(p)
     p.set_defaults(func=_cmd_eval)
 
+
+def _add_bench_parser(sub: Any) -> None:
     p = sub.add_parser("bench", help="reproduce the paper's experiments under reports/")
     p.add_argument("--episodes", type=_episodes, default=20,
                    help=f"episodes per table cell (at most {MAX_EPISODES})")
@@ -481,6 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: 0, meaning --episodes)")
     p.add_argument("--fresh", action="store_true", help="ignore cached cells under OUT/cells")
     _add_rate_option(p)
+    _add_interlock_option(p)
     p.add_argument("--prune", action="store_true",
                    help="after a full run, delete the cached blocks under OUT/cells it did not "
                    "use (old code or models, other episode counts)")
@@ -488,6 +521,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_ray_option(p)
     p.set_defaults(func=_cmd_bench)
 
+
+def _add_quantize_parser(sub: Any) -> None:
     p = sub.add_parser("quantize", help="turn a trained SAC actor into an accelerator image")
     p.add_argument("model", help="SB3 SAC .zip")
     p.add_argument("--out", required=True, help="accelerator image (.npz)")
@@ -500,24 +535,64 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_seed, default=0, help="calibration and episode seed")
     p.set_defaults(func=_cmd_quantize)
 
+
+def _add_module_parsers(sub: Any) -> None:
+    """The commands other modules register: ``train`` and ``hw`` (optional extras), ``report``.
+
+    A missing extra drops its command, which then says so when used.
+    """
     try:
+        # deferred: the training extras (torch, SB3) are optional
         from armreflex.training.cli import add_train_parser
-    except ImportError:  # training extras missing: the command says so when used
+    except ImportError:
         add_train_parser = None
     if add_train_parser is not None:
         add_train_parser(sub)
-
     try:
+        # deferred: the hw extras (Amaranth, the YoWASP flow) are optional
         from armreflex.app.hw_cli import add_hw_parser
     except ImportError:
         add_hw_parser = None
     if add_hw_parser is not None:
         add_hw_parser(sub)
-
-    from armreflex.app.report.commands import add_report_parser  # light: no simulator
+    # deferred: light (no simulator), imported with the other commands' modules
+    from armreflex.app.report.commands import add_report_parser
 
     add_report_parser(sub)
-    return parser
+    _add_headroom_parser(sub)
+
+
+def _add_headroom_parser(sub: Any) -> None:
+    p = sub.add_parser("headroom", help="evaluate a planner (default the privileged mpc-oracle) "
+                       "and classify each failure by replaying it: struck while stopped, no "
+                       "escape within the joint-speed limit, or the planner's failure")
+    p.add_argument("--planner", choices=PLANNERS, default="mpc-oracle")
+    p.add_argument("--scene", required=True, help="scene name or TOML path")
+    p.add_argument("--episodes", type=_episodes, default=20)
+    p.add_argument("--seed", type=_seed, default=1000, help="first episode seed")
+    _add_rate_option(p)
+    p.add_argument("--workers", type=_workers, default=1,
+                   help="processes for the evaluation (the replays run in this one)")
+    p.add_argument("--json", default=None, help="also write the report here (atomically)")
+    p.set_defaults(func=_cmd_headroom)
+
+
+def _cmd_headroom(args: argparse.Namespace) -> int:
+    _check_seed_range(args.seed, args.episodes)
+    if args.json:
+        check_writable("--json", args.json)
+    decision_hz = _loop_hz(args, args.scene)
+    # deferred: the classifier loads the simulator and the planners
+    from armreflex.app.headroom import format_cases, headroom
+    from armreflex.common.files import write_json
+
+    report = headroom(args.planner, args.scene, args.episodes, args.seed, decision_hz,
+                      args.workers)
+    print(format_cases(report))
+    if args.json:
+        _write_output("--json", args.json, lambda p: write_json(p, report))
+        print(f"wrote {args.json}")
+    return EXIT_OK
 
 
 def _one_line(exc: BaseException) -> str:

@@ -263,7 +263,7 @@ def board_time_line(image: AcceleratorImage, cycles: Sequence[int]) -> str:
     str
         One line: mean cycles, compute time at the board clock, link time, end to end.
     """
-    # the board flow pulls in Amaranth; only an rtl demo needs it
+    # deferred: the board flow pulls in Amaranth; only an rtl demo needs it
     from armreflex.rtl.flow.board import DEFAULT_SYS_CLK_HZ, latency_report
     from armreflex.rtl.gateware.schedule import DEFAULT_LANES
 
@@ -304,8 +304,9 @@ class Panel:
         return decision_period_s(self.decision_hz)
 
 
-def demo_panels(planner: str | None, compare: bool, decision_hz: int,
-                backend: str = "fixed") -> tuple[list[Panel], list[Planner], str]:
+def demo_panels(planner: str | None, compare: bool, decision_hz: int, backend: str = "fixed",
+                interlock: str = "image", min_closing_speed_mps: float = 0.0
+                ) -> tuple[list[Panel], list[Planner], str]:
     """The demo's panels and their planners (built to run as on the robot), and a note.
 
     Parameters
@@ -319,6 +320,10 @@ def demo_panels(planner: str | None, compare: bool, decision_hz: int,
         The loop's decision rate, Hz.
     backend : str
         Accelerator backend of the learned local layer.
+    interlock : {"image", "radii", "ssm"}
+        The interlock every panel's image runs under (``--interlock``).
+    min_closing_speed_mps : float
+        SSM's closing-speed floor (the scene's), m/s.
 
     Returns
     -------
@@ -334,8 +339,9 @@ def demo_panels(planner: str | None, compare: bool, decision_hz: int,
         ``planner`` (asked for) was not trained at ``decision_hz``.
     """
     name = planner or DEFAULT_PLANNER
+    ilk = (interlock, min_closing_speed_mps)
     try:
-        agent = _agent(name, backend, decision_hz)
+        agent = _agent(name, backend, decision_hz, *ilk)
     except TrainedRateError as exc:
         if planner is not None:
             raise TrainedRateError(f"{exc} (the demo at {decision_hz} Hz: --planner {FLOOR} "
@@ -345,20 +351,24 @@ def demo_panels(planner: str | None, compare: bool, decision_hz: int,
         note = (f"{exc}: the demo shows the floor"
                 + (f" at {DEFAULT_DECISION_HZ} Hz beside the floor" if compare else "")
                 + f" at {decision_hz} Hz")
-        return panels, [_agent(p.name, backend, p.decision_hz) for p in panels], note
+        return panels, [_agent(p.name, backend, p.decision_hz, *ilk) for p in panels], note
     if compare and name != FLOOR:
         return ([Panel(FLOOR, decision_hz), Panel(name, decision_hz)],
-                [_agent(FLOOR, backend, decision_hz), agent], "")
+                [_agent(FLOOR, backend, decision_hz, *ilk), agent], "")
     return [Panel(name, decision_hz)], [agent], ""
 
 
-def _agent(name: str, backend: str, decision_hz: int) -> Planner:
+def _agent(name: str, backend: str, decision_hz: int, interlock: str = "image",
+           min_closing_speed_mps: float = 0.0) -> Planner:
     """A planner at ``decision_hz`` that holds late decisions, as on the robot."""
-    return make_planner(name, backend, realtime=True, options=_options(decision_hz))
+    return make_planner(name, backend, realtime=True,
+                        options=_options(decision_hz, interlock, min_closing_speed_mps))
 
 
-def _options(decision_hz: int) -> PlannerOptions:
-    return PlannerOptions(decision_period_s=decision_period_s(decision_hz))
+def _options(decision_hz: int, interlock: str = "image",
+             min_closing_speed_mps: float = 0.0) -> PlannerOptions:
+    return PlannerOptions(decision_period_s=decision_period_s(decision_hz), interlock=interlock,
+                          min_closing_speed_mps=min_closing_speed_mps)
 
 
 def _close(agent: Any) -> None:
@@ -401,6 +411,7 @@ def run_demo(
     out: str | Path = "out",
     compare: bool = True,
     decision_hz: int | None = None,
+    interlock: str = "image",
 ) -> int:
     """Run the demo's episodes and write ``demo.gif``, ``demo.png`` and the path plots.
 
@@ -423,6 +434,9 @@ def run_demo(
     decision_hz : int, optional
         The loop's decision rate, Hz (default: the scene's ``[world] decision_hz``,
         else 25).
+    interlock : {"image", "radii", "ssm"}
+        The interlock the planners' images run under (default: their own), with the
+        scene's ``[interlock] min_closing_speed_mps``.
 
     Returns
     -------
@@ -439,11 +453,12 @@ def run_demo(
     out = Path(out)
     src = load_scene(scene)
     hz = decision_hz or src.decision_hz or DEFAULT_DECISION_HZ
-    panels, agents, note = demo_panels(planner, compare, hz, backend)
+    panels, agents, note = demo_panels(planner, compare, hz, backend, interlock,
+                                       src.min_closing_speed_mps)
     names = [p.name for p in panels]
     rated = any(p.decision_hz != DEFAULT_DECISION_HZ for p in panels)
     labels = [_label(p.name, backend) + (f" at {p.decision_hz} Hz" if rated else "")
-              for p in panels]
+              + (f" under {interlock}" if interlock != "image" else "") for p in panels]
     out.mkdir(parents=True, exist_ok=True)
     if names[-1] not in ("astar-apf", "astar-attract", "ompl") and backend == "rtl":
         print("accelerator: the exported Verilog runs under Icarus (cocotb) in the loop")

@@ -28,11 +28,12 @@ import sys
 import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 from armreflex.common.files import MODELS_ENV
+from armreflex.hw_model.interlock import INTERLOCK_CHOICES
 from armreflex.sim.metrics import EpisodeMetrics, aggregate
 from armreflex.sim.rates import (
     DEFAULT_DECISION_HZ,
@@ -46,6 +47,7 @@ from armreflex.sim.sensor import SensorConfig
 from armreflex.sim.world import World, WorldConfig
 from armreflex.sw.episode import make_planner, run_episode
 from armreflex.sw.planners import PlannerOptions
+from tqdm import tqdm
 
 logger = logging.getLogger(__name__)
 
@@ -99,13 +101,33 @@ def loop_decision_hz(decision_hz: int | None, scene: Scene,
     return scene.decision_hz or DEFAULT_DECISION_HZ
 
 
-def loop_options(options: PlannerOptions | None, decision_hz: int) -> PlannerOptions:
-    """``options`` (default: the deployed planner's) at the loop's decision rate."""
+def loop_options(options: PlannerOptions | None, decision_hz: int, interlock: str | None = None,
+                 scene: Scene | None = None) -> PlannerOptions:
+    """``options`` (default: the deployed planner's) at the loop's decision rate and interlock.
+
+    ``interlock`` (``--interlock``; None: the options' own, by default the image's)
+    and the scene's ``[interlock] min_closing_speed_mps`` (when above the options')
+    are the loop's interlock settings.
+
+    Raises
+    ------
+    ValueError
+        An ``interlock`` not in :data:`~armreflex.hw_model.interlock.INTERLOCK_CHOICES`.
+    """
     period = decision_period_s(decision_hz)
     options = options if options is not None else PlannerOptions()
-    if options.decision_period_s == period:
-        return options
-    return replace(options, decision_period_s=period)
+    changes: dict[str, Any] = {}
+    if options.decision_period_s != period:
+        changes["decision_period_s"] = period
+    if interlock is not None and interlock != options.interlock:
+        changes["interlock"] = interlock
+    floor = scene.min_closing_speed_mps if scene is not None else 0.0
+    if floor > options.min_closing_speed_mps:
+        changes["min_closing_speed_mps"] = floor
+    choice = changes.get("interlock", options.interlock)
+    if choice not in INTERLOCK_CHOICES:
+        raise ValueError(f"interlock {choice!r}: choose one of {', '.join(INTERLOCK_CHOICES)}")
+    return replace(options, **changes) if changes else options
 
 
 def _ignore_sigint() -> None:
@@ -151,21 +173,11 @@ def _run_chunk(planner_name: str, backend: str, scene_src: Scene | str,
     return out
 
 
-def evaluate(
-    planner: str,
-    scene: str,
-    *,
-    episodes: int,
-    seed: int,
-    backend: str = "float",
-    workers: int = 1,
-    progress: bool = True,
-    ray_address: str | None = None,
-    realtime: bool = False,
-    sensor: SensorConfig | None = None,
-    options: PlannerOptions | None = None,
-    decision_hz: int | None = None,
-) -> dict[str, Any]:
+def evaluate(planner: str, scene: str, *, episodes: int, seed: int, backend: str = "float",
+             workers: int = 1, progress: bool = True, ray_address: str | None = None,
+             realtime: bool = False, sensor: SensorConfig | None = None,
+             options: PlannerOptions | None = None, decision_hz: int | None = None,
+             interlock: str | None = None) -> dict[str, Any]:
     """Evaluate one planner on one scene over seeded episodes.
 
     Parameters
@@ -204,6 +216,10 @@ def evaluate(
     decision_hz : int, optional
         The loop's decision rate, Hz (default: :func:`loop_decision_hz`: the scene's,
         else 25). A learned planner refuses a rate it was not trained at.
+    interlock : {"image", "radii", "ssm"}, optional
+        The interlock the planner's image runs under (``--interlock``; default: the
+        options', by default the image's own), with the scene's closing-speed floor
+        (:func:`loop_options`).
 
     Returns
     -------
@@ -218,86 +234,128 @@ def evaluate(
     KeyboardInterrupt
         On SIGINT, after the worker processes are stopped.
     """
-    from tqdm import tqdm
+    workers = _check_counts(episodes, workers)
+    src = load_scene(scene)  # validate before forking workers
+    hz = loop_decision_hz(decision_hz, src, options)
+    options = loop_options(options, hz, interlock, src)
+    _probe(planner, backend, options)
+    job = _Job(planner, backend, src, realtime, sensor, options)
+    t0 = time.perf_counter()
+    results = _run(job, list(range(seed, seed + episodes)), workers, ray_address, progress)
+    engine = "ray" if ray_address is not None else f"local x{workers}"
+    return _summary(job, episodes, seed, engine, hz, time.perf_counter() - t0, results)
 
+
+def _run(job: _Job, seeds: list[int], workers: int, ray_address: str | None,
+         progress: bool) -> list[dict]:
+    """Every seed's row, in seed order: on Ray, in this process, or in worker processes."""
+    bar = tqdm(total=len(seeds), desc=f"{job.planner}@{job.scene.name}", disable=not progress,
+               unit="ep", file=sys.stderr)
+    try:
+        if ray_address is not None:
+            results = _run_ray(job, seeds, workers, ray_address, bar)
+        elif workers <= 1:
+            results = _run_serial(job, seeds, bar)
+        else:
+            results = _run_pool(job, seeds, workers, bar)
+    finally:
+        bar.close()
+    results.sort(key=lambda m: m["seed"])  # workers finish out of order
+    return results
+
+
+def _check_counts(episodes: int, workers: int) -> int:
+    """The workers to use (never more than ``episodes``); ``ValueError`` below 1."""
     if episodes < 1 or workers < 1:
         raise ValueError(
             f"evaluate: need episodes >= 1 and workers >= 1, got {episodes}, {workers}"
         )
     if workers > episodes:
         logger.info("%d workers for %d episodes: using %d", workers, episodes, episodes)
-        workers = episodes
+    return min(workers, episodes)
 
-    src = load_scene(scene)  # validate before forking workers
-    hz = loop_decision_hz(decision_hz, src, options)
-    options = loop_options(options, hz)
-    probe = make_planner(planner, backend, options=options)  # fail fast: models, rate
+
+def _probe(planner: str, backend: str, options: PlannerOptions) -> None:
+    """Build the planner once before any episode: missing models or a refused rate fail fast."""
+    probe = make_planner(planner, backend, options=options)
     close = getattr(probe, "close", None)
     if close is not None:
         close()
-    seeds = list(range(seed, seed + episodes))
-    t0 = time.perf_counter()
-    results: list[dict] = []
-    bar = tqdm(
-        total=episodes,
-        desc=f"{planner}@{src.name}",
-        disable=not progress,
-        unit="ep",
-        file=sys.stderr,
-    )
-    try:
-        if ray_address is not None:
-            from armreflex.common.distributed import ray_map
 
-            chunks = [seeds[j : j + RAY_CHUNK] for j in range(0, len(seeds), RAY_CHUNK)]
-            argsets = [(planner, backend, src, c, realtime, sensor, options) for c in chunks]
-            for part in ray_map(_run_chunk, argsets,
-                                ray_address, num_cpus=workers if workers > 1 else None,
-                                on_result=lambda part: bar.update(len(part))):
-                results.extend(part)
-        elif workers <= 1:  # one world and planner per chunk, as in a worker
-            for j in range(0, len(seeds), LOCAL_CHUNK):
-                part = _run_chunk(planner, backend, src.source, seeds[j : j + LOCAL_CHUNK],
-                                  realtime, sensor, options)
-                results.extend(part)
-                bar.update(len(part))
-        else:
-            chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
-            # many small chunks keep the bar moving and the workers balanced
-            small = [c[j : j + LOCAL_CHUNK] for c in chunks
-                     for j in range(0, len(c), LOCAL_CHUNK)]
-            pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
-            try:
-                futures = [pool.submit(_run_chunk, planner, backend, src.source, c, realtime,
-                                       sensor, options)
-                           for c in small]
-                for fut in futures:
-                    part = fut.result()
-                    results.extend(part)
-                    bar.update(len(part))
-            except BaseException:
-                _stop_workers(pool)
-                raise
-            pool.shutdown()
-    finally:
-        bar.close()
-    results.sort(key=lambda m: m["seed"])  # workers finish out of order
-    metrics = [episode_metrics(m) for m in results]
+
+def _summary(job: _Job, episodes: int, seed: int, engine: str, hz: int, wall_s: float,
+             results: list[dict]) -> dict[str, Any]:
+    """:func:`evaluate`'s result: the run's metadata, its aggregate and its rows."""
     return {
-        "planner": planner,
-        "scene": src.name,
-        "backend": backend,
-        "episodes": episodes,
-        "seed": seed,
-        "engine": "ray" if ray_address is not None else f"local x{workers}",
-        "realtime": realtime,
-        "decision_hz": hz,
-        "sensor": asdict(WorldConfig(decision_period_s=options.decision_period_s,
-                                     sensor=sensor).sensor_config),
-        "wall_time_s": round(time.perf_counter() - t0, 2),
-        "aggregate": aggregate(metrics),
+        "planner": job.planner, "scene": job.scene.name, "backend": job.backend,
+        "episodes": episodes, "seed": seed, "engine": engine, "realtime": job.realtime,
+        "decision_hz": hz, "interlock": job.options.interlock,
+        "sensor": asdict(WorldConfig(decision_period_s=job.options.decision_period_s,
+                                     sensor=job.sensor).sensor_config),
+        "wall_time_s": round(wall_s, 2),
+        "aggregate": aggregate([episode_metrics(m) for m in results]),
         "per_episode": results,
     }
+
+
+@dataclass(frozen=True)
+class _Job:
+    """What every chunk of one evaluation shares (the arguments of :func:`_run_chunk`)."""
+
+    planner: str
+    backend: str
+    scene: Scene
+    realtime: bool
+    sensor: SensorConfig | None
+    options: PlannerOptions
+
+
+def _run_ray(job: _Job, seeds: list[int], workers: int, address: str, bar: Any) -> list[dict]:
+    """The seeds as Ray tasks of :data:`RAY_CHUNK` seeds; the scene travels with each."""
+    # deferred: Ray (optional) is imported only for a Ray run
+    from armreflex.common.distributed import ray_map
+
+    chunks = [seeds[j : j + RAY_CHUNK] for j in range(0, len(seeds), RAY_CHUNK)]
+    argsets = [(job.planner, job.backend, job.scene, c, job.realtime, job.sensor, job.options)
+               for c in chunks]
+    results: list[dict] = []
+    for part in ray_map(_run_chunk, argsets, address, num_cpus=workers if workers > 1 else None,
+                        on_result=lambda part: bar.update(len(part))):
+        results.extend(part)
+    return results
+
+
+def _run_serial(job: _Job, seeds: list[int], bar: Any) -> list[dict]:
+    """The seeds in this process, one world and planner per chunk, as in a worker."""
+    results: list[dict] = []
+    for j in range(0, len(seeds), LOCAL_CHUNK):
+        part = _run_chunk(job.planner, job.backend, job.scene.source, seeds[j : j + LOCAL_CHUNK],
+                          job.realtime, job.sensor, job.options)
+        results.extend(part)
+        bar.update(len(part))
+    return results
+
+
+def _run_pool(job: _Job, seeds: list[int], workers: int, bar: Any) -> list[dict]:
+    """The seeds dealt out to ``workers`` processes in chunks of :data:`LOCAL_CHUNK`."""
+    chunks = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
+    # many small chunks keep the bar moving and the workers balanced
+    small = [c[j : j + LOCAL_CHUNK] for c in chunks for j in range(0, len(c), LOCAL_CHUNK)]
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
+    results: list[dict] = []
+    try:
+        futures = [pool.submit(_run_chunk, job.planner, job.backend, job.scene.source, c,
+                               job.realtime, job.sensor, job.options)
+                   for c in small]
+        for fut in futures:
+            part = fut.result()
+            results.extend(part)
+            bar.update(len(part))
+    except BaseException:
+        _stop_workers(pool)
+        raise
+    pool.shutdown()
+    return results
 
 
 _TABLE_COLUMNS = (

@@ -20,8 +20,10 @@ from pathlib import Path
 
 from armreflex.common.files import models_dir, write_atomic, write_json
 from armreflex.hw_model.image import AcceleratorImage, ImageError, load_image, random_image
-from armreflex.hw_model.interlock import InterlockConfig
+from armreflex.hw_model.interlock import INTERLOCK_CHOICES, image_under
 from armreflex.rtl.gateware.schedule import DEFAULT_LANES
+from armreflex.rtl.harness import vectors
+from armreflex.sim.kinematics import SPHERE_RADII_M
 from armreflex.sw.observation import OBS_DIM, OBS_LAYOUT_VERSION
 
 SHIPPED_IMAGE = "local_sac_image.npz"
@@ -29,7 +31,6 @@ SHIPPED_HIDDEN = (64, 64)
 RANDOM_SEED = 0
 
 
-INTERLOCK_CHOICES = ("image", "radii", "ssm")
 
 
 def default_image(path: str | None, interlock: str = "image",
@@ -70,25 +71,11 @@ def with_mode(img: AcceleratorImage, interlock: str) -> tuple[AcceleratorImage, 
     """``img`` under the interlock ``--interlock`` asks for, and a note (empty if unchanged).
 
     ``"ssm"`` gives an image of another mode the shipped SSM settings
-    (:class:`InterlockConfig`'s) with the arm's sphere radii and the image's
-    counts and slow factor; ``"radii"`` the shipped radii.
+    (:func:`armreflex.hw_model.interlock.shipped_config`, the one construction
+    the planners use too) with the arm's sphere radii and the image's counts and
+    slow factor; ``"radii"`` the shipped radii.
     """
-    if interlock not in INTERLOCK_CHOICES:
-        raise ValueError(f"--interlock {interlock!r}: choose one of {INTERLOCK_CHOICES}")
-    if interlock in ("image", img.interlock_mode):
-        return img, ""
-    counts = {"n_spheres": img.n_spheres, "n_obstacles": img.n_obstacles,
-              "slow_factor": img.interlock.slow_factor}
-    if interlock == "radii":
-        return img.with_interlock(InterlockConfig(**counts)), ", under the shipped radii"
-    from armreflex.sim.kinematics import SPHERE_RADII_M  # the arm model, for its radii
-
-    if img.n_spheres != len(SPHERE_RADII_M):
-        raise ValueError(f"--interlock ssm: the image has {img.n_spheres} spheres, the arm "
-                         f"model {len(SPHERE_RADII_M)}")
-    cfg = InterlockConfig(mode="ssm", sphere_radii_m=tuple(float(r) for r in SPHERE_RADII_M),
-                          **counts)
-    return img.with_interlock(cfg), ", under SSM (the shipped SSM settings)"
+    return image_under(img, interlock, sphere_radii_m=tuple(float(r) for r in SPHERE_RADII_M))
 
 
 def _shown(path: Path) -> str:
@@ -121,6 +108,7 @@ def _image_of(args: argparse.Namespace) -> tuple[AcceleratorImage, str]:
 
 
 def _export(args: argparse.Namespace) -> int:
+    # deferred: Amaranth (the export elaborates the gateware)
     from armreflex.rtl.flow.export import export_verilog
 
     img, note = _image_of(args)
@@ -131,8 +119,8 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _verify(args: argparse.Namespace) -> int:
+    # deferred: Amaranth and cocotb (the co-simulation runner)
     from armreflex.rtl.harness import runner as cosim
-    from armreflex.rtl.harness import vectors
 
     img, note = _image_of(args)
     print(f"using {note}")
@@ -149,6 +137,7 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
+    # deferred: Amaranth and the YoWASP flow (synthesis, place and route)
     from armreflex.rtl.flow import board, synth
 
     img, note = _image_of(args)
@@ -225,6 +214,7 @@ def _bounded_int(text: str, lo: int, hi: int, why: str) -> int:
 
 
 def _build(args: argparse.Namespace) -> int:
+    # deferred: Amaranth and the YoWASP flow (synthesis, place and route)
     from armreflex.rtl.flow import board
 
     img, note = _image_of(args)
@@ -268,6 +258,7 @@ def _board_args(args: argparse.Namespace, build: bool = False) -> tuple[list[int
     shipped report's packed seed): one placement makes a bitstream. ``hw
     report`` places ``board.DEFAULT_SEEDS`` for the median.
     """
+    # deferred: Amaranth (the flow's defaults live beside the gateware)
     from armreflex.rtl.flow.board import DEFAULT_BUILD_SEED, DEFAULT_SEEDS
     from armreflex.rtl.gateware.board_top import DEFAULT_SYS_CLK_HZ
 
@@ -279,6 +270,7 @@ def _board_args(args: argparse.Namespace, build: bool = False) -> tuple[list[int
 
 def _guard(func):
     def run(args: argparse.Namespace) -> int:
+        # deferred: Amaranth (the flow's and the runner's error types live beside it)
         from armreflex.rtl.flow.synth import SynthError
         from armreflex.rtl.harness.runner import CosimError
 

@@ -37,6 +37,9 @@ LABELS = {
     "sac-only": "SAC only (single layer)",
     "hrl-nointerlock": "HRL, no interlock",
     "astar-attract": "A* + attraction only",
+    "mpc": "MPC (LSTM prediction)",
+    "mpc-cv": "MPC (constant velocity)",
+    "mpc-oracle": "MPC oracle (true future; privileged)",
 }
 
 

@@ -1,8 +1,8 @@
 """The installed armreflex version, read from the package metadata.
 
-``armreflex`` itself is a PEP 420 namespace package with no module of its
-own, so it cannot carry ``__version__``; this module is where the version
-lives (``armreflex.app.version.__version__``, shown by ``armreflex --version``).
+The one place the version is read (``armreflex --version``); the package root
+re-exports it as ``armreflex.__version__``. It imports nothing of armreflex, so
+the CLI's ``--help`` and ``--version`` stay light.
 """
 
 from __future__ import annotations

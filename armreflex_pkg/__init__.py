@@ -18,8 +18,7 @@ holds only the root's ``__init__``.
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
-
+from armreflex.app.version import __version__
 from armreflex.training.registration import (
     END_TO_END_ENV_ID,
     GLOBAL_ENV_ID,
@@ -28,11 +27,5 @@ from armreflex.training.registration import (
 )
 
 __all__ = ["END_TO_END_ENV_ID", "GLOBAL_ENV_ID", "LOCAL_ENV_ID", "__version__"]
-
-try:
-    __version__: str = version("armreflex")
-    """The distribution's version (``pyproject.toml``'s ``project.version``)."""
-except PackageNotFoundError:  # a source tree on sys.path, not installed
-    __version__ = "0+unknown"
 
 register_envs()

@@ -26,8 +26,12 @@ Usage::
 
     python benchmarks/bench_decision.py [--episodes 10] [--seed 0] [--backends fixed float]
                                         [--rates 25 100]
-                                        [--baseline 16e28ee | --no-baseline] [--torch-lstm]
-                                        [--json out.json]
+                                        [--baseline 16e28ee | --baseline-tree DIR | --no-baseline]
+                                        [--tree DIR] [--torch-lstm] [--json out.json]
+
+``--tree DIR`` measures the package in ``DIR`` (a copy of the repository) instead of
+the installed checkout, and ``--baseline-tree DIR`` compares against one instead of a
+commit's worktree: a change not yet committed against the tree before it, in one run.
 
 ``--rates`` gives the decision rates (Hz) of the breakdown, 25 and 100 by default:
 at each, the world decides every ``1 / rate`` s with the joint-step bound scaled
@@ -391,11 +395,11 @@ def _baseline_tree(commit: str) -> Path:
     return tree
 
 
-def _measure_baseline(commit: str, backend: str, episodes: int, seed: int,
+def _measure_baseline(tree: Path, backend: str, episodes: int, seed: int,
                       rate_hz: int = 25) -> dict[str, float]:
-    tree = _baseline_tree(commit)
+    """:func:`measure` in a subprocess that imports ``armreflex`` from ``tree``."""
     with tempfile.NamedTemporaryFile(suffix=".json") as out:
-        cmd = [sys.executable, str(Path(__file__).resolve()), "--tree", str(tree),
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--tree", str(tree), "--child",
                "--backends", backend, "--episodes", str(episodes), "--seed", str(seed),
                "--rates", str(rate_hz), "--no-baseline", "--json", out.name]
         # old trees find models/ relative to the working directory
@@ -404,8 +408,7 @@ def _measure_baseline(commit: str, backend: str, episodes: int, seed: int,
         return json.loads(Path(out.name).read_text())["results"][_rate_key(backend, rate_hz)]
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmark and print the table (and JSON with ``--json``)."""
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
@@ -416,52 +419,81 @@ def main(argv: list[str] | None = None) -> int:
                    help="decision rates of the breakdown, Hz")
     p.add_argument("--baseline", default=BASELINE_COMMIT, help="commit to compare against")
     p.add_argument("--no-baseline", action="store_true", help="skip the baseline run")
-    p.add_argument("--tree", default=None, help=argparse.SUPPRESS)  # internal: import from here
+    p.add_argument("--baseline-tree", default=None,
+                   help="compare against the package in this folder (a copy of the repository, "
+                        "e.g. before an uncommitted change) instead of --baseline's commit")
+    p.add_argument("--tree", default=None,
+                   help="measure the package in this folder instead of the installed checkout")
+    p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)  # internal: JSON only
     p.add_argument("--json", default=None)
     p.add_argument("--mpc", action="store_true", help="add the sampling MPC's rows")
     p.add_argument("--mpc-only", action="store_true", help="only the MPC's rows")
     p.add_argument("--mpc-scenes", nargs="+", default=["dynamic-fast", "cluttered"])
     p.add_argument("--mpc-episodes", type=int, default=5)
-    args = p.parse_args(argv)
+    return p
+
+
+def _run_mpc(args: argparse.Namespace) -> dict[str, dict[str, float]]:
+    """The MPC's rows (``--mpc``), printed; the JSON too with ``--mpc-only``."""
+    mpc_rows = {sc: measure_mpc(sc, args.mpc_episodes, args.seed) for sc in args.mpc_scenes}
+    _print_mpc(mpc_rows, args.mpc_episodes, args.seed)
+    step = torch_step_compare()
+    mpc_rows["one roll-out step, K=64"] = step
+    print(f"one roll-out step, K = 64, CPU ms: forward kinematics + Jacobians numpy "
+          f"{step['fk_numpy_ms']:.3f}, torch {step['fk_torch_ms']:.3f}; damped "
+          f"pseudo-inverse numpy {step['pinv_numpy_ms']:.3f}, "
+          f"torch {step['pinv_torch_ms']:.3f}")
+    if args.mpc_only and args.json:
+        Path(args.json).write_text(json.dumps(
+            {"episodes": args.mpc_episodes, "seed": args.seed, "mpc": mpc_rows}, indent=2))
+    return mpc_rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print the table (and JSON with ``--json``)."""
+    args = _parser().parse_args(argv)
     if args.episodes < 1:
         print("error: --episodes must be at least 1", file=sys.stderr)
         return 2
     if args.tree:
-        _use_tree(Path(args.tree))
+        _use_tree(Path(args.tree).resolve())
     mpc_rows: dict[str, dict[str, float]] = {}
     if args.mpc or args.mpc_only:
         if args.mpc_episodes < 1:
             print("error: --mpc-episodes must be at least 1", file=sys.stderr)
             return 2
-        mpc_rows = {sc: measure_mpc(sc, args.mpc_episodes, args.seed) for sc in args.mpc_scenes}
-        _print_mpc(mpc_rows, args.mpc_episodes, args.seed)
-        step = torch_step_compare()
-        mpc_rows["one roll-out step, K=64"] = step
-        print(f"one roll-out step, K = 64, CPU ms: forward kinematics + Jacobians numpy "
-              f"{step['fk_numpy_ms']:.3f}, torch {step['fk_torch_ms']:.3f}; damped "
-              f"pseudo-inverse numpy {step['pinv_numpy_ms']:.3f}, "
-              f"torch {step['pinv_torch_ms']:.3f}")
+        mpc_rows = _run_mpc(args)
         if args.mpc_only:
-            if args.json:
-                Path(args.json).write_text(json.dumps(
-                    {"episodes": args.mpc_episodes, "seed": args.seed, "mpc": mpc_rows},
-                    indent=2))
             return 0
     res = {_rate_key(b, hz): measure(b, args.episodes, args.seed, rate_hz=hz)
            for hz in args.rates for b in args.backends}
-    if args.torch_lstm and not args.tree:
+    if args.torch_lstm and not args.child:
         res["fixed, torch LSTM"] = measure("fixed", args.episodes, args.seed, "torch")
     base = {}
-    if not args.no_baseline and not args.tree:
-        base = {_rate_key(b, hz): _measure_baseline(args.baseline, b, args.episodes, args.seed, hz)
+    base_name = args.baseline[:9]
+    if not args.no_baseline and not args.child:
+        if args.baseline_tree:
+            base_tree = Path(args.baseline_tree).resolve()
+            base_name = base_tree.name[:24]
+        else:
+            base_tree = _baseline_tree(args.baseline)
+        base = {_rate_key(b, hz): _measure_baseline(base_tree, b, args.episodes, args.seed, hz)
                 for hz in args.rates for b in args.backends}
     if args.json:
         Path(args.json).write_text(json.dumps(
             {"episodes": args.episodes, "seed": args.seed, "results": res,
-             "baseline": {"commit": args.baseline, "results": base}, "mpc": mpc_rows},
-            indent=2))
-    if args.tree:
+             "baseline": {"commit": args.baseline, "tree": args.baseline_tree, "results": base},
+             "mpc": mpc_rows}, indent=2))
+    if args.child:
         return 0
+    _print_table(args, res, base, base_name)
+    _print_targets(res, args.rates)
+    return 0
+
+
+def _print_table(args: argparse.Namespace, res: dict[str, dict[str, float]],
+                 base: dict[str, dict[str, float]], base_name: str) -> None:
+    """The breakdown of this tree and the baseline, and their ratio, on both clocks."""
     print(f"host decision latency, HRL on the dynamic scene, {args.episodes} episodes, "
           f"seeds {args.seed}..{args.seed + args.episodes - 1}, 1 torch thread, ms per decision "
           f"(load average {os.getloadavg()[0]:.2f} at the end)")
@@ -473,7 +505,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"-- {title}")
         print(f"{'run':<32}{'decisions':>10}" + "".join(f"{h:>12}" for h in heads))
         rows = [(f"{b} (this tree)", r) for b, r in res.items()]
-        rows += [(f"{b} ({args.baseline[:9]})", r) for b, r in base.items()]
+        rows += [(f"{b} ({base_name})", r) for b, r in base.items()]
         for name, r in rows:
             print(f"{name:<32}{r['decisions']:>10d}"
                   + "".join(f"{r[clock + c]:>12.3f}" for c in keys))
@@ -481,8 +513,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{b + ' ratio new/base':<32}{'':>10}" + "".join(
                 f"{res[b][clock + c] / base[b][clock + c]:>12.2f}"
                 if base[b][clock + c] > 0 else f"{'-':>12}" for c in keys))
-    _print_targets(res, args.rates)
-    return 0
 
 
 def _print_targets(res: dict[str, dict[str, float]], rates: list[int]) -> None:

@@ -13,10 +13,17 @@ environment variable, then the models packaged with armreflex
 :func:`cache_dir` is the user cache (``$XDG_CACHE_HOME/armreflex``, else
 ``~/.cache/armreflex``) for build products such as exported Verilog and
 compiled simulations.
+
+:func:`write_json` gzip-compresses a file whose name ends in ``.gz``, and
+:func:`read_text` / :func:`read_json` read one back: the repository keeps the
+experiments' per-episode rows as ``X.json.gz``, and a reader given ``X.json``
+reads ``X.json.gz`` when ``X.json`` itself is absent, so the commands and paths
+the documents cite keep working.
 """
 
 from __future__ import annotations
 
+import gzip
 import importlib.resources
 import json
 import os
@@ -29,7 +36,10 @@ FILE_MODE = 0o644
 MODELS_ENV = "ARMREFLEX_MODELS"
 CACHE_ENV = "XDG_CACHE_HOME"
 
-__all__ = ["FILE_MODE", "MODELS_ENV", "cache_dir", "models_dir", "write_atomic", "write_json"]
+GZIP_SUFFIX = ".gz"
+
+__all__ = ["FILE_MODE", "GZIP_SUFFIX", "MODELS_ENV", "cache_dir", "models_dir", "read_json",
+           "read_text", "write_atomic", "write_json"]
 
 
 def write_atomic(
@@ -90,8 +100,64 @@ def _json_default(o: Any) -> Any:
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> Path:
-    """Write ``obj`` as indented JSON through :func:`write_atomic` (numpy values allowed)."""
-    return write_atomic(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
+    """Write ``obj`` as indented JSON through :func:`write_atomic` (numpy values allowed).
+
+    A ``path`` ending in ``.gz`` is gzip-compressed (no timestamp in the header, so the
+    same ``obj`` always gives the same bytes).
+    """
+    text = json.dumps(obj, indent=2, default=_json_default) + "\n"
+    if str(path).endswith(GZIP_SUFFIX):
+        return write_atomic(path, gzip.compress(text.encode(), compresslevel=9, mtime=0))
+    return write_atomic(path, text)
+
+
+def read_text(path: str | os.PathLike) -> str:
+    """The UTF-8 text of a file, gzip-decompressed when its name ends in ``.gz``.
+
+    Parameters
+    ----------
+    path : path-like
+        The file. When it does not exist but ``<path>.gz`` does (a report committed
+        compressed), that file is read instead.
+
+    Returns
+    -------
+    str
+        The text.
+
+    Raises
+    ------
+    OSError
+        Neither file is readable, or a ``.gz`` file is not gzip or is cut off
+        (``gzip.BadGzipFile``).
+    UnicodeDecodeError
+        The bytes are not UTF-8.
+    """
+    path = Path(path)
+    if not path.exists() and path.suffix != GZIP_SUFFIX:
+        packed = path.with_name(path.name + GZIP_SUFFIX)
+        if packed.is_file():
+            path = packed
+    if path.suffix == GZIP_SUFFIX:
+        try:
+            with gzip.open(path, "rb") as f:
+                return f.read().decode()
+        except EOFError as exc:  # a cut-off stream: an unreadable file like any other
+            raise gzip.BadGzipFile(f"truncated gzip file ({exc})") from None
+    return path.read_text(encoding="utf-8")
+
+
+def read_json(path: str | os.PathLike) -> Any:
+    """The JSON value of a file, as :func:`read_text` finds and decompresses it.
+
+    Raises
+    ------
+    OSError, UnicodeDecodeError
+        As :func:`read_text`.
+    json.JSONDecodeError
+        The text is not JSON.
+    """
+    return json.loads(read_text(path))
 
 
 def models_dir(override: str | os.PathLike | None = None) -> Path:

@@ -29,7 +29,7 @@ export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
 models_with_lstm() {  # models_with_lstm LSTM DIR : a copy of models/ (top level) with LSTM
     mkdir -p "$2"
-    cp models/*.npz models/*.zip models/*.json "$2"/
+    cp models/*.npz models/*.json "$2"/  # policies and images: no SB3 .zip is kept
     cp "$1" "$2/lstm.pt"
     cp "$(dirname "$1")/lstm_manifest.json" "$2/lstm_manifest.json"
 }

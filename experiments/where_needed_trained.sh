@@ -83,7 +83,7 @@ step_ship() {
 
 models_with() {  # models_with SRC DST : a copy of models/ (top level) with SRC's NAME layer
     mkdir -p "$2"
-    cp models/*.npz models/*.zip models/*.json models/lstm.pt "$2"/
+    cp models/*.npz models/*.json models/lstm.pt "$2"/  # no SB3 .zip is kept
     cp "$1/$NAME.npz" "$1/${NAME}_image.npz" "$1/${NAME}_image.json" "$2"/
 }
 

@@ -33,7 +33,7 @@ match bit for bit.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -77,10 +77,6 @@ def valid_words(n_obstacles: int, mode: str = "radii") -> int:
     return -(-bits // 16)
 
 
-def _to_s16(v: np.ndarray) -> np.ndarray:
-    return np.where(v >= 1 << 15, v - (1 << 16), v)
-
-
 def encode_geometry(image: AcceleratorImage, spheres_int: np.ndarray, obstacles_int: np.ndarray,
                     valid: np.ndarray) -> np.ndarray:
     """Geometry words of one decision or a batch.
@@ -118,14 +114,19 @@ def encode_geometry(image: AcceleratorImage, spheres_int: np.ndarray, obstacles_
     return np.concatenate([s.reshape(*batch, 3 * S), o.reshape(*batch, 6 * M), vw], axis=-1)
 
 
+_BIT_WEIGHTS = np.int64(1) << np.arange(16, dtype=np.int64)
+
+
 def _valid_words(bits_in: np.ndarray) -> np.ndarray:
     """Pack (..., n) valid bits into ceil(n/16) int16 words, bit b of word w = point 16w + b."""
     batch, n = bits_in.shape[:-1], bits_in.shape[-1]
     nvw = -(-n // 16)
     bits = np.zeros((*batch, 16 * nvw), dtype=np.int64)
     bits[..., :n] = bits_in
-    weights = np.int64(1) << np.arange(16, dtype=np.int64)
-    return _to_s16((bits.reshape(*batch, nvw, 16) * weights).sum(axis=-1))
+    # an exact integer sum of distinct powers of two (< 2**16), then read as int16
+    words = bits.reshape(*batch, nvw, 16) @ _BIT_WEIGHTS
+    words -= (words >> 15) << 16
+    return words
 
 
 def _valid_bits(vw: np.ndarray, n: int) -> np.ndarray:
@@ -232,6 +233,25 @@ def decode_geometry(image: AcceleratorImage, geo: np.ndarray
 
 
 @dataclass(frozen=True)
+class _Parts:
+    """One request's interlock inputs: the integers its geometry words encode.
+
+    Attributes
+    ----------
+    image : AcceleratorImage
+        The image they were quantised for (:func:`reply_of` uses them for it only).
+    arrays : tuple of ndarray
+        :func:`~armreflex.hw_model.interlock.interlock`'s ``(spheres, obstacles, valid)``
+        (radii) or :func:`~armreflex.hw_model.interlock.ssm_interlock`'s ``(spheres,
+        sphere_reach, obstacles, obstacle_reach, valid)`` (SSM), each with a batch
+        axis of one; read-only, as the request's words.
+    """
+
+    image: AcceleratorImage
+    arrays: tuple[np.ndarray, ...]
+
+
+@dataclass(frozen=True)
 class Request:
     """One decision's input words.
 
@@ -245,6 +265,9 @@ class Request:
 
     obs: np.ndarray
     geo: np.ndarray
+    # quantize_request's integer interlock inputs (_Parts), so that reply_of does not decode
+    # the words just encoded; not an init field: dataclasses.replace drops it
+    _parts: _Parts | None = field(default=None, init=False, repr=False, compare=False)
 
     def to_bytes(self) -> bytes:
         """The request on a byte stream: ``[n_obs, n_geo, obs…, geo…]``, int64 LE."""
@@ -330,6 +353,65 @@ class Reply:
         return cls(w[REPLY_HEADER_WORDS:], status, int(w[1]), cycles)
 
 
+def _geometry_ints(image: AcceleratorImage, spheres_m: np.ndarray, obstacles_m: np.ndarray,
+                   valid: np.ndarray, sphere_vel_mps: np.ndarray | None,
+                   obstacle_vel_mps: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    """The integer interlock inputs of :func:`quantize_geometry`, in the encoder's order.
+
+    Radii: ``(spheres, obstacles, valid)``, the arguments of :func:`encode_geometry`;
+    SSM: those of :func:`encode_ssm_geometry`.
+    """
+    if image.ssm is None:
+        sph = np.asarray(spheres_m, dtype=np.float64)
+        ob = np.asarray(obstacles_m, dtype=np.float64)
+        batch = sph.shape[:-2]
+        if sph.ndim < 2 or ob.ndim != len(batch) + 3 or ob.shape[:len(batch)] != batch \
+                or sph.shape[-1] != 3 or ob.shape[-1] != 3:
+            # the shapes do not stack: each quantised on its own (encode_geometry says why)
+            return (il.quantize_positions(image, sph), il.quantize_positions(image, ob), valid)
+        # both in one quantisation (the same elementwise values), then apart
+        n_s = sph.shape[-2]
+        q = il.quantize_positions(image, np.concatenate(
+            [sph, ob.reshape(*batch, -1, ob.shape[-1])], axis=-2))
+        return q[..., :n_s, :], q[..., n_s:, :].reshape(ob.shape), valid
+    if sphere_vel_mps is None or obstacle_vel_mps is None:
+        raise ValueError("quantize_geometry: an SSM image needs sphere_vel_mps and "
+                         "obstacle_vel_mps")
+    ob = np.asarray(obstacles_m, dtype=np.float64)
+    return (il.quantize_positions(image, spheres_m),
+            il.quantize_reach(image, sphere_vel_mps, "sphere"),
+            il.quantize_positions(image, ob[..., 0, :, :]),
+            il.quantize_reach(image, obstacle_vel_mps, "obstacle"),
+            np.asarray(valid, dtype=bool)[..., 0, :])
+
+
+def _encode_ints(image: AcceleratorImage, ints: tuple[np.ndarray, ...]) -> np.ndarray:
+    """The geometry words of :func:`_geometry_ints`' arrays.
+
+    :func:`encode_geometry`'s (:func:`encode_ssm_geometry`'s) words without its
+    int16 range checks: quantised values are saturated to int16. Arrays of
+    other shapes go to the encoder, which refuses them naming the shapes.
+    """
+    S, M = image.n_spheres, image.n_obstacles
+    if image.ssm is None:
+        s, o, v = ints
+        v = np.asarray(v, dtype=bool)
+        batch = s.shape[:-2]
+        if s.shape[-2:] != (S, 3) or o.shape != (*batch, 2, M, 3) or v.shape != (*batch, 2, M):
+            return encode_geometry(image, s, o, v)
+        cols = (s.reshape(*batch, 3 * S), o.reshape(*batch, 6 * M),
+                _valid_words(v.reshape(*batch, 2 * M)))
+    else:
+        s, w, o, u, v = ints
+        batch = s.shape[:-2]
+        if s.shape[-2:] != (S, 3) or w.shape != s.shape or o.shape != (*batch, M, 3) \
+                or u.shape != o.shape or v.shape != (*batch, M):
+            return encode_ssm_geometry(image, s, w, o, u, v)
+        cols = (s.reshape(*batch, 3 * S), w.reshape(*batch, 3 * S), o.reshape(*batch, 3 * M),
+                u.reshape(*batch, 3 * M), _valid_words(v))
+    return np.concatenate(cols, axis=-1)
+
+
 def quantize_geometry(image: AcceleratorImage, spheres_m: np.ndarray, obstacles_m: np.ndarray,
                       valid: np.ndarray, sphere_vel_mps: np.ndarray | None = None,
                       obstacle_vel_mps: np.ndarray | None = None) -> np.ndarray:
@@ -355,18 +437,8 @@ def quantize_geometry(image: AcceleratorImage, spheres_m: np.ndarray, obstacles_
     -------
     ndarray of int64 (..., image_geometry_length(image))
     """
-    sph = il.quantize_positions(image, spheres_m)
-    if image.ssm is None:
-        return encode_geometry(image, sph, il.quantize_positions(image, obstacles_m), valid)
-    if sphere_vel_mps is None or obstacle_vel_mps is None:
-        raise ValueError("quantize_geometry: an SSM image needs sphere_vel_mps and "
-                         "obstacle_vel_mps")
-    ob = np.asarray(obstacles_m, dtype=np.float64)
-    return encode_ssm_geometry(
-        image, sph, il.quantize_reach(image, sphere_vel_mps, "sphere"),
-        il.quantize_positions(image, ob[..., 0, :, :]),
-        il.quantize_reach(image, obstacle_vel_mps, "obstacle"),
-        np.asarray(valid, dtype=bool)[..., 0, :])
+    return _encode_ints(image, _geometry_ints(image, spheres_m, obstacles_m, valid,
+                                              sphere_vel_mps, obstacle_vel_mps))
 
 
 def quantize_request(image: AcceleratorImage, obs: np.ndarray, spheres_m: np.ndarray,
@@ -393,11 +465,22 @@ def quantize_request(image: AcceleratorImage, obs: np.ndarray, spheres_m: np.nda
     Returns
     -------
     Request
+        Its words are read-only. It also carries the integer interlock inputs,
+        so that :func:`reply_of` answers it without decoding its geometry.
     """
     x = mlp.quantize_input(image, np.asarray(obs, dtype=np.float64)[None])[0]
-    geo = quantize_geometry(image, spheres_m, obstacles_m, valid, sphere_vel_mps,
-                            obstacle_vel_mps)
-    return Request(x, geo)
+    ints = _geometry_ints(image, spheres_m, obstacles_m, valid, sphere_vel_mps,
+                          obstacle_vel_mps)
+    geo = _encode_ints(image, ints)
+    req = Request(x, geo)
+    x.setflags(write=False)
+    geo.setflags(write=False)
+    if geo.ndim == 1:  # one decision (the interlock's batch of one)
+        arrays = (*(a[None] for a in ints[:-1]), np.asarray(ints[-1], dtype=bool)[None])
+        for a in arrays:
+            a.setflags(write=False)
+        object.__setattr__(req, "_parts", _Parts(image, arrays))
+    return req
 
 
 def interlock_of(image: AcceleratorImage, geo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -465,7 +548,17 @@ def reply_of(image: AcceleratorImage, request: Request, actor_int: np.ndarray | 
     -------
     (Reply, ndarray of int64 (D_L,))
     """
-    y = None if actor_int is None else np.asarray(actor_int, dtype=np.int64)[None]
-    out = evaluate(image, request.obs[None], request.geo[None], y)
-    return (Reply(out["action"][0], il.Status(int(out["status"][0])), int(out["min_d2"][0])),
-            out["actor"][0])
+    parts = request._parts
+    if parts is None or parts.image is not image:
+        y = None if actor_int is None else np.asarray(actor_int, dtype=np.int64)[None]
+        out = evaluate(image, request.obs[None], request.geo[None], y)
+        return (Reply(out["action"][0], il.Status(int(out["status"][0])),
+                      int(out["min_d2"][0])), out["actor"][0])
+    # quantize_request's request: evaluate's answer from the integers it encoded
+    # (interlock_of would decode them back) and the actor's one-vector form
+    y = mlp.forward_one(image, request.obs) if actor_int is None else np.asarray(
+        actor_int, dtype=np.int64)
+    rule = il.interlock if image.ssm is None else il.ssm_interlock
+    status, min_d2 = rule(image, *parts.arrays)
+    action = il.gate(image, y[None], status)[0]
+    return Reply(action, il.Status(int(status[0])), int(min_d2[0])), y

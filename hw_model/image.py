@@ -413,6 +413,54 @@ def load_image(path: str | os.PathLike, *, allow_weak_interlock: bool = False
         inconsistent shapes, out-of-range values, or a weakened interlock.
     """
     src = str(path)
+    arrays = _read_arrays(path, src)
+    header, version = _verified_header(arrays, src)
+    net = _network_arrays(header, arrays, src)
+    L = len(net["weights"])
+    residual = _residual_fields(header, src, version)
+    ssm = _ssm_field(header, src, version)
+    extra = header.get("extra", {})
+    desc = header.get("description", "")
+    if not isinstance(extra, dict) or not isinstance(desc, str):
+        raise ImageError(f"{src}: header fields 'extra'/'description' have the wrong type")
+    img = AcceleratorImage(
+        obs_layout_version=_int(header, "obs_layout_version", src, 0, 1 << 30),
+        weights=net["weights"],
+        biases=net["biases"],
+        act_frac=_int_list(header, "act_frac", src, L + 1, 0, 15),
+        w_frac=_int_list(header, "w_frac", src, L, 0, 15),
+        lut=net["lut"],
+        action_frac=_int(header, "action_frac", src, 0, 15),
+        action_max_rad=_float(header, "action_max_rad", src),
+        action_limit=_int(header, "action_limit", src, 0, fmt.INT16_MAX),
+        input_scale=net["input_scale"],
+        input_offset=net["input_offset"],
+        n_spheres=_int(header, "n_spheres", src, 1, 64),
+        n_obstacles=_int(header, "n_obstacles", src, 1, 64),
+        pos_frac=_int(header, "pos_frac", src, 0, 15),
+        stop_sq=tuple(_int_list(header, "stop_sq", src, 2, 0, (1 << D2_BITS) - 1)),
+        slow_sq=tuple(_int_list(header, "slow_sq", src, 2, 0, (1 << D2_BITS) - 1)),
+        slow_factor=_int(header, "slow_factor", src, 0, 1 << SLOW_FRAC),
+        description=desc,
+        acc_bits=_int(header, "acc_bits", src, 1, 64),
+        extra=extra,
+        ssm=ssm,
+        **residual,
+    )
+    validate(img, src)
+    if not allow_weak_interlock:
+        check_interlock_strength(img, src)
+    return img
+
+
+def _read_arrays(path: str | os.PathLike, src: str) -> dict[str, np.ndarray]:
+    """Every array of the ``.npz`` file at ``path``, read without pickles.
+
+    Raises
+    ------
+    ImageError
+        The file is unreadable or not an intact npz archive.
+    """
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
@@ -427,6 +475,22 @@ def load_image(path: str | os.PathLike, *, allow_weak_interlock: bool = False
         raise ImageError(f"{src}: not a readable npz archive ({reason})") from None
     except Exception as exc:  # zlib/struct errors from corrupted members
         raise ImageError(f"{src}: corrupted npz archive ({type(exc).__name__})") from None
+    return arrays
+
+
+def _verified_header(arrays: dict[str, np.ndarray], src: str) -> tuple[dict, int]:
+    """The JSON header popped from ``arrays``, its version checked and its SHA-256 verified.
+
+    Returns
+    -------
+    (dict, int)
+        The header without its ``sha256`` field, and its format version.
+
+    Raises
+    ------
+    ImageError
+        No or malformed header, an unsupported version, or a checksum mismatch.
+    """
     if "header" not in arrays:
         raise ImageError(f"{src}: no 'header' array")
     blob = arrays.pop("header")
@@ -442,7 +506,24 @@ def load_image(path: str | os.PathLike, *, allow_weak_interlock: bool = False
         raise ImageError(f"{src}: header field 'sha256' is missing")
     if _digest(header, arrays) != stored_sha:
         raise ImageError(f"{src}: SHA-256 mismatch (file corrupted or edited)")
+    return header, version
 
+
+def _network_arrays(header: dict, arrays: dict[str, np.ndarray], src: str) -> dict:
+    """The network's arrays, checked against the header's layer sizes and number formats.
+
+    Returns
+    -------
+    dict
+        ``weights`` and ``biases`` (lists, one per layer), ``lut``, ``input_scale``
+        and ``input_offset``, in the dtypes :class:`AcceleratorImage` holds.
+
+    Raises
+    ------
+    ImageError
+        Bad layer sizes, other number formats or rounding, an array of the wrong
+        dtype or shape, or an unexpected array.
+    """
     sizes = header.get("layer_sizes")
     if (
         not isinstance(sizes, list)
@@ -471,40 +552,8 @@ def load_image(path: str | os.PathLike, *, allow_weak_interlock: bool = False
     expected |= {"lut", "input_scale", "input_offset"}
     if set(arrays) != expected:
         raise ImageError(f"{src}: unexpected arrays {sorted(set(arrays) - expected)}")
-    residual = _residual_fields(header, src, version)
-    ssm = _ssm_field(header, src, version)
-    extra = header.get("extra", {})
-    desc = header.get("description", "")
-    if not isinstance(extra, dict) or not isinstance(desc, str):
-        raise ImageError(f"{src}: header fields 'extra'/'description' have the wrong type")
-    img = AcceleratorImage(
-        obs_layout_version=_int(header, "obs_layout_version", src, 0, 1 << 30),
-        weights=weights,
-        biases=biases,
-        act_frac=_int_list(header, "act_frac", src, L + 1, 0, 15),
-        w_frac=_int_list(header, "w_frac", src, L, 0, 15),
-        lut=lut,
-        action_frac=_int(header, "action_frac", src, 0, 15),
-        action_max_rad=_float(header, "action_max_rad", src),
-        action_limit=_int(header, "action_limit", src, 0, fmt.INT16_MAX),
-        input_scale=scale.astype(np.float64),
-        input_offset=offset.astype(np.float64),
-        n_spheres=_int(header, "n_spheres", src, 1, 64),
-        n_obstacles=_int(header, "n_obstacles", src, 1, 64),
-        pos_frac=_int(header, "pos_frac", src, 0, 15),
-        stop_sq=tuple(_int_list(header, "stop_sq", src, 2, 0, (1 << D2_BITS) - 1)),
-        slow_sq=tuple(_int_list(header, "slow_sq", src, 2, 0, (1 << D2_BITS) - 1)),
-        slow_factor=_int(header, "slow_factor", src, 0, 1 << SLOW_FRAC),
-        description=desc,
-        acc_bits=_int(header, "acc_bits", src, 1, 64),
-        extra=extra,
-        ssm=ssm,
-        **residual,
-    )
-    validate(img, src)
-    if not allow_weak_interlock:
-        check_interlock_strength(img, src)
-    return img
+    return {"weights": weights, "biases": biases, "lut": lut,
+            "input_scale": scale.astype(np.float64), "input_offset": offset.astype(np.float64)}
 
 
 def check_interlock_strength(img: AcceleratorImage, src: str = "image") -> None:
@@ -966,26 +1015,14 @@ def _pick_frac(max_abs: float, bits: int, cap: int) -> int:
 
 
 def image_from_float(
-    weights: list[np.ndarray],
-    biases: list[np.ndarray],
-    obs_layout_version: int,
-    input_scale: np.ndarray | float = 4096.0,
-    input_offset: np.ndarray | float = 0.0,
-    *,
+    weights: list[np.ndarray], biases: list[np.ndarray], obs_layout_version: int,
+    input_scale: np.ndarray | float = 4096.0, input_offset: np.ndarray | float = 0.0, *,
     interlock: InterlockConfig = InterlockConfig(),  # noqa: B008 - frozen, immutable
-    n_spheres: int | None = None,
-    n_obstacles: int | None = None,
-    pos_frac: int = 12,
-    hidden_frac: int | list[int] = 10,
-    z_frac: int = 12,
-    lut_bits: int = 12,
-    action_max_rad: float = 0.1,
-    action_frac: int = 15,
-    calibration_x: np.ndarray | None = None,
-    w_frac: list[int] | None = None,
-    description: str = "",
-    residual_gain: float = 0.0,
-    residual_index: int = -1,
+    n_spheres: int | None = None, n_obstacles: int | None = None, pos_frac: int = 12,
+    hidden_frac: int | list[int] = 10, z_frac: int = 12, lut_bits: int = 12,
+    action_max_rad: float = 0.1, action_frac: int = 15,
+    calibration_x: np.ndarray | None = None, w_frac: list[int] | None = None,
+    description: str = "", residual_gain: float = 0.0, residual_index: int = -1,
 ) -> AcceleratorImage:
     """Quantise a float MLP (ReLU hidden layers, ``action_max·tanh`` output) into an image.
 
@@ -1041,6 +1078,43 @@ def image_from_float(
     -------
     AcceleratorImage
     """
+    Ws, bs, scale, offset = _float_layers(weights, biases, input_scale, input_offset)
+    residual = _residual_params(residual_gain, residual_index, scale.size, Ws[-1].shape[0],
+                                scale, offset, action_max_rad, action_frac)
+    amp = action_max_rad * residual["residual_gain"] if residual else action_max_rad
+    net = _quantize_layers(Ws, bs, scale, offset, hidden_frac, z_frac, calibration_x, w_frac)
+    cfg = _interlock_config(interlock, n_spheres, n_obstacles)
+    img = AcceleratorImage(
+        obs_layout_version=int(obs_layout_version), **net,
+        lut=tanh_lut(lut_bits, z_frac, action_frac, amp), action_frac=action_frac,
+        action_max_rad=float(action_max_rad),
+        action_limit=round(action_max_rad * (1 << action_frac)), input_scale=scale,
+        input_offset=offset, pos_frac=int(pos_frac), **_interlock_fields(cfg, pos_frac),
+        description=description, **residual)
+    validate(img, "image_from_float")
+    return img
+
+
+INPUT_FRAC = 12
+"""Fraction bits of the int16 input format (``act_frac[0]`` of every image made here)."""
+
+
+def _float_layers(weights: list[np.ndarray], biases: list[np.ndarray],
+                  input_scale: np.ndarray | float, input_offset: np.ndarray | float
+                  ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray, np.ndarray]:
+    """Float64 copies of the layers, checked, and the input scaling over the input width.
+
+    Returns
+    -------
+    (list of ndarray, list of ndarray, ndarray, ndarray)
+        The weights, the flattened biases, ``input_scale`` and ``input_offset``
+        broadcast to ``(D,)``.
+
+    Raises
+    ------
+    ImageError
+        Mismatched or empty lists, a bad shape or a non-finite value.
+    """
     if len(weights) != len(biases) or not weights:
         raise ImageError("image_from_float: need matching, non-empty weight and bias lists")
     Ws = [np.asarray(w, dtype=np.float64) for w in weights]
@@ -1049,49 +1123,88 @@ def image_from_float(
         if w.ndim != 2 or b.shape != (w.shape[0],) or not (np.all(np.isfinite(w))
                                                            and np.all(np.isfinite(b))):
             raise ImageError(f"image_from_float: layer {i} has bad shape or non-finite values")
-    L, D = len(Ws), Ws[0].shape[1]
+    D = Ws[0].shape[1]
     scale = np.broadcast_to(np.asarray(input_scale, dtype=np.float64), (D,)).copy()
     offset = np.broadcast_to(np.asarray(input_offset, dtype=np.float64), (D,)).copy()
-    residual = _residual_params(residual_gain, residual_index, D, Ws[-1].shape[0], scale, offset,
-                                action_max_rad, action_frac)
-    amp = action_max_rad * residual["residual_gain"] if residual else action_max_rad
-    f_in = 12
+    return Ws, bs, scale, offset
+
+
+def _quantize_layers(Ws: list[np.ndarray], bs: list[np.ndarray], scale: np.ndarray,
+                     offset: np.ndarray, hidden_frac: int | list[int], z_frac: int,
+                     calibration_x: np.ndarray | None, w_frac: list[int] | None) -> dict:
+    """The integer layers of :func:`image_from_float`, the input scaling folded into the first.
+
+    Returns
+    -------
+    dict
+        ``weights``, ``biases``, ``act_frac`` and ``w_frac``, as
+        :class:`AcceleratorImage` takes them.
+    """
+    f_in = INPUT_FRAC
     # fold the input scaling: x_eff = (x*scale + offset)/2^f_in
     w0 = Ws[0] * (float(1 << f_in) / scale)[None, :]
     b0 = bs[0] - w0 @ (offset / float(1 << f_in))
     Ws, bs = [w0, *Ws[1:]], [b0, *bs[1:]]
+    hfrac = _hidden_fracs(Ws, bs, scale, offset, hidden_frac, calibration_x)
+    act_frac = [f_in, *hfrac, z_frac]
+    w_int, b_int, wfracs = [], [], []
+    for i in range(len(Ws)):
+        if w_frac is not None:
+            wf = int(w_frac[i])
+        else:
+            wf = _auto_weight_frac(Ws[i], bs[i], act_frac[i], act_frac[i + 1])
+        w_int.append(fmt.quantize_float(Ws[i], wf, fmt.WEIGHT_BITS).astype(np.int16))
+        b_q = fmt.quantize_float(bs[i], act_frac[i] + wf, fmt.BIAS_BITS)
+        b_int.append(b_q.astype(np.int32))
+        wfracs.append(wf)
+    return {"weights": w_int, "biases": b_int, "act_frac": act_frac, "w_frac": wfracs}
+
+
+def _hidden_fracs(Ws: list[np.ndarray], bs: list[np.ndarray], scale: np.ndarray,
+                  offset: np.ndarray, hidden_frac: int | list[int],
+                  calibration_x: np.ndarray | None) -> list[int]:
+    """Fraction bits of the hidden activations: ``hidden_frac``, or from the calibration.
+
+    With ``calibration_x`` each hidden layer gets the most fraction bits that
+    keep 1.25 times its largest calibrated activation in range; ``Ws`` and
+    ``bs`` are the layers with the input scaling folded in.
+    """
+    L = len(Ws)
     if isinstance(hidden_frac, int):
         hfrac = [hidden_frac] * (L - 1)
     else:
         hfrac = [int(v) for v in hidden_frac]
     if calibration_x is not None and L > 1:
-        h = (np.asarray(calibration_x, dtype=np.float64) * scale + offset) / float(1 << f_in)
+        h = (np.asarray(calibration_x, dtype=np.float64) * scale + offset) / float(1 << INPUT_FRAC)
         hfrac = []
         for i in range(L - 1):
             h = np.maximum(h @ Ws[i].T + bs[i], 0.0)
             hfrac.append(_pick_frac(max(float(np.max(np.abs(h))), 1e-9) * 1.25, fmt.ACT_BITS, 13))
-    act_frac = [f_in, *hfrac, z_frac]
-    w_int, b_int, wfracs = [], [], []
-    for i in range(L):
-        if w_frac is not None:
-            wf = int(w_frac[i])
-            w_int.append(fmt.quantize_float(Ws[i], wf, fmt.WEIGHT_BITS).astype(np.int16))
-            b_q = fmt.quantize_float(bs[i], act_frac[i] + wf, fmt.BIAS_BITS)
-            b_int.append(b_q.astype(np.int32))
-            wfracs.append(wf)
-            continue
-        wf = _pick_frac(max(float(np.max(np.abs(Ws[i]))), 1e-12), fmt.WEIGHT_BITS, 15)
-        acc_frac = act_frac[i] + wf
-        while acc_frac - act_frac[i + 1] < 0 and wf < 15:
-            wf += 1  # keep the shift non-negative (weights tiny)
-            acc_frac = act_frac[i] + wf
-        bmax = float(np.max(np.abs(bs[i]))) if bs[i].size else 0.0
-        while bmax * (1 << acc_frac) > (1 << 31) - 1 and wf > 0:
-            wf -= 1
-            acc_frac = act_frac[i] + wf
-        wfracs.append(wf)
-        w_int.append(fmt.quantize_float(Ws[i], wf, fmt.WEIGHT_BITS).astype(np.int16))
-        b_int.append(fmt.quantize_float(bs[i], acc_frac, fmt.BIAS_BITS).astype(np.int32))
+    return hfrac
+
+
+def _auto_weight_frac(w: np.ndarray, b: np.ndarray, frac_in: int, frac_out: int) -> int:
+    """The weight fraction bits of one layer when none are given.
+
+    The most that fit the weights, raised while the accumulator would need a
+    negative shift to the output format (tiny weights), then lowered while the
+    bias does not fit the 32-bit accumulator.
+    """
+    wf = _pick_frac(max(float(np.max(np.abs(w))), 1e-12), fmt.WEIGHT_BITS, 15)
+    acc_frac = frac_in + wf
+    while acc_frac - frac_out < 0 and wf < 15:
+        wf += 1  # keep the shift non-negative (weights tiny)
+        acc_frac = frac_in + wf
+    bmax = float(np.max(np.abs(b))) if b.size else 0.0
+    while bmax * (1 << acc_frac) > (1 << 31) - 1 and wf > 0:
+        wf -= 1
+        acc_frac = frac_in + wf
+    return wf
+
+
+def _interlock_config(interlock: InterlockConfig, n_spheres: int | None,
+                      n_obstacles: int | None) -> InterlockConfig:
+    """``interlock`` with the sphere and obstacle counts overridden where given."""
     cfg = interlock
     try:
         if n_spheres is not None:
@@ -1100,30 +1213,14 @@ def image_from_float(
             cfg = replace(cfg, n_obstacles=int(n_obstacles))
     except ValueError as exc:
         raise ImageError(f"image_from_float: {exc}") from None
-    img = AcceleratorImage(
-        obs_layout_version=int(obs_layout_version),
-        weights=w_int,
-        biases=b_int,
-        act_frac=act_frac,
-        w_frac=wfracs,
-        lut=tanh_lut(lut_bits, z_frac, action_frac, amp),
-        action_frac=action_frac,
-        action_max_rad=float(action_max_rad),
-        action_limit=round(action_max_rad * (1 << action_frac)),
-        input_scale=scale,
-        input_offset=offset,
-        n_spheres=cfg.n_spheres,
-        n_obstacles=cfg.n_obstacles,
-        pos_frac=int(pos_frac),
-        stop_sq=cfg.stop_sq(pos_frac),
-        slow_sq=cfg.slow_sq(pos_frac),
-        slow_factor=cfg.slow_factor_q15,
-        description=description,
-        ssm=cfg.ssm_fields(int(pos_frac)),
-        **residual,
-    )
-    validate(img, "image_from_float")
-    return img
+    return cfg
+
+
+def _interlock_fields(cfg: InterlockConfig, pos_frac: int) -> dict:
+    """The interlock's fields of :class:`AcceleratorImage` at ``pos_frac`` position bits."""
+    return {"n_spheres": cfg.n_spheres, "n_obstacles": cfg.n_obstacles,
+            "stop_sq": cfg.stop_sq(pos_frac), "slow_sq": cfg.slow_sq(pos_frac),
+            "slow_factor": cfg.slow_factor_q15, "ssm": cfg.ssm_fields(int(pos_frac))}
 
 
 def _residual_params(gain: float, index: int, obs_dim: int, act_dim: int, scale: np.ndarray,

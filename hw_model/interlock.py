@@ -82,9 +82,15 @@ SSM_MAX_TIME_S = 1.0
 SSM_MAX_SPEED_MPS = 5.0
 SSM_PRODUCT_BITS = 35  # Q·L and c, signed
 
-__all__ = ["D2_BITS", "D2_NONE", "MODES", "SLOW_FRAC", "STATUS_OK", "STATUS_SLOW", "STATUS_STOP",
-           "InterlockConfig", "SsmFields", "Status", "gate", "interlock", "quantize_positions",
-           "quantize_reach", "ssm_interlock", "weakness"]
+__all__ = ["D2_BITS", "D2_NONE", "INTERLOCK_CHOICES", "MODES", "SLOW_FRAC", "STATUS_OK",
+           "STATUS_SLOW", "STATUS_STOP", "InterlockConfig", "SsmFields", "Status", "gate",
+           "image_under", "interlock", "quantize_positions", "quantize_reach", "shipped_config",
+           "ssm_interlock", "weakness"]
+INTERLOCK_CHOICES = ("image", *MODES)
+"""What ``--interlock`` takes: the image's own interlock, or one of :data:`MODES`."""
+REACTION_PERIODS = 2
+"""SSM's ``T_r`` in decision periods (:func:`shipped_config`): a change is sensed up to one
+period late, and the step then in flight runs one more period before the next decision."""
 
 
 class Status(IntEnum):
@@ -448,6 +454,103 @@ def weakness(cfg: InterlockConfig, pos_frac: int,
     if cfg.slow_factor_q15 > ref.slow_factor_q15:
         return f"slow_factor = {cfg.slow_factor:g} is above the shipped {ref.slow_factor:g}"
     return None
+
+
+def shipped_config(mode: str, *, n_spheres: int, n_obstacles: int, slow_factor: float = 0.5,
+                   sphere_radii_m: tuple[float, ...] = (), decision_period_s: float | None = None,
+                   min_closing_speed_mps: float = 0.0) -> InterlockConfig:
+    """The shipped interlock of ``mode``: the one construction of an SSM configuration.
+
+    ``"radii"``: :class:`InterlockConfig`'s radii with these counts and slow factor.
+    ``"ssm"``: its SSM defaults with the arm's sphere radii, the reaction time
+    ``T_r = max(0.02 s, REACTION_PERIODS × decision_period_s)`` (the default
+    0.02 s is two 100 Hz periods, so a slower loop only widens the margin) and
+    the closing-speed floor ``min_closing_speed_mps`` (a scene's setting; ISO
+    13855 takes 1.6 m/s for a hand). Radii have no closing speed: the floor is
+    ignored there.
+
+    Parameters
+    ----------
+    mode : {"radii", "ssm"}
+    n_spheres, n_obstacles : int
+        S and M (the image's).
+    slow_factor : float
+        The slow gate's factor (the image's).
+    sphere_radii_m : tuple of float
+        SSM: the arm's sphere radii (``armreflex.sim.kinematics.SPHERE_RADII_M``), one per sphere.
+    decision_period_s : float, optional
+        SSM: the loop's decision period, s (None: the default ``T_r``).
+    min_closing_speed_mps : float
+        SSM: the closing-speed floor, m/s (0: none).
+
+    Returns
+    -------
+    InterlockConfig
+
+    Raises
+    ------
+    ValueError
+        An unknown mode, or SSM radii that do not match ``n_spheres`` (one line).
+    """
+    if mode not in MODES:
+        raise ValueError(f"interlock {mode!r}: choose one of {MODES}")
+    counts = {"n_spheres": n_spheres, "n_obstacles": n_obstacles, "slow_factor": slow_factor}
+    if mode == "radii":
+        return InterlockConfig(**counts)
+    if len(sphere_radii_m) != n_spheres:
+        raise ValueError(f"interlock 'ssm': the image has {n_spheres} spheres, the arm model "
+                         f"{len(sphere_radii_m)}")
+    reaction = InterlockConfig.reaction_time_s
+    if decision_period_s is not None:
+        reaction = max(reaction, round(REACTION_PERIODS * float(decision_period_s), 6))
+    return InterlockConfig(mode="ssm", sphere_radii_m=tuple(float(r) for r in sphere_radii_m),
+                           reaction_time_s=reaction,
+                           min_closing_speed_mps=float(min_closing_speed_mps), **counts)
+
+
+def image_under(image: AcceleratorImage, choice: str, *, sphere_radii_m: tuple[float, ...],
+                decision_period_s: float | None = None, min_closing_speed_mps: float = 0.0
+                ) -> tuple[AcceleratorImage, str]:
+    """``image`` under the interlock ``choice`` asks for, and a note (empty if unchanged).
+
+    ``"image"`` keeps the image's own interlock; a mode the image already has keeps
+    it too; another mode gives the image :func:`shipped_config`'s (its counts and
+    slow factor). A closing-speed floor above an SSM image's own is applied
+    (it never lowers one).
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+    choice : {"image", "radii", "ssm"}
+        :data:`INTERLOCK_CHOICES`.
+    sphere_radii_m, decision_period_s, min_closing_speed_mps
+        As :func:`shipped_config`'s.
+
+    Returns
+    -------
+    (AcceleratorImage, str)
+
+    Raises
+    ------
+    ValueError
+        An unknown choice or a configuration that does not fit the image (one line).
+    """
+    if choice not in INTERLOCK_CHOICES:
+        raise ValueError(f"--interlock {choice!r}: choose one of {INTERLOCK_CHOICES}")
+    img, note = image, ""
+    if choice not in ("image", image.interlock_mode):
+        cfg = shipped_config(choice, n_spheres=image.n_spheres, n_obstacles=image.n_obstacles,
+                             slow_factor=image.interlock.slow_factor,
+                             sphere_radii_m=tuple(sphere_radii_m),
+                             decision_period_s=decision_period_s)
+        img = image.with_interlock(cfg)
+        note = (", under the shipped radii" if choice == "radii"
+                else ", under SSM (the shipped SSM settings)")
+    own = img.interlock
+    if own.mode == "ssm" and min_closing_speed_mps > own.min_closing_speed_mps:
+        img = img.with_interlock(replace(own, min_closing_speed_mps=float(min_closing_speed_mps)))
+        note += f", closing-speed floor {min_closing_speed_mps:g} m/s"
+    return img, note
 
 
 def quantize_positions(image: AcceleratorImage, pos_m: np.ndarray) -> np.ndarray:

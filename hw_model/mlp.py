@@ -34,6 +34,8 @@ and ``residual_shift = 0``, so ``h_j = x[i + j]`` and the add is exact.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 from armreflex.hw_model import formats as fmt
 from armreflex.hw_model.image import AcceleratorImage
@@ -57,10 +59,16 @@ def quantize_input(image: AcceleratorImage, x_float: np.ndarray) -> np.ndarray:
     x = np.asarray(x_float, dtype=np.float64)
     if x.shape[-1] != image.obs_dim:
         raise ValueError(f"observation has {x.shape[-1]} values, image expects {image.obs_dim}")
-    if not np.all(np.isfinite(x)):
+    if not np.isfinite(x).all():
         raise ValueError("observation contains NaN or Inf")
-    v = np.floor(x * image.input_scale + image.input_offset + 0.5)
-    return np.clip(v, fmt.INT16_MIN, fmt.INT16_MAX).astype(np.int64)
+    v = x * image.input_scale
+    v += image.input_offset  # the same operations in the same order, in place
+    v += 0.5
+    np.floor(v, out=v)
+    # np.clip's values (v is finite) without its wrapper: this runs every decision
+    np.maximum(v, fmt.INT16_MIN, out=v)
+    np.minimum(v, fmt.INT16_MAX, out=v)
+    return v.astype(np.int64)
 
 
 def _check_int16(x: np.ndarray, what: str) -> np.ndarray:
@@ -164,6 +172,142 @@ def forward_int(image: AcceleratorImage, x_int: np.ndarray) -> np.ndarray:
         Action in the action format (``action_frac`` fraction bits, rad).
     """
     return forward_layers(image, x_int)[-1]
+
+
+EXACT_FLOAT_BOUND = float(1 << 53)
+"""Integers of smaller magnitude are exact in float64, and so is every sum of them
+that stays below it."""
+
+
+class _FastActor:
+    """:func:`forward_int` of one image on one input vector, in float64 holding integers.
+
+    Built once per image (:func:`fast_actor`): the weights cast to float64 and
+    transposed, each layer's bias with its rounding constant folded in, and the
+    shifts as power-of-two factors. Every value is an integer (or, after the
+    factor, an integer over a power of two) below ``2**53`` in magnitude, so each
+    float64 operation is exact and the result is :func:`forward_int`'s, bit for
+    bit (``tests/test_hw_model.py`` checks it):
+
+    * ``a @ W.T``: products of two int16 values (``< 2**30``) summed over at most
+      the fan-in; the constructor checks that every row's worst case, plus its
+      bias and rounding constant, stays below ``2**53``, whatever order BLAS
+      adds in (else :func:`fast_actor` gives None and the caller takes
+      :func:`forward_int`);
+    * ``round_shift(acc, s)`` is ``floor((acc + 2**(s-1)) · 2**-s)``: the sum is
+      exact, the scaling by a power of two is exact, and ``floor`` is exact;
+    * ``relu(sat16(v))`` is ``min(max(v, 0), 32767)``, ``sat16`` of the output
+      layer ``min(max(v, -32768), 32767)``;
+    * the table index ``(z >> (16 - lut_bits)) + 2**(lut_bits - 1)`` is
+      ``floor(z · 2**(lut_bits - 16))`` plus the offset; the residual term and the
+      clip run in int64 as :func:`residual_term` defines them.
+    """
+
+    def __init__(self, image: AcceleratorImage) -> None:
+        self.obs_dim = image.obs_dim
+        self.layers: list[tuple[np.ndarray, np.ndarray, float, float]] = []
+        shifts = image.shifts
+        self.exact = True
+        for i in range(image.n_layers):
+            w = np.asarray(image.weights[i], dtype=np.int64)
+            b = np.asarray(image.biases[i], dtype=np.int64)
+            rc = fmt.rounding_constant(shifts[i])
+            worst = np.abs(w).sum(axis=1) * (1 << 15) + np.abs(b) + rc
+            self.exact &= bool(w.size == 0 or worst.max() < EXACT_FLOAT_BOUND)
+            lo = 0.0 if i < image.n_layers - 1 else float(fmt.INT16_MIN)
+            self.layers.append((np.ascontiguousarray(w.T, dtype=np.float64),
+                                b.astype(np.float64) + float(rc), 2.0 ** -shifts[i], lo))
+        bits = image.lut_bits
+        self.lut = np.asarray(image.lut, dtype=np.int64)
+        self.lut_scale = 2.0 ** (bits - fmt.ACT_BITS)
+        self.lut_offset = 1 << (bits - 1)
+        self.residual = image.residual_slice if image.residual else None
+        self.residual_mul = int(image.residual_mul)
+        self.residual_shift = int(image.residual_shift)
+        self.limit = int(image.action_limit)
+
+    def __call__(self, x_int: np.ndarray) -> np.ndarray:
+        """The actor output (int64, (D_L,)) of one int16 input vector (int64, (D_0,)).
+
+        ``x_int`` is not checked: the caller quantised it (:func:`quantize_input`).
+        """
+        a = x_int.astype(np.float64)
+        maximum, minimum, floor = np.maximum, np.minimum, np.floor
+        for wt, bias, scale, lo in self.layers:
+            acc = a @ wt
+            acc += bias
+            acc *= scale
+            floor(acc, out=acc)
+            maximum(acc, lo, out=acc)
+            minimum(acc, fmt.INT16_MAX, out=acc)
+            a = acc
+        a *= self.lut_scale
+        floor(a, out=a)
+        y = self.lut[a.astype(np.intp) + self.lut_offset]
+        if self.residual is not None:
+            h = x_int[self.residual] * self.residual_mul
+            if self.residual_shift:
+                h += fmt.rounding_constant(self.residual_shift)
+                h >>= self.residual_shift
+            y += h
+        maximum(y, -self.limit, out=y)
+        minimum(y, self.limit, out=y)
+        return y
+
+
+_FAST: dict[int, tuple[weakref.ref, tuple, _FastActor, tuple]] = {}
+
+
+def fast_actor(image: AcceleratorImage) -> _FastActor | None:
+    """The per-decision form of :func:`forward_int` for ``image`` (cached), or None.
+
+    The cache holds one :class:`_FastActor` per live image, keyed by the image
+    and the identity of its weight, bias and table arrays (an array replaced,
+    or :func:`dataclasses.replace`, builds a new one). The arrays it was built
+    from are made read-only, so an in-place edit after the first decision
+    fails loudly instead of leaving a stale cache. None when the image's
+    sums could leave float64's exact range (:class:`_FastActor`): the caller
+    takes :func:`forward_int`.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        The actor.
+
+    Returns
+    -------
+    _FastActor or None
+    """
+    key = (*map(id, image.weights), *map(id, image.biases), id(image.lut))
+    hit = _FAST.get(id(image))
+    if hit is not None and hit[0]() is image and hit[1] == key:
+        actor = hit[2]
+    else:
+        actor = _FastActor(image)
+        arrays = (*image.weights, *image.biases, image.lut)
+        for a in arrays:
+            if isinstance(a, np.ndarray):
+                a.setflags(write=False)
+        ident = id(image)
+        ref = weakref.ref(image, lambda _, ident=ident: _FAST.pop(ident, None))
+        # the arrays are kept with the key, so that no other array can take one's id
+        _FAST[ident] = (ref, key, actor, arrays)
+    return actor if actor.exact else None
+
+
+def forward_one(image: AcceleratorImage, x_int: np.ndarray) -> np.ndarray:
+    """:func:`forward_int` of one quantised input vector (D_0,) → (D_L,), the fast way.
+
+    Bit for bit ``forward_int(image, x_int[None])[0]`` (:class:`_FastActor`),
+    with the image's float64 weights cast once (:func:`fast_actor`) and no
+    intermediate kept. ``x_int`` must be int16 values, as :func:`quantize_input`
+    gives (they are not checked here).
+    """
+    actor = fast_actor(image)
+    x = np.asarray(x_int, dtype=np.int64)
+    if actor is None:
+        return forward_int(image, x[None])[0]
+    return actor(x)
 
 
 def dequantize_action(image: AcceleratorImage, y_int: np.ndarray) -> np.ndarray:

@@ -26,6 +26,11 @@ if [[ $# -eq 0 ]]; then
   echo "error: give at least one MODEL.zip" >&2; exit 2
 fi
 for model in "$@"; do
+  if [[ ! -f $model && -f ${model%.zip}.npz ]]; then  # a shipped model: no SB3 zip is kept
+    echo "error: $model: no such model file (the repository keeps only its policy" \
+      "${model%.zip}.npz; retrain it with scripts/train_all.sh, see docs/training.md)" >&2
+    exit 2
+  fi
   [[ -f $model ]] || { echo "error: $model: no such model file" >&2; exit 2; }
 done
 printf '| candidate |'; printf ' %s |' "${SCENES[@]}"; printf '\n|---|'

@@ -159,16 +159,35 @@ def _rz(theta: float) -> np.ndarray:
 
 _DH_CONST = [(float(DH_D[i]), float(DH_A[i]), math.cos(DH_ALPHA[i]), math.sin(DH_ALPHA[i]))
              for i in range(6)]
+_EYE4 = np.eye(4)
 
 
-def _dh_all(qs: list[float]) -> np.ndarray:
-    """The six :func:`_dh` matrices at once (one array build; the same values)."""
-    rows = []
-    for theta, (d, a, ca, sa) in zip(qs, _DH_CONST, strict=True):
-        ct, st = math.cos(theta), math.sin(theta)
-        rows.append([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st],
-                     [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]])
-    return np.array(rows)
+def _trig(qs: list[float]) -> tuple[list[float], list[float]]:
+    """``cos`` and ``sin`` of each joint angle, by libm (``math``), not numpy's SIMD loops."""
+    return [math.cos(t) for t in qs], [math.sin(t) for t in qs]
+
+
+def _dh_all(qs: list[float], trig: tuple[list[float], list[float]] | None = None) -> np.ndarray:
+    """The six :func:`_dh` matrices at once (one array build; the same values).
+
+    ``trig``: :func:`_trig` of ``qs``, when the caller already has it.
+    """
+    cos, sin = _trig(qs) if trig is None else trig
+    flat: list[float] = []
+    for ct, st, (d, a, ca, sa) in zip(cos, sin, _DH_CONST, strict=True):
+        flat += (ct, -st * ca, st * sa, a * ct, st, ct * ca, -ct * sa, a * st,
+                 0.0, sa, ca, d, 0.0, 0.0, 0.0, 1.0)
+    return np.array(flat).reshape(6, 4, 4)
+
+
+def _chain(A: np.ndarray) -> np.ndarray:
+    """``T_0 … T_6`` from the six DH matrices: ``T_{i+1} = T_i A_i``, each product into place."""
+    frames = np.empty((7, 4, 4))
+    frames[0] = _EYE4
+    matmul = np.matmul
+    for i in range(6):
+        matmul(frames[i], A[i], out=frames[i + 1])
+    return frames
 
 
 def dh_frames(q: np.ndarray) -> np.ndarray:
@@ -185,12 +204,15 @@ def dh_frames(q: np.ndarray) -> np.ndarray:
         ``T_0`` (identity) to ``T_6`` (flange).
     """
     q = np.asarray(q, dtype=np.float64).reshape(6)
-    A = _dh_all(q.tolist())
-    frames = np.empty((7, 4, 4))
-    frames[0] = np.eye(4)
-    for i in range(6):
-        frames[i + 1] = frames[i] @ A[i]
-    return frames
+    return _chain(_dh_all(q.tolist()))
+
+
+def _link_frames(frames: np.ndarray, trig: tuple[list[float], list[float]]) -> np.ndarray:
+    """:func:`link_frames` from the DH frames and the joints' :func:`_trig`."""
+    flat: list[float] = []
+    for c, s in zip(*trig, strict=True):
+        flat += (c, -s, 0.0, 0.0, s, c, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    return frames[:6] @ np.array(flat).reshape(6, 4, 4)
 
 
 def link_frames(q: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
@@ -208,18 +230,30 @@ def link_frames(q: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
     ndarray, shape (6, 4, 4)
     """
     q = np.asarray(q, dtype=np.float64).reshape(6)
-    T = dh_frames(q) if frames is None else frames
-    rz = np.zeros((6, 4, 4))
-    qs = q.tolist()  # math.cos/sin, as _dh_all: libm, not numpy's SIMD loops
-    c = np.array([math.cos(t) for t in qs])
-    s = np.array([math.sin(t) for t in qs])
-    rz[:, 0, 0] = c
-    rz[:, 0, 1] = -s
-    rz[:, 1, 0] = s
-    rz[:, 1, 1] = c
-    rz[:, 2, 2] = 1.0
-    rz[:, 3, 3] = 1.0
-    return T[:6] @ rz
+    trig = _trig(q.tolist())
+    T = _chain(_dh_all(q.tolist(), trig)) if frames is None else frames
+    return _link_frames(T, trig)
+
+
+def arm_frames(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`dh_frames` and :func:`link_frames` at ``q``, each joint's cosine and sine taken once.
+
+    Parameters
+    ----------
+    q : ndarray, shape (6,)
+        Joint angles, rad.
+
+    Returns
+    -------
+    frames : ndarray, shape (7, 4, 4)
+        ``dh_frames(q)``, bit for bit.
+    links : ndarray, shape (6, 4, 4)
+        ``link_frames(q, frames)``, bit for bit.
+    """
+    qs = np.asarray(q, dtype=np.float64).reshape(6).tolist()
+    trig = _trig(qs)
+    frames = _chain(_dh_all(qs, trig))
+    return frames, _link_frames(frames, trig)
 
 
 def fk_dh(q: np.ndarray) -> np.ndarray:

@@ -23,6 +23,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from armreflex.sim.rates import REFERENCE_PERIOD_S
 
 
 class MotionOracle:
@@ -33,7 +34,7 @@ class MotionOracle:
     physics_dt_s : float
         The world's physics step, s.
     steps_per_decision : int
-        Physics steps per decision.
+        Physics steps per look-ahead step (:meth:`for_world`).
     """
 
     def __init__(self, physics_dt_s: float, steps_per_decision: int) -> None:
@@ -44,9 +45,12 @@ class MotionOracle:
         self.steps_per_decision = int(steps_per_decision)
 
     @classmethod
-    def for_world(cls, world: Any) -> MotionOracle:
-        """The oracle of ``world``'s rates (``world.config``)."""
-        return cls(world.config.physics_dt_s, world.config.physics_steps_per_decision)
+    def for_world(cls, world: Any, step_s: float = REFERENCE_PERIOD_S) -> MotionOracle:
+        """The oracle of ``world``'s physics (``world.config``), looking ahead in steps of
+        ``step_s`` (the MPC's 40 ms plan step at every decision rate; at 25 Hz one
+        decision, at 100 Hz the targeted models then re-aim every 40 ms, not every 10)."""
+        steps = round(step_s / world.config.physics_dt_s)
+        return cls(world.config.physics_dt_s, steps)
 
     def future_positions(self, world: Any, arm_path_m: np.ndarray) -> np.ndarray:
         """The moving obstacles' true centres now and after each of the next decisions.

@@ -12,6 +12,10 @@ A scene file (see ``sim/scenes/*.toml`` for commented examples) holds::
     decision_hz = 25                 # decision rate, Hz (armreflex.sim.rates; default 25;
                                      # --decision-hz overrides it)
 
+    [interlock]                      # optional: the SSM interlock's settings in this scene
+    min_closing_speed_mps = 1.6      # closing-speed floor, m/s (ISO 13855's hand; default 0:
+                                     # none; read under --interlock ssm, the radii have none)
+
     [sampling]
     start_region = [[x0, y0, z0], [x1, y1, z1]]     # EE start box, m, world frame
     goal_region  = [[x0, y0, z0], [x1, y1, z1]]     # EE goal box
@@ -110,8 +114,11 @@ _TOP_KEYS = {
     "dynamic_obstacles",
     "belts",
     "world",
+    "interlock",
 }
 _WORLD_KEYS = {"decision_hz"}
+_INTERLOCK_KEYS = {"min_closing_speed_mps"}
+MAX_CLOSING_SPEED_MPS = 5.0  # hw_model.interlock.SSM_MAX_SPEED_MPS, the image bound
 _SAMPLING_KEYS = {
     "start_region",
     "goal_region",
@@ -228,6 +235,8 @@ class Scene:
         The scene's decision rate, Hz (``[world] decision_hz``); None: the default
         (:data:`armreflex.sim.rates.DEFAULT_DECISION_HZ`). An explicit ``--decision-hz``
         overrides it.
+    min_closing_speed_mps : float
+        SSM's closing-speed floor, m/s (``[interlock] min_closing_speed_mps``; 0: none).
     """
 
     name: str
@@ -240,6 +249,7 @@ class Scene:
     sampling: Sampling
     belts: tuple[np.ndarray, ...] = field(default_factory=tuple)
     decision_hz: int | None = None
+    min_closing_speed_mps: float = 0.0
 
 
 @dataclass
@@ -424,6 +434,18 @@ def parse_scene(data: dict[str, Any], source: str) -> Scene:
     tl = data.get("time_limit_s")
     time_limit = None if tl is None else c.number(tl, "time_limit_s", gt=0.0, hi=MAX_TIME_LIMIT_S)
 
+    sampling = _parse_sampling(c, data)
+    static, dynamic = _parse_obstacles(c, data)
+    cnt = _parse_count(c, data, len(dynamic))
+    belts = _parse_belts(c, data)
+    return Scene(
+        name, source, desc, time_limit, static, dynamic, (cnt[0], cnt[1]), sampling, tuple(belts),
+        _parse_world(c, data.get("world", {})), _parse_interlock(c, data.get("interlock", {})),
+    )
+
+
+def _parse_sampling(c: _Checker, data: dict[str, Any]) -> Sampling:
+    """The scene's ``[sampling]`` table: the start and goal regions (reachable) and limits."""
     if "sampling" not in data:
         raise c.fail("sampling", "missing (needs start_region and goal_region)")
     st = c.table(data["sampling"], "sampling", _SAMPLING_KEYS)
@@ -444,7 +466,7 @@ def parse_scene(data: dict[str, Any], source: str) -> Scene:
             "sampling.max_tries",
             f"expected an integer in [1, {MAX_SAMPLING_TRIES}], got {max_tries!r}",
         )
-    sampling = Sampling(
+    return Sampling(
         start_region,
         goal_region,
         c.number(st.get("min_start_goal_m", 0.4), "sampling.min_start_goal_m", lo=0.0),
@@ -452,6 +474,13 @@ def parse_scene(data: dict[str, Any], source: str) -> Scene:
         max_tries,
     )
 
+
+def _parse_obstacles(c: _Checker, data: dict[str, Any]
+                     ) -> tuple[tuple[StaticObstacle, ...], tuple[DynamicObstacle, ...]]:
+    """The scene's static and dynamic obstacles, each list capped.
+
+    A dynamic obstacle's motion without ``bounds`` takes the scene's ``dynamic_bounds``.
+    """
     db = data.get("dynamic_bounds")
     default_bounds = None if db is None else c.box(db, "dynamic_bounds")
     raw_static = data.get("static_obstacles", [])
@@ -463,21 +492,32 @@ def parse_scene(data: dict[str, Any], source: str) -> Scene:
             raise c.fail(k, f"{len(v)} obstacles, above the cap of {MAX_OBSTACLES}")
     static = tuple(_parse_static(c, o, i) for i, o in enumerate(raw_static))
     dynamic = tuple(_parse_dynamic(c, o, i, default_bounds) for i, o in enumerate(raw_dynamic))
+    return static, dynamic
 
-    cnt = data.get("dynamic_count", [len(dynamic), len(dynamic)])
+
+def _parse_count(c: _Checker, data: dict[str, Any], n_dynamic: int) -> list[int]:
+    """``dynamic_count``: how many of the ``n_dynamic`` dynamic obstacles an episode draws.
+
+    ``[low, high]``; an integer ``n`` is ``[n, n]``; by default all of them.
+    """
+    cnt = data.get("dynamic_count", [n_dynamic, n_dynamic])
     if isinstance(cnt, int) and not isinstance(cnt, bool):
         cnt = [cnt, cnt]
     if (
         not isinstance(cnt, list)
         or len(cnt) != 2
         or not all(isinstance(x, int) and not isinstance(x, bool) for x in cnt)
-        or not 0 <= cnt[0] <= cnt[1] <= len(dynamic)
+        or not 0 <= cnt[0] <= cnt[1] <= n_dynamic
     ):
         raise c.fail(
             "dynamic_count",
-            f"expected [low, high] with 0 <= low <= high <= {len(dynamic)}, got {cnt!r}",
+            f"expected [low, high] with 0 <= low <= high <= {n_dynamic}, got {cnt!r}",
         )
+    return cnt
 
+
+def _parse_belts(c: _Checker, data: dict[str, Any]) -> tuple[np.ndarray, ...]:
+    """The scene's conveyor belts (capped): each one's path of 2 or more points, m."""
     belts_raw = data.get("belts", [])
     belts = []
     if not isinstance(belts_raw, list):
@@ -490,10 +530,7 @@ def parse_scene(data: dict[str, Any], source: str) -> Scene:
         if not isinstance(pts, list) or not 2 <= len(pts) <= MAX_PATH_POINTS:
             raise c.fail(f"belts[{i}].path", f"expected 2 to {MAX_PATH_POINTS} points [x, y, z]")
         belts.append(np.stack([c.vec3(p, f"belts[{i}].path[{j}]") for j, p in enumerate(pts)]))
-    return Scene(
-        name, source, desc, time_limit, static, dynamic, (cnt[0], cnt[1]), sampling, tuple(belts),
-        _parse_world(c, data.get("world", {})),
-    )
+    return tuple(belts)
 
 
 def _parse_world(c: _Checker, raw: Any) -> int | None:
@@ -505,6 +542,13 @@ def _parse_world(c: _Checker, raw: Any) -> int | None:
         return check_decision_hz(t["decision_hz"], "decision_hz")
     except RateError as e:
         raise c.fail("world.decision_hz", str(e).partition(": ")[2]) from None
+
+
+def _parse_interlock(c: _Checker, raw: Any) -> float:
+    """The scene's ``[interlock]`` table: SSM's closing-speed floor, m/s (0 when not set)."""
+    t = c.table(raw, "interlock", _INTERLOCK_KEYS)
+    return c.number(t.get("min_closing_speed_mps", 0.0), "interlock.min_closing_speed_mps",
+                    lo=0.0, hi=MAX_CLOSING_SPEED_MPS)
 
 
 def list_scenes() -> list[str]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 from armreflex.sim import geometry
@@ -97,8 +97,7 @@ class WorldState:
     table_point_m: np.ndarray
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
+        for v in vars(self).values():  # the fields (a frozen dataclass without slots)
             if isinstance(v, np.ndarray):
                 v.setflags(write=False)
 
@@ -118,17 +117,20 @@ def _moving_clearance(
     Analytic against the capsules ``a``–``b``; PyBullet where the base might be nearer.
     """
     dist, arm_pts, obs_pts = out
-    dmin, _, cp, sp = geometry.nearest_capsule_points(
-        a, b, geometry.CAPSULE_RADII_M, pos[moving], radii[moving]
-    )
-    base_lb = geometry.base_lower_bound(pos[moving], radii[moving])
-    for j, k in enumerate(moving):
-        if base_lb[j] <= dmin[j]:  # the base might be nearer: ask PyBullet (truth)
-            dist[k], arm_pts[k], obs_pts[k] = closest(int(k))
-        elif dmin[j] > CLEARANCE_QUERY_M:
-            arm_pts[k], obs_pts[k] = ee, pos[k]
-        else:
-            dist[k], arm_pts[k], obs_pts[k] = dmin[j], cp[j], sp[j]
+    centres, r = pos[moving], radii[moving]
+    dmin, _, cp, sp = geometry.nearest_capsule_points(a, b, geometry.CAPSULE_RADII_M, centres, r)
+    ask = geometry.base_lower_bound(centres, r) <= dmin  # the base might be nearer
+    far = dmin > CLEARANCE_QUERY_M
+    far &= ~ask
+    near = ~far
+    near &= ~ask
+    k = moving[near]  # the analytic distance and points
+    dist[k], arm_pts[k], obs_pts[k] = dmin[near], cp[near], sp[near]
+    k = moving[far]  # beyond the query distance: the flange and the obstacle centre
+    arm_pts[k] = ee
+    obs_pts[k] = centres[far]
+    for k in moving[ask].tolist():  # PyBullet (truth)
+        dist[k], arm_pts[k], obs_pts[k] = closest(k)
 
 
 def build_snapshot(arm: UR5Arm, field: ObstacleField, sensor: ObstacleSensor,
@@ -156,12 +158,12 @@ def build_snapshot(arm: UR5Arm, field: ObstacleField, sensor: ObstacleSensor,
     WorldState
     """
     q = arm.q.copy()
-    frames = kin.dh_frames(q)
-    links = kin.link_frames(q, frames)
+    frames, links = kin.arm_frames(q)  # each joint's cos and sin once
     spheres, sphere_r = kin.spheres_at(links)
     ee, quat = arm.flange()
-    pos = np.vstack([field.static_pos, sensor.positions])  # what the sensor reports
-    vel = np.vstack([np.zeros_like(field.static_pos), sensor.velocities])
+    # what the sensor reports (np.vstack's values: both are (n, 3) already)
+    pos = np.concatenate([field.static_pos, sensor.positions])
+    vel = np.concatenate([np.zeros_like(field.static_pos), sensor.velocities])
     radii = field.radii.copy()
     dyn = field.dynamic_mask.copy()
     n = len(pos)

@@ -167,11 +167,28 @@ def apf_step(
     -------
     ndarray (6,), rad.
     """
-    # every reduction below is the one np.linalg.norm / np.clip would do (the same
-    # values bit for bit), without their per-call wrappers: this runs every decision
+    # every reduction below and in its helpers is the one np.linalg.norm / np.clip would
+    # do (the same values bit for bit), without their per-call wrappers: this runs every
+    # decision
     g = gains or _DEFAULT_GAINS
     q = np.asarray(q, dtype=np.float64)
     ee = np.asarray(ee, dtype=np.float64)
+    dq, frames = _attraction(g, q, ee, waypoint, frames)
+    a, away, d, d0, live = _repulsion_pairs(g, arm_points, obstacle_points, table)
+    near = np.flatnonzero((d < d0) & live)
+    if len(near):
+        dq = dq + _faded_repulsion(g, q, ee, goal, a, away, d, d0, near, frames, spheres_m)
+    return np.minimum(np.maximum(dq, -max_dq_rad), max_dq_rad)
+
+
+def _attraction(g: APFGains, q: np.ndarray, ee: np.ndarray, waypoint: np.ndarray,
+                frames: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The attractive joint step of :func:`apf_step`, and the DH frames at ``q``.
+
+    The Cartesian step ``k_att·(waypoint − EE)``, capped at ``max_step_m``,
+    through the damped pseudo-inverse of the flange Jacobian. ``frames`` are
+    computed when not given.
+    """
     step = g.k_att * (np.asarray(waypoint, dtype=np.float64) - ee)
     norm = math.sqrt(step.dot(step))
     if norm > g.max_step_m:
@@ -179,7 +196,23 @@ def apf_step(
     if frames is None:
         frames = kinematics.dh_frames(q)
     J = kinematics.position_jacobian(q, frames)
-    dq = J.T @ np.linalg.solve(J @ J.T + _DAMPING, step)
+    return J.T @ np.linalg.solve(J @ J.T + _DAMPING, step), frames
+
+
+def _repulsion_pairs(g: APFGains, arm_points: np.ndarray, obstacle_points: np.ndarray,
+                     table: tuple[np.ndarray, np.ndarray] | None
+                     ) -> tuple[np.ndarray, ...]:
+    """The repelling pairs of :func:`apf_step`: each obstacle's, then the table's.
+
+    Returns
+    -------
+    (ndarray, ndarray, ndarray, ndarray, ndarray)
+        Per pair: the arm point ``a`` (P, 3), the vector ``away`` from the
+        obstacle to the arm (P, 3), its length ``d``, the influence distance
+        ``d0`` and ``live`` (a direction exists). The table's pair is always
+        live, its normal up (its distance negated when the arm is below the
+        top face).
+    """
     a = np.asarray(arm_points, dtype=np.float64).reshape(-1, 3)
     away = a - np.asarray(obstacle_points, dtype=np.float64).reshape(-1, 3)
     d = np.sqrt(np.add.reduce(away * away, axis=1))
@@ -195,21 +228,32 @@ def apf_step(
         a, away = np.vstack([a, ta]), np.vstack([away, tv])
         d, d0 = np.append(d, td), np.append(d0, g.table_d0_m)
         live = np.append(live, True)
-    near = np.flatnonzero((d < d0) & live)
-    if len(near):
-        dn = d[near]
-        di = np.maximum(dn, 0.01)
-        n = away[near] / np.sqrt(np.add.reduce(away[near] ** 2, axis=1))[:, None]
-        magnitude = g.eta * (1.0 / di - 1.0 / d0[near]) / di**2
-        centres = kinematics.arm_spheres(q, frames)[0] if spheres_m is None else spheres_m
-        an = a[near]
-        gap = centres[None, :, :] - an[:, None, :]
-        nearest = np.argmin(np.sqrt(np.add.reduce(gap * gap, axis=2)), axis=1)
-        Jp = kinematics.point_jacobians(q, an, kinematics.SPHERE_LINKS[nearest], frames)
-        rep = g.rep_scale * np.einsum("p,pij,pi->j", magnitude, Jp, n)
-        # Ge & Cui's modified repulsion: fade it out near the goal, so that the
-        # goal is not left at an equilibrium beside an obstacle (GNRON).
-        to_goal = np.asarray(goal, dtype=np.float64) - ee
-        fade = min(1.0, math.sqrt(to_goal.dot(to_goal)) / g.goal_fade_m) ** 2
-        dq = dq + fade * rep
-    return np.minimum(np.maximum(dq, -max_dq_rad), max_dq_rad)
+    return a, away, d, d0, live
+
+
+def _faded_repulsion(g: APFGains, q: np.ndarray, ee: np.ndarray, goal: np.ndarray,
+                     a: np.ndarray, away: np.ndarray, d: np.ndarray, d0: np.ndarray,
+                     near: np.ndarray, frames: np.ndarray, spheres_m: np.ndarray | None
+                     ) -> np.ndarray:
+    """The repulsive joint step of :func:`apf_step` from the pairs ``near``, goal-faded.
+
+    Khatib's ``η (1/d − 1/d0) / d²`` (``d`` floored at 1 cm) along each pair's
+    outward normal, mapped with the Jacobian transpose at its arm point on the
+    link of the nearest collision sphere, scaled by ``rep_scale`` and by Ge &
+    Cui's fade ``min(1, |goal − EE| / goal_fade_m)²``.
+    """
+    dn = d[near]
+    di = np.maximum(dn, 0.01)
+    n = away[near] / np.sqrt(np.add.reduce(away[near] ** 2, axis=1))[:, None]
+    magnitude = g.eta * (1.0 / di - 1.0 / d0[near]) / di**2
+    centres = kinematics.arm_spheres(q, frames)[0] if spheres_m is None else spheres_m
+    an = a[near]
+    gap = centres[None, :, :] - an[:, None, :]
+    nearest = np.argmin(np.sqrt(np.add.reduce(gap * gap, axis=2)), axis=1)
+    Jp = kinematics.point_jacobians(q, an, kinematics.SPHERE_LINKS[nearest], frames)
+    rep = g.rep_scale * np.einsum("p,pij,pi->j", magnitude, Jp, n)
+    # Ge & Cui's modified repulsion: fade it out near the goal, so that the
+    # goal is not left at an equilibrium beside an obstacle (GNRON).
+    to_goal = np.asarray(goal, dtype=np.float64) - ee
+    fade = min(1.0, math.sqrt(to_goal.dot(to_goal)) / g.goal_fade_m) ** 2
+    return fade * rep

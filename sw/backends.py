@@ -25,6 +25,7 @@ random signs on its residual).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import logging
 import queue
 import signal
@@ -41,6 +42,8 @@ from armreflex.hw_model import interlock as hwi
 from armreflex.hw_model import mlp as hwm
 from armreflex.hw_model.image import AcceleratorImage
 from armreflex.hw_model.interlock import SLOW_FRAC, Status
+from armreflex.sim import kinematics as kin
+from armreflex.sw.observation import OBS_LAYOUT_VERSION
 from armreflex.sw.policy_io import MLPPolicy
 
 logger = logging.getLogger(__name__)
@@ -49,8 +52,52 @@ STATUS_NAMES = {s: s.name.lower() for s in Status}
 
 
 @dataclass(frozen=True)
+class JudgedStep:
+    """The step an SSM interlock judges: the arm at ``q_rad`` moving by ``step_rad`` in one period.
+
+    Attributes
+    ----------
+    q_rad : ndarray (6,)
+        Joint angles of the decision, rad.
+    step_rad : ndarray (6,)
+        The joint step, rad per decision.
+    period_s : float
+        The decision period, s.
+    """
+
+    q_rad: np.ndarray
+    step_rad: np.ndarray
+    period_s: float
+
+    def sphere_velocities(self, spheres_m: np.ndarray) -> np.ndarray:
+        """Each arm sphere's velocity under the step, m/s, (S, 3): ``(c(q + Δq) − c(q)) / T``.
+
+        ``spheres_m`` are the centres at ``q`` (the snapshot's,
+        :func:`armreflex.sim.kinematics.arm_spheres`); the centres after the step come
+        from the same analytic kinematics (no simulator call).
+        """
+        ahead, _ = kin.arm_spheres(np.asarray(self.q_rad, dtype=np.float64)
+                                   + np.asarray(self.step_rad, dtype=np.float64))
+        return (ahead - np.asarray(spheres_m, dtype=np.float64)) / float(self.period_s)
+
+
+@dataclass(frozen=True)
 class SafetyInput:
-    """What the interlock compares, in metres, world frame.
+    """What the interlock compares, in metres and m/s, world frame.
+
+    A radii image reads the positions only. An SSM image
+    (:mod:`armreflex.hw_model.interlock`) also reads the current obstacles' sensed
+    velocities and each arm sphere's velocity under *the step being judged*: the
+    step the host knows before the accelerator answers, ``step`` (the
+    observer's: the observation's ``dq_hint``, the APF prior's step). For the
+    floor (``apf``, :class:`armreflex.sw.prior.PriorBackend`) and the MPC, whose
+    backends gate a step they computed on the host, it is exactly the executed
+    step (the prior backend re-judges its own step with :meth:`with_step`). For a
+    residual actor (``hrl`` and the other learned planners, on every backend) it
+    is the prior's step only: the executed step adds the actor's residual, bounded
+    by the image's residual bound but not seen by the interlock, so a residual
+    that turns the arm toward an obstacle is judged at the prior's speed and
+    direction (the retreat rule may pass a step whose residual does not retreat).
 
     Attributes
     ----------
@@ -60,29 +107,87 @@ class SafetyInput:
         Obstacle centres: ``[0]`` current, ``[1]`` predicted at the horizon.
     valid : ndarray of bool, shape (2, M)
         Which obstacle rows are real.
+    obstacle_vel_mps : ndarray, shape (M, 3), optional
+        Sensed velocity of each current obstacle row (the observer's sensor, same
+        slots and order; zero for padding), m/s. None: zero.
+    step : JudgedStep, optional
+        The step being judged (its sphere velocities are computed when an SSM image
+        first asks, :meth:`sphere_velocities`). None: the arm is judged at rest.
+    sphere_vel_mps : ndarray, shape (S, 3), optional
+        Sphere velocities given outright (tests, replays); they take precedence over
+        ``step``.
     """
 
     spheres_m: np.ndarray
     obstacles_m: np.ndarray
     valid: np.ndarray
+    obstacle_vel_mps: np.ndarray | None = None
+    step: JudgedStep | None = None
+    sphere_vel_mps: np.ndarray | None = None
+
+    def obstacle_velocities(self) -> np.ndarray:
+        """The current obstacles' sensed velocities, m/s, (M, 3) (zeros when none were given)."""
+        if self.obstacle_vel_mps is None:
+            return np.zeros(np.shape(self.obstacles_m)[1:])
+        return np.asarray(self.obstacle_vel_mps, dtype=np.float64)
+
+    def sphere_velocities(self) -> np.ndarray:
+        """Each arm sphere's velocity under the judged step, m/s, (S, 3) (computed once)."""
+        if self.sphere_vel_mps is not None:
+            return np.asarray(self.sphere_vel_mps, dtype=np.float64)
+        if self.step is None:
+            return np.zeros(np.shape(self.spheres_m))
+        vel = self.step.sphere_velocities(self.spheres_m)
+        object.__setattr__(self, "sphere_vel_mps", vel)  # a cache: the value follows `step`
+        return vel
+
+    def with_step(self, step_rad: np.ndarray) -> SafetyInput:
+        """This input judging ``step_rad`` instead (the same one when it is already judged).
+
+        Raises
+        ------
+        ValueError
+            When this input has no :class:`JudgedStep` (no joint angles to move from).
+        """
+        if self.step is None:
+            raise ValueError("SafetyInput.with_step: no judged step (joint angles) to replace")
+        step_rad = np.asarray(step_rad, dtype=np.float64)
+        if np.array_equal(step_rad, self.step.step_rad):
+            return self
+        return dataclasses.replace(self, step=dataclasses.replace(self.step, step_rad=step_rad),
+                                   sphere_vel_mps=None)
+
+    def without_obstacles(self) -> SafetyInput:
+        """The same arm with every obstacle row invalid (the no-interlock ablation)."""
+        slots = np.shape(self.obstacles_m)[1]
+        return dataclasses.replace(self, obstacles_m=np.zeros((2, slots, 3)),
+                                   valid=np.zeros((2, slots), dtype=bool),
+                                   obstacle_vel_mps=np.zeros((slots, 3)))
 
     @staticmethod
     def padded(
-        spheres_m: np.ndarray, current_m: np.ndarray, predicted_m: np.ndarray, n_slots: int
+        spheres_m: np.ndarray, current_m: np.ndarray, predicted_m: np.ndarray, n_slots: int,
+        velocities_mps: np.ndarray | None = None, step: JudgedStep | None = None,
     ) -> SafetyInput:
         """Pack up to ``n_slots`` obstacles, in the given order, padding with invalid rows.
 
         The choice and order of the obstacles is the caller's (the observer's
         nearest-obstacle rule, :meth:`armreflex.sw.local_obs.LocalObserver.observe`).
+        ``velocities_mps`` are the current obstacles' sensed velocities (same order;
+        default zero) and ``step`` the step being judged (see the class docstring).
         """
         cur = np.asarray(current_m, dtype=np.float64).reshape(-1, 3)[:n_slots]
         pred = np.asarray(predicted_m, dtype=np.float64).reshape(-1, 3)[:n_slots]
         obstacles = np.zeros((2, n_slots, 3))
         valid = np.zeros((2, n_slots), dtype=bool)
+        vel = np.zeros((n_slots, 3))
         obstacles[0, : len(cur)] = cur
         obstacles[1, : len(pred)] = pred
         valid[:, : len(cur)] = True
-        return SafetyInput(np.asarray(spheres_m, dtype=np.float64), obstacles, valid)
+        if velocities_mps is not None:
+            v = np.asarray(velocities_mps, dtype=np.float64).reshape(-1, 3)[:n_slots]
+            vel[: len(v)] = v
+        return SafetyInput(np.asarray(spheres_m, dtype=np.float64), obstacles, valid, vel, step)
 
 
 @dataclass
@@ -141,8 +246,6 @@ class Backend(ABC):
     name = "abstract"
 
     def __init__(self, image: AcceleratorImage) -> None:
-        from armreflex.sw.observation import OBS_LAYOUT_VERSION
-
         if image.obs_layout_version != OBS_LAYOUT_VERSION:
             raise ValueError(
                 f"accelerator image was built for observation layout "
@@ -158,12 +261,27 @@ class Backend(ABC):
         """Release resources (simulator processes, threads)."""
 
     def request(self, obs: np.ndarray, safety: SafetyInput) -> codec.Request:
-        """The wire request of one decision (:mod:`armreflex.hw_model.codec`)."""
+        """The wire request of one decision (:mod:`armreflex.hw_model.codec`).
+
+        An SSM image's request carries the sphere and obstacle velocities too
+        (:class:`SafetyInput`); a radii image's does not ask for them.
+        """
+        if self.image.ssm is None:
+            return codec.quantize_request(self.image, obs, safety.spheres_m, safety.obstacles_m,
+                                          safety.valid)
         return codec.quantize_request(self.image, obs, safety.spheres_m, safety.obstacles_m,
-                                      safety.valid)
+                                      safety.valid, safety.sphere_velocities(),
+                                      safety.obstacle_velocities())
 
     def _interlock_status(self, safety: SafetyInput) -> Status:
+        """The image's integer interlock on ``safety`` (either mode), as the hardware's."""
         img = self.image
+        if img.ssm is not None:  # the request's geometry words, answered by hw_model
+            geo = codec.quantize_geometry(img, safety.spheres_m, safety.obstacles_m,
+                                          safety.valid, safety.sphere_velocities(),
+                                          safety.obstacle_velocities())
+            status, _ = codec.interlock_of(img, geo[None])
+            return Status(int(status[0]))
         s = hwi.quantize_positions(img, safety.spheres_m)[None]
         o = hwi.quantize_positions(img, safety.obstacles_m)[None]
         status, _ = hwi.interlock(img, s, o, safety.valid[None])
@@ -278,6 +396,7 @@ def make_backend(name: str, image: AcceleratorImage, actor: MLPPolicy | None = N
             raise ValueError("the float backend needs the float actor file")
         return FloatBackend(image, actor)
     if name == "rtl":
+        # deferred: the rtl backend needs Amaranth and cocotb (optional), and imports this module
         from armreflex.sw.rtl_backend import RTLBackend
 
         return RTLBackend(image)

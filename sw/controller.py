@@ -60,9 +60,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from armreflex.common.files import models_dir
-from armreflex.hw_model.image import AcceleratorImage, load_planner_image
-from armreflex.hw_model.interlock import InterlockConfig, Status
-from armreflex.sim.kinematics import N_SPHERES
+from armreflex.hw_model.image import AcceleratorImage, image_from_float, load_planner_image
+from armreflex.hw_model.interlock import InterlockConfig, Status, image_under
+from armreflex.sim.kinematics import N_SPHERES, SPHERE_RADII_M
 from armreflex.sim.rates import GLOBAL_PERIOD_S, REFERENCE_PERIOD_S, decision_hz_of, max_dq_rad
 from armreflex.sim.task import STALL_S, ReachTask
 from armreflex.sw.apf import APFGains, gains_at_period
@@ -110,6 +110,44 @@ def check_trained_rate(name: str, actor: MLPPolicy, decision_period_s: float) ->
     if abs(trained - asked) > 1e-6 * asked:
         raise TrainedRateError(f"{name} was trained at {trained:g} Hz; --decision-hz "
                                f"{asked:g} needs a model trained for it")
+
+
+def planner_image(image: AcceleratorImage, interlock: str = "image",
+                  decision_period_s: float = REFERENCE_PERIOD_S,
+                  min_closing_speed_mps: float = 0.0) -> AcceleratorImage:
+    """A planner's image under the loop's interlock setting (``--interlock``).
+
+    :func:`armreflex.hw_model.interlock.image_under` with the arm model's sphere radii
+    and the loop's period (SSM's reaction time grows with it,
+    :func:`~armreflex.hw_model.interlock.shipped_config`): ``"image"`` (default) keeps
+    the image's own interlock, so the default rows are unchanged.
+
+    Parameters
+    ----------
+    image : AcceleratorImage
+        The planner's image, as loaded.
+    interlock : {"image", "radii", "ssm"}
+    decision_period_s : float
+        The loop's decision period, s.
+    min_closing_speed_mps : float
+        SSM's closing-speed floor (the scene's), m/s; 0: none.
+
+    Returns
+    -------
+    AcceleratorImage
+
+    Raises
+    ------
+    ValueError
+        An unknown ``interlock`` or one that does not fit the image (one line).
+    """
+    radii = tuple(float(r) for r in SPHERE_RADII_M)
+    img, note = image_under(image, interlock, sphere_radii_m=radii,
+                            decision_period_s=decision_period_s,
+                            min_closing_speed_mps=min_closing_speed_mps)
+    if note:
+        logger.debug("planner image%s: %s", note, img.interlock.summary())
+    return img
 
 
 @dataclass(frozen=True)
@@ -215,6 +253,10 @@ class HRLController:
     decision_period_s : float
         The loop's decision period, s (module docstring, "Rates"); the world it runs
         in must have the same (:meth:`reset` checks).
+    interlock : {"image", "radii", "ssm"}
+        The interlock the image runs under (:func:`planner_image`; default its own).
+    min_closing_speed_mps : float
+        SSM's closing-speed floor, m/s (the scene's; 0: none).
     """
 
     def __init__(
@@ -237,6 +279,8 @@ class HRLController:
         wrap_backend: BackendHook | None = None,
         apf_rows: APFRows | None = None,
         decision_period_s: float = REFERENCE_PERIOD_S,
+        interlock: str = "image",
+        min_closing_speed_mps: float = 0.0,
     ) -> None:
         if goal_handover_m is not None and not (goal_handover_m > 0 and handover_hold_s > 0):
             raise ValueError(f"goal_handover_m={goal_handover_m}, handover_hold_s="
@@ -244,13 +288,12 @@ class HRLController:
         self.name = "learned"
         self.spec, self.backend_name = spec, backend
         if image is None:  # float-only use before quantisation (calibration runs)
-            from armreflex.hw_model.image import image_from_float
-
             image = image_from_float(actor.weights, actor.biases, OBS_LAYOUT_VERSION,
                                      interlock=InterlockConfig(),
                                      action_max_rad=actor.action_scale)
-        self.image = image
         self.decision_period_s = float(decision_period_s)
+        image = planner_image(image, interlock, self.decision_period_s, min_closing_speed_mps)
+        self.image = image
         self.max_dq_rad = max_dq_rad(self.decision_period_s)
         if deadline_s is None:
             deadline_s = self.decision_period_s
@@ -274,7 +317,8 @@ class HRLController:
                                       max_dq_rad=self.max_dq_rad,
                                       interlock_slots=image.n_obstacles,
                                       gains=gains_at_period(apf_gains, self.decision_period_s),
-                                      apf_rows=apf_rows)
+                                      apf_rows=apf_rows,
+                                      decision_period_s=self.decision_period_s)
         policy = MLPPolicy.load(models / GLOBAL_POLICY) if spec.hierarchical else None
         self.global_layer = GlobalLayer(policy, global_period_s, replan_distance_m,
                                         where_needed=where_needed)
@@ -404,9 +448,7 @@ class HRLController:
         self.task.advance(st.ee_pos, st.time_s)
         obs, state, safety = self.observer.observe(world, self.task.waypoint)
         if not self.spec.interlock:
-            slots = self.image.n_obstacles
-            safety = SafetyInput(safety.spheres_m, np.zeros((2, slots, 3)),
-                                 np.zeros((2, slots), dtype=bool))
+            safety = safety.without_obstacles()
         self.last_obs, self.last_state, self.last_safety = obs, state, safety
         if self._hand_over(state.dist_goal, float(st.time_s)):
             decision = self._prior.decide(obs, safety)

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 from armreflex.sim.occupancy import OccupancyGrid
+from armreflex.sw.astar_apf import PlanningError, inflate, plan_waypoints, resample
 
 logger = logging.getLogger(__name__)
 
@@ -375,8 +376,6 @@ class GlobalLayer:
         if res is None:
             self._clearance = None
         elif grid is not self._grid_src or self._clearance is None:
-            from armreflex.sw.astar_apf import inflate
-
             fine = world.static_occupancy(res)
             cells = int(np.ceil(self.inflate_m / fine.resolution_m - 1e-9))
             blocked = inflate(fine.occupied, cells)
@@ -400,8 +399,6 @@ class GlobalLayer:
         start = np.asarray(start, dtype=np.float64)
         if self.policy is None:
             return goal[None].copy()
-        from armreflex.sw.astar_apf import PlanningError, plan_waypoints, resample
-
         grid, clearance = self._maps(world)
         cells = plan_with_policy(self.policy, grid, start, goal)
         reached = len(cells) > 0 and np.array_equal(grid.cell_of(cells[-1]), grid.cell_of(goal))

@@ -46,9 +46,10 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 from armreflex.common.files import models_dir
+from armreflex.sim.rates import MAX_JOINT_SPEED_RPS
 from armreflex.sw import observation as obsmod
 from armreflex.sw.apf import APFGains, apf_step
-from armreflex.sw.backends import SafetyInput
+from armreflex.sw.backends import JudgedStep, SafetyInput
 from armreflex.sw.fuzzy import FIXED_WEIGHTS, FuzzyWeights
 
 if TYPE_CHECKING:
@@ -130,6 +131,11 @@ class LocalObserver:
         More rows for the APF step (see :data:`APFRows`), asked for at every decision
         with moving obstacles when there is a predictor (``predictor != "none"``);
         default none, the deployed prior.
+    decision_period_s : float, optional
+        The decision period, s: what the judged step's sphere displacement is divided by
+        into the SSM interlock's sphere velocities (:class:`~armreflex.sw.backends.SafetyInput`).
+        Default: the period whose joint-step bound is ``max_dq_rad``
+        (``max_dq_rad / MAX_JOINT_SPEED_RPS``, :mod:`armreflex.sim.rates`).
     """
 
     def __init__(
@@ -141,6 +147,7 @@ class LocalObserver:
         interlock_slots: int = obsmod.K_OBSTACLES,
         gains: APFGains | None = None,
         apf_rows: APFRows | None = None,
+        decision_period_s: float | None = None,
     ) -> None:
         if predictor not in PREDICTORS:
             raise ObserverConfigError(f"predictor={predictor!r}: expected one of {PREDICTORS}")
@@ -154,6 +161,10 @@ class LocalObserver:
         self.interlock_slots = interlock_slots
         self.gains = gains
         self.apf_rows = apf_rows
+        self.decision_period_s = (float(decision_period_s) if decision_period_s is not None
+                                  else max_dq_rad / MAX_JOINT_SPEED_RPS)
+        if not self.decision_period_s > 0:
+            raise ObserverConfigError(f"decision_period_s={decision_period_s!r}: must be > 0")
         self._fuzzy = FuzzyWeights()
         self._tracker = _make_tracker(predictor, lstm_path)
 
@@ -226,8 +237,13 @@ class LocalObserver:
         is_moving[:n] = dyn
         moving = order[is_moving[order]][: self.interlock_slots]
         cur = pos[moving]
+        # the step judged by an SSM interlock: the hint as the observation carries it (the
+        # floor's executed step, bit for bit); its sphere velocities are computed on demand
+        step = JudgedStep(np.array(q, dtype=np.float64),
+                          obs[obsmod.FIELDS["dq_hint"].slice].astype(np.float64)
+                          * self.max_dq_rad, self.decision_period_s)
         safety = SafetyInput.padded(np.array(st.spheres_m), cur, cur + disp[moving],
-                                    self.interlock_slots)
+                                    self.interlock_slots, vel[moving], step)
         state = LocalState(ee, d_min, dist, dyn, weights, dist_goal, disp, table_m)
         return obs, state, safety
 
@@ -235,6 +251,7 @@ class LocalObserver:
 def _make_tracker(kind: str, lstm_path: str | None):
     if kind == "none":
         return None
+    # deferred: the LSTM predictor loads torch
     from armreflex.sw import predictor as pred
 
     if kind == "lstm":

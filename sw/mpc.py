@@ -67,8 +67,10 @@ from armreflex.common.files import models_dir
 from armreflex.hw_model.image import AcceleratorImage, load_planner_image
 from armreflex.hw_model.interlock import Status
 from armreflex.sim.kinematics import N_SPHERES
+from armreflex.sim.rates import GLOBAL_PERIOD_S, REFERENCE_PERIOD_S, decision_hz_of, max_dq_rad
 from armreflex.sim.task import STALL_S, ReachTask
 from armreflex.sw import predictor as pred
+from armreflex.sw.apf import gains_at_period
 from armreflex.sw.backends import Backend, Decision, SafetyInput, Watchdog
 from armreflex.sw.controller import (
     GLOBAL_POLICY,
@@ -76,12 +78,13 @@ from armreflex.sw.controller import (
     HANDOVER_HOLD_S,
     HANDOVER_PROGRESS_M,
     SPECS,
+    planner_image,
 )
 from armreflex.sw.global_plan import GlobalLayer
 from armreflex.sw.local_obs import LocalObserver
 from armreflex.sw.mpc_config import MPCSettings, load_settings
 from armreflex.sw.mpc_optimizer import DecisionContext, Forecast, MPCOptimizer, PredictionTap
-from armreflex.sw.mpc_rollout import GateModel
+from armreflex.sw.mpc_rollout import PLAN_STEP_S, GateModel
 from armreflex.sw.observation import FIELDS, K_OBSTACLES, OBS_LAYOUT_VERSION
 from armreflex.sw.policy_io import MLPPolicy
 from armreflex.sw.prior import PriorBackend
@@ -115,11 +118,19 @@ class MPCBackend(Backend):
         self.context: DecisionContext | None = None
 
     def decide(self, obs: np.ndarray, safety: SafetyInput) -> Decision:
-        """Plan, then gate (the context is set by :meth:`MPCPlanner.act` just before)."""
+        """Plan, then gate (the context is set by :meth:`MPCPlanner.act` just before).
+
+        The plan is in 40 ms plan steps at every loop rate: the hint (the floor's step of
+        one loop period) is scaled up to a plan step, and the plan's first step down to
+        one loop period (``step_ratio``; both identities at 25 Hz).
+        """
         if self.context is None:
             raise RuntimeError("MPCBackend.decide: no context (call through MPCPlanner.act)")
+        ratio = self.optimizer.step_ratio
         hint = np.asarray(obs, dtype=np.float64)[HINT] * self.prior.max_dq_rad
-        dq = self.optimizer.decide(self.context, hint)
+        dq = self.optimizer.decide(self.context, hint / ratio if ratio != 1.0 else hint)
+        if ratio != 1.0:
+            dq = dq * ratio
         plan_obs = np.asarray(obs, dtype=np.float64).copy()
         plan_obs[HINT] = dq / self.prior.max_dq_rad
         return self.prior.decide(plan_obs, safety)
@@ -149,13 +160,19 @@ class MPCPlanner:
     realtime : bool
         Hold decisions that miss ``deadline_s`` of wall time (the demo, a robot); off in
         evaluation, where late decisions are counted, never held.
+    decision_period_s : float
+        The loop's decision period, s (25 to 100 Hz, :mod:`armreflex.sim.rates`): the
+        floor's step, the interlock and the watchdog run at it; the roll-outs keep their
+        40 ms plan steps (:data:`~armreflex.sw.mpc_rollout.PLAN_STEP_S`).
     deadline_s, global_period_s, replan_distance_m, stall_s, goal_handover_m,
     handover_hold_s
-        As :class:`~armreflex.sw.controller.HRLController`'s.
+        As :class:`~armreflex.sw.controller.HRLController`'s (``deadline_s`` defaults
+        to the period).
     """
 
     def __init__(self, name: str, settings: MPCSettings, image: AcceleratorImage, models: Path,
-                 realtime: bool = False, deadline_s: float = 0.04, global_period_s: float = 0.4,
+                 realtime: bool = False, decision_period_s: float = REFERENCE_PERIOD_S,
+                 deadline_s: float | None = None, global_period_s: float = GLOBAL_PERIOD_S,
                  replan_distance_m: float = 0.25, stall_s: float = STALL_S,
                  goal_handover_m: float | None = GOAL_HANDOVER_M,
                  handover_hold_s: float = HANDOVER_HOLD_S) -> None:
@@ -163,21 +180,27 @@ class MPCPlanner:
             raise ValueError(f"unknown MPC planner {name!r}; choose one of {MPC_PLANNERS}")
         self.name, self.settings, self.image = name, settings, image
         self.backend_name = "mpc"
+        self.decision_period_s = float(decision_period_s)
+        loop_dq = max_dq_rad(self.decision_period_s)
         lstm = models / pred.LSTM_FILE
-        self._prior = PriorBackend(image)
+        self._prior = PriorBackend(image, loop_dq)
         tap = PredictionTap() if PREDICTION[name] == "lstm" else None
         forecast = Forecast(PREDICTION[name], settings.horizon_steps, tap)
-        self.optimizer = MPCOptimizer(settings, forecast, self._prior.max_dq_rad)
+        self.optimizer = MPCOptimizer(settings, forecast, max_dq_rad(PLAN_STEP_S),
+                                      step_ratio=self.decision_period_s / PLAN_STEP_S)
         ilk = image.interlock
         if getattr(ilk, "mode", "radii") == "radii" and settings.model_interlock:
             self.optimizer.gate = GateModel(ilk.stop_distance_m, ilk.slow_distance_m,
                                             ilk.slow_factor)
         self.engine = MPCBackend(self._prior, self.optimizer)
-        self.watchdog = Watchdog(self.engine, deadline_s, realtime=realtime)
+        self.watchdog = Watchdog(self.engine, deadline_s or self.decision_period_s,
+                                 realtime=realtime)
         # the floor's observer, the same for all three: the hint (the APF candidate's first
         # step) and the interlock's input; only the roll-outs' forecast differs between them
         self.observer = LocalObserver(SPECS["apf"].predictor, SPECS["apf"].weights, str(lstm),
-                                      interlock_slots=image.n_obstacles, apf_rows=tap)
+                                      max_dq_rad=loop_dq, interlock_slots=image.n_obstacles,
+                                      gains=gains_at_period(None, self.decision_period_s),
+                                      apf_rows=tap)
         self.global_layer = GlobalLayer(MLPPolicy.load(models / GLOBAL_POLICY), global_period_s,
                                         replan_distance_m)
         self.task = ReachTask(stall_s=stall_s)
@@ -215,7 +238,18 @@ class MPCPlanner:
         return self.task.waypoints
 
     def reset(self, world: Any) -> None:
-        """Plan the episode's waypoints, seed the sampler, clear the per-episode state."""
+        """Plan the episode's waypoints, seed the sampler, clear the per-episode state.
+
+        Raises
+        ------
+        ValueError
+            The world decides at another period than the planner was built for.
+        """
+        period = world.config.decision_period_s
+        if period != self.decision_period_s:
+            raise ValueError(f"{self.name}: built for {decision_hz_of(self.decision_period_s):g}"
+                             f" Hz decisions, but the world decides at "
+                             f"{decision_hz_of(period):g} Hz")
         self._counts_at_reset = self._counts()
         self._handover = _Handover()
         self.observer.reset()
@@ -281,7 +315,9 @@ class MPCPlanner:
 
 
 def make_mpc_planner(name: str, backend: str = "fixed", realtime: bool = False,
-                     models: Path | None = None, config: Path | None = None) -> MPCPlanner:
+                     models: Path | None = None, config: Path | None = None,
+                     decision_period_s: float = REFERENCE_PERIOD_S, interlock: str = "image",
+                     min_closing_speed_mps: float = 0.0) -> MPCPlanner:
     """Build ``mpc``, ``mpc-cv`` or ``mpc-oracle``.
 
     Parameters
@@ -297,6 +333,10 @@ def make_mpc_planner(name: str, backend: str = "fixed", realtime: bool = False,
         The models folder (default :func:`~armreflex.common.files.models_dir`).
     config : Path, optional
         A settings file (default the shipped ``sw/configs/mpc.toml``).
+    decision_period_s : float
+        The loop's decision period, s.
+    interlock, min_closing_speed_mps
+        The interlock the floor's image runs under (:func:`~armreflex.sw.controller.planner_image`).
 
     Raises
     ------
@@ -314,6 +354,8 @@ def make_mpc_planner(name: str, backend: str = "fixed", realtime: bool = False,
                          f"armreflex quantize {models / SPECS['apf'].actor} --out {image_path}")
     image = load_planner_image(image_path, obs_layout_version=OBS_LAYOUT_VERSION,
                                n_spheres=N_SPHERES, n_obstacles=K_OBSTACLES)
+    image = planner_image(image, interlock, decision_period_s, min_closing_speed_mps)
     logger.debug("%s: backend %r unused (no actor); settings %s", name, backend,
                  settings.digest()[:12])
-    return MPCPlanner(name, settings, image, models, realtime=realtime)
+    return MPCPlanner(name, settings, image, models, realtime=realtime,
+                      decision_period_s=decision_period_s)

@@ -24,6 +24,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from armreflex.sim.rates import REFERENCE_PERIOD_S
+
 CONFIG_FILE = Path(__file__).resolve().parent / "configs" / "mpc.toml"
 """The shipped settings (package data of ``armreflex.sw``)."""
 
@@ -84,8 +86,8 @@ class MPCSettings:
 
     @property
     def horizon_s(self) -> float:
-        """The horizon at the 40 ms decision period, s."""
-        return 0.04 * self.horizon_steps
+        """The horizon, s: ``horizon_steps`` plan steps of 40 ms (at every loop rate)."""
+        return REFERENCE_PERIOD_S * self.horizon_steps
 
 
 _SAMPLER = ("samples", "horizon_steps", "temperature", "noise_rad", "noise_correlation",

@@ -22,7 +22,7 @@ from armreflex.sw.mpc_body import ArmBody
 from armreflex.sw.mpc_config import MPCSettings
 from armreflex.sw.mpc_geometry import StaticSDF, StaticShapes
 from armreflex.sw.mpc_rollout import (
-    DECISION_PERIOD_S,
+    PLAN_STEP_S,
     Candidates,
     GateModel,
     Problem,
@@ -34,6 +34,19 @@ from armreflex.sw.mpc_rollout import (
 
 SEED_TAG = 0x3C0
 """The sampler's generator is ``default_rng([episode seed, SEED_TAG])``, reseeded at reset."""
+
+
+def shift_plan(plan: np.ndarray, steps: float) -> np.ndarray:
+    """The warm start: ``plan`` (H, 6) advanced by ``steps`` plan steps (0 < steps ≤ 1).
+
+    The plan's steps are piecewise constant in time; advancing by a fraction blends each
+    step with the next one, and the last step repeats. ``steps = 1`` (the 25 Hz loop) is
+    the plain shift ``plan[1:] + plan[-1:]``, exactly.
+    """
+    nxt = np.concatenate([plan[1:], plan[-1:]])
+    if steps == 1.0:
+        return nxt
+    return (1.0 - steps) * plan + steps * nxt
 
 
 class PredictionTap:
@@ -82,7 +95,7 @@ class Forecast:
             self.tracker = pred.ObstacleTracker(pred.ConstantVelocityPredictor())
         self.oracle: MotionOracle | None = None
         # weights of [now, +0.1 … +0.5 s] at each roll-out step (linear, then extrapolated)
-        t = DECISION_PERIOD_S * np.arange(horizon_steps + 1)
+        t = PLAN_STEP_S * np.arange(horizon_steps + 1)
         knots = pred.PREDICTION_DT_S * np.arange(pred.HORIZON_STEPS + 1)
         w = np.zeros((len(t), len(knots)))
         for h, th in enumerate(t):
@@ -166,14 +179,23 @@ class MPCOptimizer:
     settings : MPCSettings
     forecast : Forecast
     max_dq_rad : float
-        The per-decision joint step bound, rad.
+        The joint step bound per plan step (:data:`~armreflex.sw.mpc_rollout.PLAN_STEP_S`),
+        rad.
+    step_ratio : float
+        The loop's decision period over the plan step (1 at 25 Hz, 0.25 at 100 Hz): how
+        far the warm start shifts the last plan per decision, and the share of a plan
+        step one decision applies (:meth:`applied` takes the applied step in loop units).
     """
 
     def __init__(self, settings: MPCSettings, forecast: Forecast,
-                 max_dq_rad: float = 0.1) -> None:
+                 max_dq_rad: float = 0.1, step_ratio: float = 1.0) -> None:
+        if not 0.0 < step_ratio <= 1.0:
+            raise ValueError(f"MPCOptimizer: step_ratio={step_ratio!r}: the loop's period must "
+                             f"be a share (0, 1] of the {PLAN_STEP_S} s plan step")
         self.settings = settings
         self.forecast = forecast
         self.max_dq_rad = float(max_dq_rad)
+        self.step_ratio = float(step_ratio)
         self.timer = Timer()
         self.chosen = {"apf": 0, "mean": 0, "other": 0}
         # per static map (shapes or none): the APF candidate's body and the costs' body
@@ -205,8 +227,9 @@ class MPCOptimizer:
         self.apf_body, self.body = self._bodies[len(self.shapes) > 0]
 
     def applied(self, dq: np.ndarray) -> None:
-        """The step the world got (after the gate): the next plan's smoothness reference."""
-        self.prev_dq = np.asarray(dq, dtype=np.float64).copy()
+        """The step the world got (after the gate, loop units): the next plan's smoothness
+        reference, as a plan step."""
+        self.prev_dq = np.asarray(dq, dtype=np.float64) / self.step_ratio
 
     # -- one decision -------------------------------------------------------------------
 
@@ -246,7 +269,7 @@ class MPCOptimizer:
                 plan_cost = float(cost_mean)
         self.chosen[which] += 1
         self.last = Choice(cost, ro.actions[:, 0].copy(), cand.apf, plan_cost, which)
-        self.plan = np.concatenate([plan[1:], plan[-1:]])
+        self.plan = shift_plan(plan, self.step_ratio)
         self.ee_plan = ee_plan.copy()
         timer.add("sampling", t)
         timer.close_decision()

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from armreflex.sim import kinematics as kin
+from armreflex.sim.rates import REFERENCE_PERIOD_S
 from armreflex.sw.apf import APFGains, apf_step
 from armreflex.sw.mpc_body import ArmBody, Kinematics, damped_pinv_step, fk_batch
 from armreflex.sw.mpc_config import MPCSettings
@@ -45,8 +46,10 @@ from armreflex.sw.mpc_geometry import (
     table_rows,
 )
 
-DECISION_PERIOD_S = 0.04
-"""The decision period the roll-outs step at, s (the world's default)."""
+PLAN_STEP_S = REFERENCE_PERIOD_S
+"""The roll-outs' step, s: the MPC plans in 40 ms steps at every loop rate (at 100 Hz it
+replans every 10 ms and applies a quarter of the plan's first step,
+:class:`armreflex.sw.mpc.MPCBackend`)."""
 CHUNK_CONFIGS = 256
 """Configurations scored at once (see :mod:`armreflex.sw.mpc_geometry` on chunk sizes)."""
 SELF_EVERY = 3
@@ -444,7 +447,7 @@ def score(problem: Problem, ro: Rollout, settings: MPCSettings, body: ArmBody,
             fine = np.take(body.place(frames), body.fine, axis=-1).reshape(h1 - h0, K, 3, -1)
         dist = body_distances(body, a, b, problem.centres[1 + h0: 1 + h1], problem.radii, fine,
                               problem.static)
-        look_s = DECISION_PERIOD_S * np.arange(h0 + 1, h1 + 1)[:, None, None]
+        look_s = PLAN_STEP_S * np.arange(h0 + 1, h1 + 1)[:, None, None]
         margin = s.obstacle_margin_m + s.margin_growth_mps * look_s
         c = _barrier(dist.moving_m, margin, s.obstacle_clearance, s.hit).sum(axis=-1)
         c += _barrier(dist.table_m, s.table_margin_m, s.table_clearance, s.hit)

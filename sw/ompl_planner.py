@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import itertools
 import logging
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -139,8 +141,6 @@ def plan_joint_path(
     OMPLPlanningError
         When the start or the goal configuration is itself in collision.
     """
-    from ompl import base as ob
-    from ompl import geometric as og
     from ompl import util as ou
 
     cfg = config or OMPLConfig()
@@ -154,18 +154,34 @@ def plan_joint_path(
         return obstacle_m > cfg.margin_m and table_m > cfg.margin_m
 
     if len(dyn_pos):  # a moving obstacle already at the start or goal is the field's job
-        keep = np.ones(len(dyn_pos), dtype=bool)
-        for q in (start_q, goal_q):
-            centres, radii = kin.arm_spheres(q)
-            d = np.linalg.norm(centres[:, None] - dyn_pos[None], axis=2) - radii[:, None]
-            keep &= np.min(d, axis=0) - dyn_r > cfg.margin_m
-        dyn_pos, dyn_r = dyn_pos[keep], dyn_r[keep]
+        dyn_pos, dyn_r = _clear_of_ends(start_q, goal_q, dyn_pos, dyn_r, cfg.margin_m)
     for name, q in (("start", start_q), ("goal", goal_q)):
         if not clear(q):
             raise OMPLPlanningError(f"OMPL: the {name} configuration is in collision")
 
     ou.setLogLevel(ou.LOG_NONE)
     ou.RNG.setSeed(int(seed) % 2_147_483_646 + 1)  # before any sampler of this plan exists
+    return _solve(_joint_space(start_q, goal_q, cfg), clear, start_q, goal_q, cfg)
+
+
+def _clear_of_ends(start_q: np.ndarray, goal_q: np.ndarray, dyn_pos: np.ndarray,
+                   dyn_r: np.ndarray, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The moving obstacles farther than ``margin_m`` from the arm at both ends of the plan."""
+    keep = np.ones(len(dyn_pos), dtype=bool)
+    for q in (start_q, goal_q):
+        centres, radii = kin.arm_spheres(q)
+        d = np.linalg.norm(centres[:, None] - dyn_pos[None], axis=2) - radii[:, None]
+        keep &= np.min(d, axis=0) - dyn_r > margin_m
+    return dyn_pos[keep], dyn_r[keep]
+
+
+def _joint_space(start_q: np.ndarray, goal_q: np.ndarray, cfg: OMPLConfig) -> Any:
+    """OMPL's 6-D joint space, ``joint_span_rad`` around the start within the joint limits.
+
+    The bounds always take in the goal.
+    """
+    from ompl import base as ob
+
     space = ob.RealVectorStateSpace(6)
     bounds = ob.RealVectorBounds(6)
     lo = np.maximum(start_q - cfg.joint_span_rad, kin.JOINT_LOWER)
@@ -174,6 +190,21 @@ def plan_joint_path(
         bounds.setLow(j, float(min(lo[j], goal_q[j])))
         bounds.setHigh(j, float(max(hi[j], goal_q[j])))
     space.setBounds(bounds)
+    return space
+
+
+def _solve(space: Any, clear: Callable[[np.ndarray], bool], start_q: np.ndarray,
+           goal_q: np.ndarray, cfg: OMPLConfig) -> np.ndarray | None:
+    """Plan from ``start_q`` to ``goal_q`` in ``space`` within ``max_checks`` validity checks.
+
+    Returns
+    -------
+    ndarray (P, 6) or None
+        The simplified path with the exact ends; None without an exact solution.
+    """
+    from ompl import base as ob
+    from ompl import geometric as og
+
     setup = og.SimpleSetup(space)
     checks = [0]
 
@@ -283,8 +314,6 @@ class OMPLPlanner:
         return {"replans": self.replans, "failed_plans": self.failed_plans}
 
     def _plan(self, world: Any, with_dynamic: bool) -> bool:
-        import time
-
         st = world.snapshot()
         pos = rad = None
         if with_dynamic:

@@ -39,6 +39,7 @@ from armreflex.sw.controller import (
     make_learned_planner,
 )
 from armreflex.sw.local_obs import APFRows
+from armreflex.sw.mpc import MPC_PLANNERS, make_mpc_planner
 from armreflex.sw.ompl_planner import OMPLPlanner
 
 if TYPE_CHECKING:
@@ -81,6 +82,16 @@ class PlannerOptions:
         The loop's decision period, s (:mod:`armreflex.sim.rates`; 0.04 s = 25 Hz): a
         setting of the whole loop, which every planner takes (:data:`LOOP_OPTIONS`). The
         world it runs in must decide at the same period.
+    interlock : {"image", "radii", "ssm"}
+        The interlock the planner's image is run under
+        (:func:`armreflex.hw_model.interlock.image_under`): ``"image"``, the image's own
+        (the shipped images: the fixed radii), or the shipped radii or SSM settings. A
+        setting of the loop (:data:`LOOP_OPTIONS`): a planner without an interlock
+        (``astar-apf``, ``astar-attract``, ``ompl``, ``hrl-nointerlock``) runs without one.
+    min_closing_speed_mps : float
+        SSM's closing-speed floor, m/s (a scene's ``[interlock] min_closing_speed_mps``;
+        0: none); raises an SSM interlock's own floor, never lowers it. A loop setting,
+        as ``interlock``; the radii have no closing speed.
     """
 
     apf_gains: APFGains | None = None
@@ -90,6 +101,8 @@ class PlannerOptions:
     wrap_backend: BackendHook | None = None
     apf_rows: APFRows | None = None
     decision_period_s: float = REFERENCE_PERIOD_S
+    interlock: str = "image"
+    min_closing_speed_mps: float = 0.0
 
     def changed(self) -> tuple[str, ...]:
         """The names of the options set away from their defaults."""
@@ -111,7 +124,7 @@ class PlannerOptions:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
-LOOP_OPTIONS: tuple[str, ...] = ("decision_period_s",)
+LOOP_OPTIONS: tuple[str, ...] = ("decision_period_s", "interlock", "min_closing_speed_mps")
 """Options of the whole loop, which every planner takes (never refused by
 :meth:`PlannerOptions.check_only`)."""
 
@@ -206,8 +219,9 @@ def make_planner(name: str, backend: str = "float", realtime: bool = False,
         ``astar-apf`` (the tuned A*+APF baseline), ``astar-attract`` (A* without
         repulsion), ``ompl`` (RRT-Connect), a planner of
         :data:`armreflex.sw.controller.SPECS` (``apf``, the prior-only floor, ``hrl``,
-        ``hrl-nointerlock``, ``hrl-nolstm``, ``hrl-fixed``, ``sac-only``, ``ddpg``), or
-        a registered variant.
+        ``hrl-nointerlock``, ``hrl-nolstm``, ``hrl-fixed``, ``sac-only``, ``ddpg``), the
+        sampling MPC (``mpc``, ``mpc-cv``; ``mpc-oracle``, the privileged measuring
+        instrument, :mod:`armreflex.sw.mpc`), or a registered variant.
     backend : {"float", "fixed", "rtl"}
         Accelerator backend of the local actor (learned planners only).
     realtime : bool
@@ -246,6 +260,20 @@ def _ompl(backend: str, realtime: bool, options: PlannerOptions) -> Planner:
 
 
 @dataclass(frozen=True)
+class _MPC:
+    """The factory of an MPC planner (:data:`armreflex.sw.mpc.MPC_PLANNERS`)."""
+
+    name: str
+
+    def __call__(self, backend: str, realtime: bool, options: PlannerOptions) -> Planner:
+        options.check_only(self.name, ())
+        return make_mpc_planner(self.name, backend, realtime,
+                                decision_period_s=options.decision_period_s,
+                                interlock=options.interlock,
+                                min_closing_speed_mps=options.min_closing_speed_mps)
+
+
+@dataclass(frozen=True)
 class _Shipped:
     """The factory of a shipped learned planner (a key of ``SPECS``)."""
 
@@ -257,12 +285,13 @@ class _Shipped:
 
 def _register_shipped() -> tuple[str, ...]:
     """Register the shipped planners, in the CLI's order; returns their names."""
-    # a new shipped planner (e.g. an MPC teacher) is one more entry here, and in app/cli.py
+    # a new shipped planner is one more entry here, and in app/cli.py
     built_in: dict[str, PlannerFactory] = {
         "apf": _Shipped("apf"), "astar-apf": _astar_apf, "ompl": _ompl,
         "hrl": _Shipped("hrl"), "sac-only": _Shipped("sac-only"), "ddpg": _Shipped("ddpg"),
         "hrl-nointerlock": _Shipped("hrl-nointerlock"), "hrl-nolstm": _Shipped("hrl-nolstm"),
         "hrl-fixed": _Shipped("hrl-fixed"), "astar-attract": _astar_attract,
+        **{name: _MPC(name) for name in MPC_PLANNERS},
     }
     missing = set(SPECS) - set(built_in)
     if missing:  # every shipped spec is a planner by its own name

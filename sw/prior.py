@@ -40,8 +40,16 @@ class PriorBackend(Backend):
         self.max_dq_rad = float(max_dq_rad)
 
     def decide(self, obs: np.ndarray, safety: SafetyInput) -> Decision:
-        """The hint in rad, gated by the interlock status."""
+        """The hint in rad, gated by the interlock status.
+
+        An SSM image judges this very step (:meth:`SafetyInput.with_step
+        <armreflex.sw.backends.SafetyInput.with_step>`): the observer's judged step is
+        the same hint, so the floor's sphere velocities are computed once; the MPC, which
+        puts its own step in the hint's place, is judged at its own step.
+        """
         dq = np.asarray(obs, dtype=np.float64)[HINT] * self.max_dq_rad
+        if self.image.ssm is not None and safety.step is not None:
+            safety = safety.with_step(dq)
         status = self._interlock_status(safety)
         if status == Status.STOP:
             gated = np.zeros(6)

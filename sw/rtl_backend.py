@@ -43,6 +43,7 @@ class RTLBackend(Backend):
 
     def __init__(self, image: AcceleratorImage, lanes: int = DEFAULT_LANES) -> None:
         super().__init__(image)
+        # deferred: Amaranth (the export elaborates the gateware) and cocotb (the runner)
         from armreflex.rtl.flow.export import TOP_NAME
         from armreflex.rtl.harness import runner
 

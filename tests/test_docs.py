@@ -116,3 +116,65 @@ def test_readme_heading_pattern_can_fail():
     assert README_HEADING.search("# bounded at 3 (README, Results section)")
     assert not README_HEADING.search("the README's headline block between markers")
     assert not README_HEADING.search('README = Path("README.md")')
+
+
+CITED = re.compile(r"(?<![\w/.-])(?:\.\./)*((?:reports|models)/(?:[\w.*<>+-]|/|\{[\w.,-]*\})*)")
+"""A ``reports/…`` or ``models/…`` path in a document (``../`` prefixes dropped)."""
+PLACEHOLDER = re.compile(r"(?<=[_/])[A-Z](?=[_./])")
+"""A lone capital between separators stands for a name, as ``fade03_P_S.json`` (planner, scene)."""
+
+
+def _expand(path: str) -> list[str]:
+    """``path`` with its first ``{a,b}`` expanded, recursively."""
+    m = re.search(r"\{([^}]*)\}", path)
+    if m is None:
+        return [path]
+    return [p for alt in m.group(1).split(",")
+            for p in _expand(path[:m.start()] + alt + path[m.end():])]
+
+
+def _missing_citations(text: str) -> list[str]:
+    """The ``reports/`` and ``models/`` paths cited in ``text`` that match no file.
+
+    A path matches when each ``{a,b}`` alternative of it (a glob, placeholders as ``*``)
+    names a file or folder, or is the stem of one: a model's name
+    (``models/seeds/local_sac_seed1``), or a report kept compressed (``X.json`` for
+    ``X.json.gz``, which ``common.files.read_text`` reads in its place). Not checked:
+    paths with ``<…>`` placeholders, and SB3 ``.zip`` files under models/, which the
+    documents name as what training writes (none is kept:
+    :func:`test_no_sb3_model_or_replay_buffer_is_kept`).
+    """
+    missing = []
+    for cited in sorted(set(CITED.findall(text))):
+        path = cited.rstrip(".")
+        if "<" in path or (path.startswith("models/") and path.endswith(".zip")):
+            continue
+        pattern = PLACEHOLDER.sub("*", path.rstrip("/"))
+        if not all(any((*REPO.glob(p), *REPO.glob(p + ".*"))) for p in _expand(pattern)):
+            missing.append(path)
+    return missing
+
+
+@pytest.mark.parametrize("path", _markdown_files(), ids=lambda p: str(p.relative_to(REPO)))
+def test_cited_reports_and_models_exist(path):
+    missing = _missing_citations(path.read_text())
+    assert not missing, f"{path.relative_to(REPO)} cites files that do not exist: {missing}"
+
+
+def test_cited_paths_check_can_fail():
+    assert _missing_citations("rows in `reports/learning/none.json` and models/nope.npz.") == [
+        "models/nope.npz", "reports/learning/none.json"]
+    assert _missing_citations("`reports/learning/scratch_fade/seed{0,7}_400000/`") == [
+        "reports/learning/scratch_fade/seed{0,7}_400000/"]
+    assert not _missing_citations(  # a placeholder, a glob, a .gz kept, a folder, a link
+        "`reports/learning/apf_goal_fade/fade03_P_S.json`, `models/seeds/*.ckpt/validation.csv`,"
+        " `reports/learning/chaos/floor_fade0.301_dynamic-fast.json`, reports/cells/,"
+        " ![x](../reports/learning/learning_curve.png), `models/<name>.ckpt/`")
+
+
+def test_no_sb3_model_or_replay_buffer_is_kept():
+    """models/ keeps policies and images; an SB3 zip or a replay buffer is retrained, not kept."""
+    kept = [p for top in ("models", "reports") for pattern in ("**/*.zip", "**/*.pkl",
+                                                               "**/replay_buffer*")
+            for p in (REPO / top).glob(pattern)]
+    assert not kept, f"SB3 models or replay buffers in the repository: {kept}"

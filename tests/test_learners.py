@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -288,34 +289,45 @@ def test_cli_errors_are_one_line_on_stderr(tmp_path, capsys):
         assert captured.out == "" and len(err) == 1 and err[0].startswith("error:"), argv
 
 
-def test_export_reproduces_the_shipped_actor_and_refuses_bad_input(tmp_path, capsys):
-    models = Path(__file__).resolve().parents[1] / "models"
+def test_export_reproduces_the_runs_actor_and_refuses_bad_input(tmp_path, capsys):
+    residual = SAC_SMOKE.replace("[env]\n",
+                                 '[env]\naction_mode = "residual"\nresidual_gain = 0.5\n')
+    cfg = _write(tmp_path, "sac.toml", residual.format(algo="sac", env="local", predictor="cv",
+                                                       per="enabled = false"))
+    run = tmp_path / "run" / "local_sac.zip"
+    learners.train(cfg, seed=1, out_path=run, progress=False, eval_episodes=0)
     out = tmp_path / "local_sac.npz"
-    assert cli.main(["export", str(models / "local_sac.zip"), "--out", str(out)]) == 0
-    got, shipped = MLPPolicy.load(out), MLPPolicy.load(models / "local_sac.npz")
+    assert cli.main(["export", str(run), "--config", str(cfg), "--out", str(out)]) == 0
+    got, written = MLPPolicy.load(out), MLPPolicy.load(run.with_suffix(".npz"))
     assert (got.head, got.residual_gain, got.residual_index, got.action_scale) == (
-        shipped.head, shipped.residual_gain, shipped.residual_index, shipped.action_scale)
-    for a, b in zip([*got.weights, *got.biases], [*shipped.weights, *shipped.biases],
+        written.head, written.residual_gain, written.residual_index, written.action_scale)
+    for a, b in zip([*got.weights, *got.biases], [*written.weights, *written.biases],
                     strict=True):
         assert np.array_equal(a, b)
-    assert got.meta["source"] == "local_sac.zip"
+    assert got.meta["source"] == "smoke_sac.zip"  # the config's run, not the file name
     small = tmp_path / "small.npz"
-    assert cli.main(["export", str(models / "local_sac.zip"), "--out", str(small),
+    assert cli.main(["export", str(run), "--config", str(cfg), "--out", str(small),
                      "--residual-gain", "0.25"]) == 0
     smaller = MLPPolicy.load(small)
     assert smaller.residual_gain == 0.25 and np.array_equal(smaller.weights[0], got.weights[0])
     capsys.readouterr()
     (tmp_path / "bad.zip").write_text("not a zip")
+    with zipfile.ZipFile(tmp_path / "other.zip", "w") as z:  # a zip, but no SB3 model
+        z.writestr("data", "{}")
+    shipped = Path(__file__).resolve().parents[1] / "models" / "local_sac.zip"  # not kept
     for argv in (["export", str(tmp_path / "missing.zip"), "--out", str(out)],
                  ["export", str(tmp_path / "bad.zip"), "--out", str(out)],
-                 ["export", str(models / "global_ppo.zip"), "--out", str(out)],
-                 ["export", str(models / "local_sac.zip"), "--out", str(tmp_path / "x.zip")],
-                 ["export", str(models / "local_sac.zip"), "--out", str(out),
+                 ["export", str(tmp_path / "other.zip"), "--out", str(out)],
+                 ["export", str(shipped), "--out", str(out)],
+                 ["export", str(run), "--config", str(cfg), "--out", str(tmp_path / "x.zip")],
+                 ["export", str(run), "--config", str(cfg), "--out", str(out),
                   "--residual-gain", "2"]):
         assert cli.main(argv) == 2, argv
         captured = capsys.readouterr()
         err = captured.err.strip().splitlines()
         assert captured.out == "" and len(err) == 1 and err[0].startswith("error:"), argv
+        if argv[1] == str(shipped):  # the shipped model's SB3 zip: how to get it back
+            assert "retrain it with scripts/train_all.sh" in err[0]
 
 
 def test_add_train_parser_imports_no_sb3():

@@ -323,3 +323,39 @@ def test_only_the_oracle_reads_the_true_future(monkeypatch, name: str, privilege
         world.close()
         planner.close()
     assert bool(calls) == privileged
+
+
+def test_the_warm_start_shifts_by_the_loops_share_of_a_plan_step() -> None:
+    from armreflex.sw.mpc_optimizer import shift_plan
+
+    plan = np.arange(12.0).reshape(4, 3)
+    assert np.array_equal(shift_plan(plan, 1.0), np.concatenate([plan[1:], plan[-1:]]))
+    quarter = shift_plan(plan, 0.25)
+    assert np.allclose(quarter[:3], plan[:3] + 0.25 * 3.0) and np.allclose(quarter[3], plan[3])
+
+
+@needs_models
+def test_at_100_hz_a_decision_applies_a_quarter_plan_step_and_a_25_hz_world_is_refused() -> None:
+    from armreflex.sw.mpc import make_mpc_planner
+
+    planner = make_mpc_planner("mpc", decision_period_s=0.01)
+    world = World(WorldConfig(decision_period_s=0.01))
+    try:
+        world.reset("dynamic", 100002)
+        planner.reset(world)
+        for _ in range(5):
+            dq = planner.act(world)
+            assert np.all(np.abs(dq) <= world.config.max_dq_rad + 1e-12)  # 0.025 rad
+            world.step(dq)
+        assert planner.optimizer.step_ratio == 0.25
+    finally:
+        world.close()
+    slow = World(WorldConfig())
+    try:
+        slow.reset("dynamic", 100002)
+        with pytest.raises(ValueError, match="built for 100 Hz decisions, but the world "
+                                             "decides at 25 Hz"):
+            planner.reset(slow)
+    finally:
+        slow.close()
+        planner.close()

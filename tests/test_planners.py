@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from armreflex.app import cli
 from armreflex.sim.rates import decision_period_s
 from armreflex.sim.scene import load_scene
 from armreflex.sim.world import World, WorldConfig
@@ -30,7 +31,7 @@ from armreflex.sw.policy_io import MLPPolicy, PolicyFileError
 
 REPO_MODELS = Path(__file__).resolve().parents[1] / "models"
 SHIPPED = ("apf", "astar-apf", "ompl", "hrl", "sac-only", "ddpg", "hrl-nointerlock",
-           "hrl-nolstm", "hrl-fixed", "astar-attract")
+           "hrl-nolstm", "hrl-fixed", "astar-attract", "mpc", "mpc-cv", "mpc-oracle")
 
 
 def _negate(actor):  # module level: picklable, as a hook must be
@@ -40,6 +41,7 @@ def _negate(actor):  # module level: picklable, as a hook must be
 def test_the_shipped_planners_are_registered_in_the_cli_order():
     assert PLANNERS == SHIPPED and planner_names()[: len(SHIPPED)] == SHIPPED
     assert set(SPECS) <= set(PLANNERS)
+    assert set(cli.PLANNERS) == set(PLANNERS)  # --planner's choices, kept without an import
     with pytest.raises(ValueError, match=r"unknown planner 'nope'.*'hrl'"):
         make_planner("nope")
 

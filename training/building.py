@@ -166,6 +166,11 @@ def load_model(model_path: str | Path, cfg: dict[str, Any]) -> Any:
     """
     model_path = Path(model_path)
     if not model_path.is_file():
+        if model_path.with_suffix(".npz").is_file():  # a shipped model: its policy, no SB3 zip
+            raise TrainConfigError(
+                f"{model_path}: no such model file (the repository keeps only its policy "
+                f"{model_path.stem}.npz, not the SB3 model; retrain it with "
+                "scripts/train_all.sh, see docs/training.md)")
         raise TrainConfigError(f"{model_path}: no such model file")
     run = cfg["run"]
     cls = algo_class(run["algo"], bool(cfg.get("per", {}).get("enabled", False)))

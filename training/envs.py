@@ -106,6 +106,7 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
+from armreflex.common.files import models_dir
 from armreflex.sim import kinematics as kin
 from armreflex.sim.occupancy import OccupancyGrid
 from armreflex.sim.rates import (
@@ -119,9 +120,10 @@ from armreflex.sim.sensor import MAX_NOISE_M, SensorConfig
 from armreflex.sim.task import ReachTask
 from armreflex.sw import observation as obsmod
 from armreflex.sw.apf import APFGains, gains_at_period
+from armreflex.sw.astar_apf import PlanningError, plan_waypoints
 from armreflex.sw.global_plan import MOVES, GlobalLayer, global_obs_dim, global_observation
 from armreflex.sw.local_obs import PREDICTORS, WEIGHT_MODES, LocalObserver, ObserverConfigError
-from armreflex.sw.policy_io import residual_action
+from armreflex.sw.policy_io import MLPPolicy, PolicyFileError, residual_action
 from armreflex.training import rewards as rw
 from armreflex.training.registration import register_envs
 
@@ -354,6 +356,7 @@ def line_waypoints(start: np.ndarray, goal: np.ndarray, spacing_m: float) -> lis
 def _default_world(decision_hz: int = DEFAULT_DECISION_HZ,
                    goal_tolerance_m: float = 0.02) -> Any:
     """A kinematic world at ``decision_hz`` (its joint-step bound the rate's)."""
+    # deferred: PyBullet (the world module starts it; the env module stays light to import)
     from armreflex.sim.world import World, WorldConfig
 
     return World(WorldConfig(kinematic=True, decision_period_s=decision_period_s(decision_hz),
@@ -419,9 +422,6 @@ class LocalAvoidEnv(gym.Env):
         return float(getattr(self.world, "time_limit_s", 20.0))
 
     def _global_layer(self) -> GlobalLayer:
-        from armreflex.common.files import models_dir
-        from armreflex.sw.policy_io import MLPPolicy, PolicyFileError
-
         path = self.config.global_policy or str(models_dir() / "global_ppo.npz")
         try:
             policy = MLPPolicy.load(path)
@@ -434,8 +434,6 @@ class LocalAvoidEnv(gym.Env):
         if self.config.waypoints == "goal":
             return [np.asarray(goal, dtype=np.float64)]
         if self.config.waypoints == "astar":
-            from armreflex.sw.astar_apf import PlanningError, plan_waypoints
-
             grid = self._occupancy(spacing / 2)
             try:
                 pts = plan_waypoints(grid, start, goal, spacing_m=spacing)

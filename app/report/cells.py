@@ -19,12 +19,16 @@ from pathlib import Path
 from typing import Any
 
 from armreflex.app.report.bench_file import BenchFile, ReportError
+from armreflex.common.files import read_json
 
 logger = logging.getLogger(__name__)
 
 BACKENDS = ("fixed", "float", "rtl")
 DEFAULT_BENCH = Path("reports/bench.json")
 """The bench file the report commands read unless ``--bench`` names another."""
+
+EVAL_SUFFIXES = (".json", ".json.gz")
+"""How an eval JSON file's name ends (``.json.gz``: compressed, as reports/learning keeps them)."""
 
 Rows = dict[int, dict[str, Any]]
 """``{seed: per-episode row}``."""
@@ -139,10 +143,14 @@ class BenchCells:
 
 
 def eval_rows(path: str | Path) -> Rows:
-    """``{seed: row}`` of an ``armreflex eval --json`` file; other files: :class:`ReportError`."""
+    """``{seed: row}`` of an ``armreflex eval --json`` file; other files: :class:`ReportError`.
+
+    A ``.json.gz`` file is read decompressed, and ``X.json`` is read from ``X.json.gz``
+    when only that exists (:func:`armreflex.common.files.read_text`).
+    """
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        data = read_json(path)
     except OSError as exc:
         raise ReportError(f"{path}: not readable ({exc.strerror or exc})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -160,13 +168,13 @@ def records(side: str, cells: BenchCells | None = None, scene: str | None = None
     Parameters
     ----------
     side : str
-        A path ending in ``.json`` (or an existing file), else a cell name.
+        A path ending in ``.json`` or ``.json.gz`` (or an existing file), else a cell name.
     cells : BenchCells, optional
         The bench run to read cells from (default: :data:`DEFAULT_BENCH`).
     scene : str, optional
         The scene of a cell named ``PLANNER[/BACKEND]``.
     """
-    if side.endswith(".json") or Path(side).is_file():
+    if side.endswith(EVAL_SUFFIXES) or Path(side).is_file():
         return eval_rows(side)
     cell = CellName.parse(side, scene)
     if cells is None:

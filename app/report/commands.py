@@ -20,7 +20,7 @@ import os
 from pathlib import Path
 
 from armreflex.app.report.bench_file import BenchFile, ReportError
-from armreflex.app.report.cells import DEFAULT_BENCH, BenchCells, records
+from armreflex.app.report.cells import DEFAULT_BENCH, EVAL_SUFFIXES, BenchCells, records
 from armreflex.app.report.paired import paired
 from armreflex.app.report.solved import PLANNERS, SCENES, solved_by_any
 from armreflex.app.report.tables import change, headline_block, replace_block, results_document
@@ -73,7 +73,7 @@ def _cmd_results(args: argparse.Namespace) -> int:
 
 def _cmd_paired(args: argparse.Namespace) -> int:
     cells = None
-    if not all(s.endswith(".json") or Path(s).is_file() for s in (args.a, args.b)):
+    if not all(s.endswith(EVAL_SUFFIXES) or Path(s).is_file() for s in (args.a, args.b)):
         cells = BenchCells(BenchFile.load(args.bench), workers=args.workers)
     a = records(args.a, cells, args.scene)
     b = records(args.b, cells, args.scene)
@@ -132,7 +132,7 @@ def add_report_parser(sub: argparse._SubParsersAction) -> None:
                         "the two-sided sign test")
     for side in ("a", "b"):
         p.add_argument(side, metavar=side.upper(),
-                       help="an `armreflex eval --json` file or a bench cell "
+                       help="an `armreflex eval --json` file (.json or .json.gz) or a bench cell "
                        "PLANNER@SCENE[/BACKEND] (backend fixed unless given)")
     p.add_argument("--scene", default=None, help="the scene of a cell named PLANNER[/BACKEND]")
     _add_bench_option(p)

@@ -12,6 +12,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from armreflex.app.bench_headroom import headroom_markdown
+from armreflex.app.bench_rates import rate_markdown
 from armreflex.app.paper import (
     LABELS,
     PAPER_TABLE1,
@@ -28,8 +30,9 @@ HEADLINE_SCENES = ("static", "dynamic", "dynamic-fast", "goal-blocked", "clutter
 """Rows of the headline table."""
 HEADLINE_COLUMNS = (("apf", "prior only (floor)"), ("hrl", "HRL-SAC-PPO"),
                     ("sac-only", "SAC only"), ("ddpg", "DDPG"), ("astar-apf", "A*+APF"),
-                    ("ompl", "OMPL"))
-"""Columns of the headline table: the floor, the learned planners, the baselines."""
+                    ("ompl", "OMPL"), ("mpc", "MPC (LSTM)"))
+"""Columns of the headline table: the floor, the learned planners, the baselines, and the
+look-ahead MPC (the teacher; its privileged oracle is in the headroom section only)."""
 CHANGE_ROWS = (("apf", "prior only (floor)"), ("hrl", "HRL-SAC-PPO"), ("sac-only", "SAC only"),
                ("hrl-nolstm", "no-LSTM"), ("hrl-fixed", "fixed weights"), ("ddpg", "DDPG"))
 """Rows of :func:`change`, per scene."""
@@ -339,6 +342,20 @@ def _learning_cell(a: dict[str, Any], floor: dict[str, Any] | None) -> str:
     return text + f" (n {a['n_episodes']})"
 
 
+def _section_headroom(bench: BenchFile) -> list[str]:
+    h = bench.data.get("headroom")
+    if not h:
+        return []
+    return headroom_markdown(h, f"{bench.command()} --only headroom")
+
+
+def _section_rates(bench: BenchFile) -> list[str]:
+    r = bench.data.get("rates")
+    if not r:
+        return []
+    return rate_markdown(r, f"{bench.command()} --only rates")
+
+
 def _section_targets(bench: BenchFile) -> list[str]:
     t = bench.data.get("targets")
     if not t:
@@ -404,8 +421,9 @@ def _section_seeds(bench: BenchFile) -> list[str]:
 
 
 SECTIONS: tuple[Callable[[BenchFile], list[str]], ...] = (
-    _section_scenes, _section_targets, _section_seeds, _section_ablation, _section_industrial,
-    _section_latency, _section_welding, _section_prediction, _section_apf)
+    _section_scenes, _section_headroom, _section_rates, _section_targets, _section_seeds,
+    _section_ablation, _section_industrial, _section_latency, _section_welding,
+    _section_prediction, _section_apf)
 """The sections of ``docs/results.md`` after the headline, in order."""
 
 

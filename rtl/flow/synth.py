@@ -8,6 +8,7 @@ figures are reproducible for a given tool version.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
@@ -16,11 +17,12 @@ import subprocess
 import sys
 import tempfile
 from dataclasses import asdict, dataclass, field
+from importlib.metadata import version
 from pathlib import Path
 
 from amaranth.back import rtlil
 from armreflex.common.files import cache_dir, write_atomic, write_json
-from armreflex.hw_model.image import AcceleratorImage
+from armreflex.hw_model.image import AcceleratorImage, random_image
 from armreflex.hw_model.interlock import InterlockConfig
 from armreflex.rtl.flow.export import TOP_NAME, verilog_text
 from armreflex.rtl.gateware import schedule as sch
@@ -42,8 +44,6 @@ DRIFT_LANES = 4
 
 def drift_image() -> AcceleratorImage:
     """The small configuration that the synthesis drift test re-synthesises."""
-    from armreflex.hw_model.image import random_image
-
     # the thresholds the baseline was recorded with (they are comparison constants)
     interlock = InterlockConfig(stop_distance_m=0.20, slow_distance_m=0.35,
                                 pred_slow_distance_m=0.35, n_spheres=2, n_obstacles=2)
@@ -306,8 +306,6 @@ def markdown_table(results: list[SynthResult], image_note: str) -> str:
 
 
 def _cache_key(image: AcceleratorImage, lanes: int) -> str:
-    import hashlib
-
     h = hashlib.sha256(f"{lanes}|{NEXTPNR_SEED}|{TARGET_FREQ_MHZ}".encode())
     h.update(verilog_text(image, lanes).encode())  # the netlist source itself
     h.update((Path(__file__).parent / "synth.py").read_bytes())
@@ -315,8 +313,6 @@ def _cache_key(image: AcceleratorImage, lanes: int) -> str:
         path = tool(name)
         h.update(str(path).encode())
         try:
-            from importlib.metadata import version
-
             h.update(version(name).encode())
         except Exception:  # the version only sharpens the key
             pass

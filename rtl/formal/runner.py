@@ -401,6 +401,7 @@ def run_formal(name: str, workdir: str | os.PathLike) -> FormalResult:
     FormalResult
         ``result.ok`` says whether the verdict is the expected one.
     """
+    # deferred: breaks the cycle (properties imports FormalJob from this module)
     from armreflex.rtl.formal.properties import JOBS
 
     if name not in JOBS:

@@ -219,38 +219,9 @@ class HostLink(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         b = self.bytes
-        # a write command empties the FIFO(s) it writes, so a request can always be rewritten
-        clear_obs, clear_geo = Signal(), Signal()
-        ofifo = SyncFIFOBuffered(width=16, depth=self.obs_words)
-        gfifo = SyncFIFOBuffered(width=16, depth=self.geo_words)
-        m.submodules.obs_fifo = ResetInserter(clear_obs)(ofifo)
-        m.submodules.geo_fifo = ResetInserter(clear_geo)(gfifo)
-        for fifo, s in ((ofifo, self.obs), (gfifo, self.geo)):
-            m.d.comb += [s.valid.eq(fifo.r_rdy & self.inflight), s.payload.eq(fifo.r_data),
-                         fifo.r_en.eq(s.ready & self.inflight)]
-
-        # action words: registers, filled in order while in flight
-        act = Array(Signal(WORD, name=f"act{i}") for i in range(self.act_words))
-        beat = Signal(range(self.act_words + 1))
-        m.d.comb += self.act.ready.eq(self.inflight)
-        with m.If(self.act.valid & self.act.ready):
-            m.d.sync += [act[beat].eq(self.act.payload), beat.eq(beat + 1)]
-            with m.If(beat == self.act_words - 1):
-                m.d.sync += [self.inflight.eq(0), self.done.eq(1), beat.eq(0)]
-
-        flags = Signal(8)
-        m.d.comb += flags.eq(Cat(self.inflight, self.done, self.error, self.acc_status,
-                                 self.acc_busy))
-        min_d2 = Signal(8 * MIN_D2_BYTES)
-        m.d.comb += min_d2.eq(self.acc_min_d2)
-        act_be = [a.as_unsigned() for a in act]
-        fields = {
-            Command.READ_STATUS: [flags, self.acc_decisions],
-            Command.READ_ACTION: act_be,
-            Command.READ_CYCLES: [self.acc_cycles],
-            Command.READ_MIN_D2: [min_d2],
-            Command.READ_RESULT: [flags, *act_be, min_d2, self.acc_cycles],
-        }
+        ofifo, gfifo, clears = self._request_fifos(m)
+        act, beat = self._action_words(m)
+        fields = self._read_fields(m, act)
         nbits = 8 * self.resp_bytes
         resp = Signal(nbits)
         m.d.comb += b.tx_data.eq(resp[nbits - 8:])
@@ -273,50 +244,125 @@ class HostLink(wiring.Component):
 
         with m.If(b.rx_valid & b.rx_first):
             m.d.sync += [cmd.eq(b.rx_data), phase.eq(0), widx.eq(0)]
-            with m.Switch(b.rx_data):
-                for code, parts in fields.items():
-                    with m.Case(code):
-                        packed = Cat(*reversed(parts))
-                        m.d.sync += resp.eq(packed << (nbits - len(packed)))
-                        if code == Command.READ_STATUS:
-                            m.d.sync += self.error.eq(0)
-                with m.Case(Command.START):
-                    m.d.sync += start.eq(1)
-                with m.Case(Command.WRITE_OBS, Command.WRITE_GEO, Command.WRITE_REQUEST):
-                    with m.If(self.inflight):
-                        m.d.sync += self.error.eq(1)
-                    with m.Else():
-                        m.d.comb += [
-                            clear_obs.eq(b.rx_data != Command.WRITE_GEO),
-                            clear_geo.eq(b.rx_data != Command.WRITE_OBS),
-                        ]
-                with m.Default():
-                    m.d.sync += self.error.eq(1)
+            self._command_byte(m, fields, resp, nbits, start, clears)
         with m.Elif(b.rx_valid):
             m.d.sync += resp.eq(resp << 8)
-            with m.If((cmd == Command.WRITE_OBS) | (cmd == Command.WRITE_GEO)
-                      | (cmd == Command.WRITE_REQUEST)):
-                m.d.sync += phase.eq(~phase)
-                with m.If(~phase):
-                    m.d.sync += hi.eq(b.rx_data)
-                with m.Elif(self.inflight):
+            self._payload_byte(m, (ofifo, gfifo), cmd, hi, phase, widx, start)
+        return m
+
+    def _request_fifos(self, m: Module) -> tuple[SyncFIFOBuffered, SyncFIFOBuffered,
+                                                 tuple[Signal, Signal]]:
+        """The observation and geometry FIFOs, drained into ``obs``/``geo`` while in flight.
+
+        Returns the two FIFOs and their clear strobes (``clear_obs``,
+        ``clear_geo``): a write command empties the FIFO(s) it writes, so a
+        request can always be rewritten.
+        """
+        clear_obs, clear_geo = Signal(), Signal()
+        ofifo = SyncFIFOBuffered(width=16, depth=self.obs_words)
+        gfifo = SyncFIFOBuffered(width=16, depth=self.geo_words)
+        m.submodules.obs_fifo = ResetInserter(clear_obs)(ofifo)
+        m.submodules.geo_fifo = ResetInserter(clear_geo)(gfifo)
+        for fifo, s in ((ofifo, self.obs), (gfifo, self.geo)):
+            m.d.comb += [s.valid.eq(fifo.r_rdy & self.inflight), s.payload.eq(fifo.r_data),
+                         fifo.r_en.eq(s.ready & self.inflight)]
+        return ofifo, gfifo, (clear_obs, clear_geo)
+
+    def _action_words(self, m: Module) -> tuple[Array, Signal]:
+        """The action-word registers, filled in order while in flight, and their beat counter.
+
+        The last word ends the decision: ``inflight`` falls and ``done`` rises.
+        """
+        act = Array(Signal(WORD, name=f"act{i}") for i in range(self.act_words))
+        beat = Signal(range(self.act_words + 1))
+        m.d.comb += self.act.ready.eq(self.inflight)
+        with m.If(self.act.valid & self.act.ready):
+            m.d.sync += [act[beat].eq(self.act.payload), beat.eq(beat + 1)]
+            with m.If(beat == self.act_words - 1):
+                m.d.sync += [self.inflight.eq(0), self.done.eq(1), beat.eq(0)]
+        return act, beat
+
+    def _read_fields(self, m: Module, act: Array) -> dict:
+        """The fields each read command sends, most significant first, by command."""
+        flags = Signal(8)
+        m.d.comb += flags.eq(Cat(self.inflight, self.done, self.error, self.acc_status,
+                                 self.acc_busy))
+        min_d2 = Signal(8 * MIN_D2_BYTES)
+        m.d.comb += min_d2.eq(self.acc_min_d2)
+        act_be = [a.as_unsigned() for a in act]
+        return {
+            Command.READ_STATUS: [flags, self.acc_decisions],
+            Command.READ_ACTION: act_be,
+            Command.READ_CYCLES: [self.acc_cycles],
+            Command.READ_MIN_D2: [min_d2],
+            Command.READ_RESULT: [flags, *act_be, min_d2, self.acc_cycles],
+        }
+
+    def _command_byte(self, m: Module, fields: dict, resp: Signal, nbits: int, start: Signal,
+                      clears: tuple[Signal, Signal]) -> None:
+        """Decode a frame's first byte, the command.
+
+        A read loads its response into ``resp`` (READ_STATUS also clears the
+        sticky error); START raises ``start``; a write clears the FIFO(s) it
+        writes, or sets the error while a decision is in flight; an unknown
+        command sets the error.
+        """
+        b = self.bytes
+        clear_obs, clear_geo = clears
+        with m.Switch(b.rx_data):
+            for code, parts in fields.items():
+                with m.Case(code):
+                    packed = Cat(*reversed(parts))
+                    m.d.sync += resp.eq(packed << (nbits - len(packed)))
+                    if code == Command.READ_STATUS:
+                        m.d.sync += self.error.eq(0)
+            with m.Case(Command.START):
+                m.d.sync += start.eq(1)
+            with m.Case(Command.WRITE_OBS, Command.WRITE_GEO, Command.WRITE_REQUEST):
+                with m.If(self.inflight):
                     m.d.sync += self.error.eq(1)
                 with m.Else():
-                    to_obs = (cmd == Command.WRITE_OBS) | (
-                        (cmd == Command.WRITE_REQUEST) & (widx < self.obs_words))
-                    with m.If(to_obs):
-                        m.d.comb += ofifo.w_en.eq(1)
-                        with m.If(~ofifo.w_rdy):
-                            m.d.sync += self.error.eq(1)
-                    with m.Else():
-                        m.d.comb += gfifo.w_en.eq(1)
-                        with m.If(~gfifo.w_rdy):
-                            m.d.sync += self.error.eq(1)
-                    m.d.sync += widx.eq(widx + 1)
-                    with m.If((cmd == Command.WRITE_REQUEST)
-                              & (widx == self.obs_words + self.geo_words - 1)):
-                        m.d.sync += start.eq(1)
-        return m
+                    m.d.comb += [
+                        clear_obs.eq(b.rx_data != Command.WRITE_GEO),
+                        clear_geo.eq(b.rx_data != Command.WRITE_OBS),
+                    ]
+            with m.Default():
+                m.d.sync += self.error.eq(1)
+
+    def _payload_byte(self, m: Module, fifos: tuple[SyncFIFOBuffered, SyncFIFOBuffered],
+                      cmd: Signal, hi: Signal, phase: Signal, widx: Signal,
+                      start: Signal) -> None:
+        """A byte after the command: under a write, half of a big-endian word.
+
+        The high byte waits in ``hi``; the low byte pushes the word into the
+        observation FIFO (WRITE_OBS, or the first ``obs_words`` words of
+        WRITE_REQUEST) or the geometry FIFO. A push while in flight or into a
+        full FIFO sets the error; WRITE_REQUEST's last word raises ``start``.
+        """
+        b = self.bytes
+        ofifo, gfifo = fifos
+        with m.If((cmd == Command.WRITE_OBS) | (cmd == Command.WRITE_GEO)
+                  | (cmd == Command.WRITE_REQUEST)):
+            m.d.sync += phase.eq(~phase)
+            with m.If(~phase):
+                m.d.sync += hi.eq(b.rx_data)
+            with m.Elif(self.inflight):
+                m.d.sync += self.error.eq(1)
+            with m.Else():
+                to_obs = (cmd == Command.WRITE_OBS) | (
+                    (cmd == Command.WRITE_REQUEST) & (widx < self.obs_words))
+                with m.If(to_obs):
+                    m.d.comb += ofifo.w_en.eq(1)
+                    with m.If(~ofifo.w_rdy):
+                        m.d.sync += self.error.eq(1)
+                with m.Else():
+                    m.d.comb += gfifo.w_en.eq(1)
+                    with m.If(~gfifo.w_rdy):
+                        m.d.sync += self.error.eq(1)
+                m.d.sync += widx.eq(widx + 1)
+                with m.If((cmd == Command.WRITE_REQUEST)
+                          & (widx == self.obs_words + self.geo_words - 1)):
+                    m.d.sync += start.eq(1)
 
 
 __all__ = ["STATUS_SHIFT", "Command", "Flag", "HostLink", "parse_result", "request_frame",

@@ -39,6 +39,7 @@ def interlock_latency(n_spheres: int, n_obstacles: int) -> int:
 def image_interlock_latency(image: AcceleratorImage) -> int:
     """Cycles of ``image``'s interlock, either mode (radii: :func:`interlock_latency`)."""
     if image.ssm is not None:
+        # deferred: breaks the cycle (ssm imports ResultLayout from this module)
         from armreflex.rtl.gateware.ssm import ssm_latency
 
         return ssm_latency(image)
@@ -51,6 +52,7 @@ def make_interlock(image: AcceleratorImage) -> wiring.Component:
     Both have the same ``geo``/``result`` signature and a ``latency``.
     """
     if image.ssm is not None:
+        # deferred: breaks the cycle (ssm imports ResultLayout from this module)
         from armreflex.rtl.gateware.ssm import SsmInterlock
 
         return SsmInterlock(image)
@@ -116,38 +118,7 @@ class Interlock(wiring.Component):
         min_d2 = Signal(unsigned(D2_BITS), init=D2_NONE)
         done = Signal()
 
-        with m.FSM(name="il"):
-            with m.State("LOAD"):
-                m.d.comb += self.geo.ready.eq(1)
-                with m.If(self.geo.valid):
-                    for i, r in enumerate(regs):
-                        with m.If(widx == i):
-                            m.d.sync += r.eq(self.geo.payload)
-                    m.d.sync += widx.eq(widx + 1)
-                    with m.If(widx == nwords - 1):
-                        m.d.sync += [widx.eq(0), p.eq(0), s.eq(0)]
-                        m.next = "RUN"
-            with m.State("RUN"):
-                m.d.comb += issue.eq(1)
-                m.d.sync += s.eq(Mux(s == S - 1, 0, s + 1))
-                with m.If(s == S - 1):
-                    m.d.sync += p.eq(p + 1)
-                    with m.If(p == P - 1):
-                        m.next = "WAIT"
-            with m.State("WAIT"):
-                with m.If(done):
-                    m.next = "RESULT"
-            with m.State("RESULT"):
-                status = Mux(stop, Status.STOP, Mux(slow, Status.SLOW, Status.OK))
-                m.d.comb += [
-                    self.result.valid.eq(1),
-                    self.result.payload.status.eq(status),
-                    self.result.payload.min_d2.eq(min_d2),
-                ]
-                with m.If(self.result.ready):
-                    m.d.sync += [stop.eq(0), slow.eq(0), done.eq(0),
-                                 min_d2.eq(D2_NONE)]
-                    m.next = "LOAD"
+        self._control(m, regs, widx, p, s, issue, done, (stop, slow, min_d2))
 
         # two-level arrays: no index multiplication (it would cost a DSP)
         sph_arr = Array(Array(sph[3 * i: 3 * i + 3]) for i in range(S))
@@ -181,3 +152,49 @@ class Interlock(wiring.Component):
             with m.If(d2 < min_d2):
                 m.d.sync += min_d2.eq(d2)
         return m
+
+    def _control(self, m: Module, regs: list[Signal], widx: Signal, p: Signal, s: Signal,
+                 issue: Signal, done: Signal, flags: tuple[Signal, Signal, Signal]) -> None:
+        """The interlock's FSM: load the geometry words, issue every pair, send the result.
+
+        ``LOAD`` shifts the words into ``regs``; ``RUN`` raises ``issue`` for each
+        (obstacle point ``p``, sphere ``s``) pair; ``WAIT`` waits for the pipeline's
+        ``done``; ``RESULT`` offers the status and ``min_d2`` and clears ``flags``
+        (``stop``, ``slow``, ``min_d2``) once taken.
+        """
+        img = self.image
+        S, P = img.n_spheres, 2 * img.n_obstacles
+        nwords = geometry_length(img.n_spheres, img.n_obstacles)
+        stop, slow, min_d2 = flags
+        with m.FSM(name="il"):
+            with m.State("LOAD"):
+                m.d.comb += self.geo.ready.eq(1)
+                with m.If(self.geo.valid):
+                    for i, r in enumerate(regs):
+                        with m.If(widx == i):
+                            m.d.sync += r.eq(self.geo.payload)
+                    m.d.sync += widx.eq(widx + 1)
+                    with m.If(widx == nwords - 1):
+                        m.d.sync += [widx.eq(0), p.eq(0), s.eq(0)]
+                        m.next = "RUN"
+            with m.State("RUN"):
+                m.d.comb += issue.eq(1)
+                m.d.sync += s.eq(Mux(s == S - 1, 0, s + 1))
+                with m.If(s == S - 1):
+                    m.d.sync += p.eq(p + 1)
+                    with m.If(p == P - 1):
+                        m.next = "WAIT"
+            with m.State("WAIT"):
+                with m.If(done):
+                    m.next = "RESULT"
+            with m.State("RESULT"):
+                status = Mux(stop, Status.STOP, Mux(slow, Status.SLOW, Status.OK))
+                m.d.comb += [
+                    self.result.valid.eq(1),
+                    self.result.payload.status.eq(status),
+                    self.result.payload.min_d2.eq(min_d2),
+                ]
+                with m.If(self.result.ready):
+                    m.d.sync += [stop.eq(0), slow.eq(0), done.eq(0),
+                                 min_d2.eq(D2_NONE)]
+                    m.next = "LOAD"

@@ -26,6 +26,7 @@ from armreflex.hw_model import formats as fmt
 from armreflex.hw_model.codec import image_geometry_length, valid_words
 from armreflex.hw_model.image import AcceleratorImage
 from armreflex.hw_model.interlock import D2_BITS, D2_NONE, SSM_PRODUCT_BITS, Status
+from armreflex.rtl.gateware.interlock import ResultLayout
 from armreflex.rtl.gateware.isqrt import Isqrt, isqrt_latency
 
 AXES = 3
@@ -62,8 +63,6 @@ class SsmInterlock(wiring.Component):
     """
 
     def __init__(self, image: AcceleratorImage):
-        from armreflex.rtl.gateware.interlock import ResultLayout
-
         if image.ssm is None:
             raise ValueError("SsmInterlock: the image's interlock is not in SSM mode")
         self.image = image

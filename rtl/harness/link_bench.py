@@ -23,8 +23,11 @@ from pathlib import Path
 
 import cocotb
 import numpy as np
+from amaranth.back import verilog
 from armreflex.hw_model import codec
 from armreflex.hw_model.image import AcceleratorImage
+from armreflex.rtl.flow.export import _KICK
+from armreflex.rtl.gateware.board_top import SpiAccelerator
 from armreflex.rtl.gateware.host_link import (
     Command,
     Flag,
@@ -32,6 +35,7 @@ from armreflex.rtl.gateware.host_link import (
     request_frame,
     response_bytes,
 )
+from armreflex.rtl.gateware.top import accelerator_latency
 from armreflex.rtl.harness import vectors as vecs
 from armreflex.rtl.harness.dut import PERIOD_NS, RESET_CYCLES
 from armreflex.rtl.harness.runner import (
@@ -73,10 +77,6 @@ def _kick_bare_always(module: str) -> str:
 
 def link_verilog_text(image: AcceleratorImage, lanes: int) -> str:
     """Verilog of :class:`SpiAccelerator` for Icarus (start-up triggers toggled at 1 ps)."""
-    from amaranth.back import verilog
-    from armreflex.rtl.flow.export import _KICK
-    from armreflex.rtl.gateware.board_top import SpiAccelerator
-
     text = verilog.convert(SpiAccelerator(image, lanes), name=LINK_TOP, emit_src=False)
     text = "\nmodule ".join(_kick_bare_always(m) for m in text.split("\nmodule "))
     return _KICK.sub(lambda mo: f"{mo.group(0)}\n{mo.group(1)}initial #1 {mo.group(2)} = 1;",
@@ -124,7 +124,6 @@ def run_link(image: AcceleratorImage, lanes: int, vec: dict[str, np.ndarray],
     CosimResult
         ``got`` also holds ``flags`` and ``decisions`` as read over the link.
     """
-    from armreflex.rtl.gateware.top import accelerator_latency
     from cocotb_tools.runner import get_runner
 
     n = len(vec["obs"])

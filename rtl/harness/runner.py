@@ -149,16 +149,6 @@ def build_verilog(text: str, top: str, prefix: str, build_root: Path | None = No
                                        timescale=TIMESCALE, always=True,
                                        log_file=bdir / "build.log")
     return bdir
-    bdir.mkdir(parents=True, exist_ok=True)
-    # one build per folder: parallel test workers or runs that need the same build wait here
-    with open(root.resolve() / f"{bdir.name}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not (bdir / "sim.vvp").exists():
-            write_atomic(vfile, text)
-            runner = get_runner("icarus")
-            runner.build(sources=[vfile], hdl_toplevel=TOP_NAME, build_dir=bdir,
-                         timescale=TIMESCALE, always=True, log_file=bdir / "build.log")
-    return bdir
 
 
 def run(
@@ -204,32 +194,78 @@ def run(
     from cocotb_tools.runner import get_runner
 
     n = len(vec["obs"])
-    want = vecs.expected(image, vec)
-    extra: dict[str, np.ndarray] = {}
-    if reload_image is not None:
-        if not sch.reload_compatible(image, reload_image):
-            raise ValueError("reload image differs in shapes, formats, LUT or interlock")
-        at = n // 2 if reload_at is None else reload_at
-        w2 = vecs.expected(reload_image, vec)
-        for k in want:
-            want[k][at:] = w2[k][at:]
-        cw = np.array(sch.config_writes(reload_image, lanes), dtype=np.int64).reshape(-1, 2)
-        extra = {"reload_at": np.array(at), "cfg_writes": cw}
+    want, extra = _expected(image, lanes, vec, reload_image, reload_at)
     bdir = build(image, lanes, build_root)
     latency = accelerator_latency(image, lanes)
     rng = np.random.default_rng(seed)
     reset_at = np.sort(rng.choice(n, size=min(resets, n), replace=False)) if resets else []
     geo = vecs.geometry(image, vec)
+    inputs = {"obs": vec["obs"], "geo": geo,
+              "reset_at": np.asarray(reset_at, dtype=np.int64), **extra}
+    meta = {"seed": int(seed), "backpressure": bool(backpressure),
+            "act_dim": image.act_dim, "latency": int(latency),
+            "timeout_cycles": timeout_cycles(image, lanes)}
+    got = _simulate(get_runner("icarus"), bdir, inputs, meta)
+    bad = np.any(got["action"] != want["action"], axis=1)
+    bad |= got["status"] != want["status"]
+    bad |= got["min_d2"] != want["min_d2"]
+    resets_done = int(got.pop("resets_done", 0))
+    return CosimResult(n, int(bad.sum()), got["cycles"], int(latency), resets_done, got, want)
+
+
+def _expected(image: AcceleratorImage, lanes: int, vec: dict[str, np.ndarray],
+              reload_image: AcceleratorImage | None, reload_at: int | None
+              ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """hw_model's outputs for ``vec``, and the testbench's reload inputs.
+
+    With ``reload_image`` the decisions from ``reload_at`` (default: the
+    middle) on expect its outputs, and the extra inputs hold that index and
+    the configuration writes that load it.
+
+    Raises
+    ------
+    ValueError
+        ``reload_image`` cannot be loaded into ``image``'s hardware.
+    """
+    want = vecs.expected(image, vec)
+    extra: dict[str, np.ndarray] = {}
+    if reload_image is not None:
+        if not sch.reload_compatible(image, reload_image):
+            raise ValueError("reload image differs in shapes, formats, LUT or interlock")
+        at = len(vec["obs"]) // 2 if reload_at is None else reload_at
+        w2 = vecs.expected(reload_image, vec)
+        for k in want:
+            want[k][at:] = w2[k][at:]
+        cw = np.array(sch.config_writes(reload_image, lanes), dtype=np.int64).reshape(-1, 2)
+        extra = {"reload_at": np.array(at), "cfg_writes": cw}
+    return want, extra
+
+
+def _simulate(runner, bdir: Path, inputs: dict[str, np.ndarray], meta: dict
+              ) -> dict[str, np.ndarray]:
+    """Run the batch testbench on the build in ``bdir`` and read back what it recorded.
+
+    Parameters
+    ----------
+    runner : cocotb_tools runner
+        Icarus's.
+    bdir : Path
+        The build (:func:`build`).
+    inputs : dict of ndarray
+        The testbench's input arrays.
+    meta : dict
+        Its settings (seed, backpressure, sizes, latency, timeout).
+
+    Raises
+    ------
+    CosimError
+        The testbench wrote no results (the simulator log's reason).
+    """
     with tempfile.TemporaryDirectory(dir=bdir) as td:
         inp, outp = Path(td) / "in.npz", Path(td) / "out.npz"
-        np.savez(inp, obs=vec["obs"], geo=geo, reset_at=np.asarray(reset_at, dtype=np.int64),
-                 **extra)
-        meta = {"seed": int(seed), "backpressure": bool(backpressure),
-                "act_dim": image.act_dim, "latency": int(latency),
-                "timeout_cycles": timeout_cycles(image, lanes)}
+        np.savez(inp, **inputs)
         env = {"ARMREFLEX_COSIM_IN": str(inp), "ARMREFLEX_COSIM_OUT": str(outp),
                "ARMREFLEX_COSIM_META": json.dumps(meta)}
-        runner = get_runner("icarus")
         try:
             runner.test(test_module="armreflex.rtl.harness.batch_bench", hdl_toplevel=TOP_NAME,
                         hdl_toplevel_lang="verilog", build_dir=bdir, test_dir=td, extra_env=env,
@@ -240,12 +276,7 @@ def run(
             reason = failure_reason(Path(td) / "sim.log")
             raise CosimError(f"co-simulation produced no results ({reason})")
         with np.load(outp, allow_pickle=False) as z:
-            got = {k: z[k] for k in z.files}
-    bad = np.any(got["action"] != want["action"], axis=1)
-    bad |= got["status"] != want["status"]
-    bad |= got["min_d2"] != want["min_d2"]
-    resets_done = int(got.pop("resets_done", 0))
-    return CosimResult(n, int(bad.sum()), got["cycles"], int(latency), resets_done, got, want)
+            return {k: z[k] for k in z.files}
 
 
 def clean(build_root: Path | None = None) -> None:
