@@ -46,6 +46,7 @@ cell cache with the report it collects.
 from __future__ import annotations
 
 import argparse
+import datetime
 import time
 from pathlib import Path
 from typing import Any
@@ -207,6 +208,7 @@ class Bench(CellCache):
         self.out.mkdir(parents=True, exist_ok=True)
         write_atomic(self.out / "bench.md", md)
         self.data["wall_time_s"] = round(wall_s, 1)
+        self.data["date"] = datetime.date.today().isoformat()  # the run's, for the reports
         write_json(self.out / "bench.json", self.data)
 
 

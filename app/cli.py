@@ -62,7 +62,7 @@ from armreflex.sim.rates import (  # light: no numpy, no simulator
 
 PLANNERS = (
     "hrl", "apf", "sac-only", "ddpg", "astar-apf", "ompl", "hrl-nointerlock", "hrl-nolstm",
-    "hrl-fixed", "astar-attract", "mpc", "mpc-cv", "mpc-oracle",
+    "hrl-fixed", "astar-attract", "mpc", "mpc-cv", "mpc-oracle", "reflex",
 )
 """Planner names (``armreflex.sw.episode.PLANNERS``, kept here so ``--help`` needs no import)."""
 BACKENDS = ("fixed", "float", "rtl")

@@ -1,8 +1,8 @@
 """The installed armreflex version, read from the package metadata.
 
-The one place the version is read (``armreflex --version``); the package root
-re-exports it as ``armreflex.__version__``. It imports nothing of armreflex, so
-the CLI's ``--help`` and ``--version`` stay light.
+The CLI's version (``armreflex --version``). The package root reads the same
+metadata for ``armreflex.__version__`` itself, since it sits above the layers
+and imports none of them but the env registration (``tests/test_layering.py``).
 """
 
 from __future__ import annotations

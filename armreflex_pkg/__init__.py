@@ -18,7 +18,8 @@ holds only the root's ``__init__``.
 
 from __future__ import annotations
 
-from armreflex.app.version import __version__
+from importlib.metadata import PackageNotFoundError, version
+
 from armreflex.training.registration import (
     END_TO_END_ENV_ID,
     GLOBAL_ENV_ID,
@@ -27,5 +28,11 @@ from armreflex.training.registration import (
 )
 
 __all__ = ["END_TO_END_ENV_ID", "GLOBAL_ENV_ID", "LOCAL_ENV_ID", "__version__"]
+
+try:
+    __version__: str = version("armreflex")
+    """The distribution's version (``pyproject.toml``'s ``project.version``)."""
+except PackageNotFoundError:  # a source tree on sys.path, not installed
+    __version__ = "0+unknown"
 
 register_envs()

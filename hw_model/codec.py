@@ -28,7 +28,10 @@ little-endian int64 vectors: a request is ``[n_obs, n_geo, obs…, geo…]``
 (``n_obs = -1`` ends the session) and a reply ``[status, min_d2, cycles,
 action…]`` (``cycles = -1``: none). :func:`evaluate` is the normative answer
 to a request (hw_model), which the fixed backend returns and the RTL must
-match bit for bit.
+match bit for bit. A request made by :func:`quantize_request` also carries the
+integers its geometry words encode, so that :func:`reply_of` answers it without
+decoding them (the answer is :func:`evaluate`'s, bit for bit; its words are
+read-only, so the two cannot disagree).
 """
 
 from __future__ import annotations

@@ -30,6 +30,11 @@ float meaning (:func:`float_forward`) is ``action_max_rad · clip(hint + g ·
 tanh(z), −1, 1)``; with the quantiser's hint scaling
 (:func:`armreflex.hw_model.image.residual_input_scale`) ``residual_mul = 1``
 and ``residual_shift = 0``, so ``h_j = x[i + j]`` and the add is exact.
+
+**The per-decision form.** :func:`forward_layers` is the reference (every
+intermediate, any batch). The fixed backend's one vector per decision goes
+through :func:`forward_one` instead: the same integers, bit for bit, from
+float64 weights cast once per image (:func:`fast_actor`, :class:`_FastActor`).
 """
 
 from __future__ import annotations
@@ -187,7 +192,7 @@ class _FastActor:
     shifts as power-of-two factors. Every value is an integer (or, after the
     factor, an integer over a power of two) below ``2**53`` in magnitude, so each
     float64 operation is exact and the result is :func:`forward_int`'s, bit for
-    bit (``tests/test_hw_model.py`` checks it):
+    bit (``tests/test_host_fast_path.py`` checks it):
 
     * ``a @ W.T``: products of two int16 values (``< 2**30``) summed over at most
       the fan-in; the constructor checks that every row's worst case, plus its

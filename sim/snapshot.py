@@ -121,6 +121,9 @@ def _moving_clearance(
     dmin, _, cp, sp = geometry.nearest_capsule_points(a, b, geometry.CAPSULE_RADII_M, centres, r)
     ask = geometry.base_lower_bound(centres, r) <= dmin  # the base might be nearer
     far = dmin > CLEARANCE_QUERY_M
+    if not (ask.any() or far.any()):  # the usual case: every one analytic
+        dist[moving], arm_pts[moving], obs_pts[moving] = dmin, cp, sp
+        return
     far &= ~ask
     near = ~far
     near &= ~ask

@@ -169,6 +169,8 @@ class PlannerSpec:
         Take the observation's APF step as the action
         (:class:`armreflex.sw.prior.PriorBackend`) instead of the actor: the
         floor. The actor's image still supplies the interlock.
+    trained_by : str
+        How its actor is made, for the one-line error when it is missing.
     """
 
     actor: str
@@ -177,6 +179,7 @@ class PlannerSpec:
     hierarchical: bool
     interlock: bool = True
     prior_only: bool = False
+    trained_by: str = "scripts/train_all.sh (docs/training.md)"
 
     @property
     def image(self) -> str:
@@ -192,10 +195,15 @@ SPECS: dict[str, PlannerSpec] = {
     "sac-only": PlannerSpec("sac_only.npz", "none", "fuzzy", False),
     "ddpg": PlannerSpec("ddpg.npz", "none", "fuzzy", False),
     "apf": PlannerSpec("local_sac.npz", "lstm", "fuzzy", True, prior_only=True),
+    "reflex": PlannerSpec("reflex.npz", "lstm", "fuzzy", True,
+                          trained_by="armreflex train distill --teacher mpc "
+                                     "(docs/training.md)"),
 }
 """The planners built on this controller. ``apf`` is the prior-only floor: the full
 HRL system with the APF step as the action. DDPG gets the same interlock as the
-SAC layers (equal footing; the paper's DDPG had none)."""
+SAC layers (equal footing; the paper's DDPG had none). ``reflex`` is the local layer
+distilled from the sampling MPC (:mod:`armreflex.sw.mpc`) by DAgger; it is not shipped
+until a trained student is."""
 
 
 def shipped_models_present(models: Path | None = None) -> bool:
@@ -308,9 +316,7 @@ class HRLController:
         engine: Backend = self._prior if spec.prior_only else make_backend(backend, image, actor)
         if wrap_backend is not None:
             engine = wrap_backend(engine)
-        self.goal_handover_m, self.handover_hold_s = goal_handover_m, float(handover_hold_s)
-        self._handover = _Handover()
-        self.handovers = 0
+        self.handover = GoalHandover(goal_handover_m, handover_hold_s)
         self.watchdog = Watchdog(engine, deadline_s, realtime=realtime)
         models = models_dir(models)
         self.observer = LocalObserver(spec.predictor, spec.weights, str(models / "lstm.pt"),
@@ -334,14 +340,7 @@ class HRLController:
 
     def _counts(self) -> dict[str, int]:
         """Running totals behind :meth:`episode_stats`."""
-        s = self.watchdog.stats
-        return {
-            "late_decisions": s.late, "holds": s.held,
-            "interlock_stops": int(self.status_counts[Status.STOP]),
-            "interlock_slows": int(self.status_counts[Status.SLOW]),
-            "replans": self.global_layer.plans, "global_fallbacks": self.global_layer.fallbacks,
-            "stall_skips": self.task.stall_skips, "goal_handovers": self.handovers,
-        }
+        return loop_counts(self)
 
     def episode_stats(self) -> dict[str, int]:
         """This episode's counts: late decisions, holds, interlock stops and slows,
@@ -386,6 +385,9 @@ class HRLController:
             The actor's accelerator image is missing.
         """
         models = models_dir(models)
+        if not (models / spec.actor).is_file():
+            raise ValueError(f"{models / spec.actor}: no actor for planner {name!r}; "
+                             f"make it with {spec.trained_by}")
         actor = MLPPolicy.load(models / spec.actor)
         if not spec.prior_only:
             check_trained_rate(name, actor,
@@ -416,7 +418,7 @@ class HRLController:
                              f" Hz decisions, but the world decides at "
                              f"{decision_hz_of(period):g} Hz")
         self._counts_at_reset = self._counts()
-        self._handover = _Handover()
+        self.handover.reset()
         self.observer.reset()
         self.global_layer.reset(world, self.task)
 
@@ -450,7 +452,7 @@ class HRLController:
         if not self.spec.interlock:
             safety = safety.without_obstacles()
         self.last_obs, self.last_state, self.last_safety = obs, state, safety
-        if self._hand_over(state.dist_goal, float(st.time_s)):
+        if self.handover.check(self.task, state.dist_goal, float(st.time_s)):
             decision = self._prior.decide(obs, safety)
         else:
             decision = self.watchdog.decide(obs, safety)
@@ -460,19 +462,15 @@ class HRLController:
         self.local_latency_s.append(time.perf_counter() - t0)
         return decision.dq_rad
 
-    def _hand_over(self, dist_goal: float, time_s: float) -> bool:
-        """True once the goal handover (module docstring, step 4) is on for this episode."""
-        h = self._handover
-        if h.on or self.goal_handover_m is None:
-            return h.on
-        if self.task.index == len(self.task.waypoints) - 1:
-            if dist_goal < h.best_m - HANDOVER_PROGRESS_M:
-                h.best_m, h.best_s = dist_goal, time_s
-            elif dist_goal <= self.goal_handover_m and time_s - h.best_s >= self.handover_hold_s:
-                h.on = True
-                self.handovers += 1
-                logger.debug("goal handover at t=%.2f s, %.3f m from the goal", time_s, dist_goal)
-        return h.on
+    @property
+    def goal_handover_m(self) -> float | None:
+        """The goal handover's radius, m (None: off)."""
+        return self.handover.radius_m
+
+    @property
+    def handover_hold_s(self) -> float:
+        """The goal handover's hold time, s."""
+        return self.handover.hold_s
 
     def describe(self) -> str:
         """One line on what the controller did (interlock, watchdog, global layer)."""
@@ -487,7 +485,7 @@ class HRLController:
             f"global plans: {self.global_layer.plans}, "
             f"A* fallbacks: {self.global_layer.fallbacks}, "
             f"stalled waypoints passed: {self.stall_skips}, "
-            f"goal handovers: {self.handovers}; "
+            f"goal handovers: {self.handover.count}; "
             f"local decision {1e3 * np.mean(self.local_latency_s):.3f} ms mean"
             + (f"; simulated accelerator: {len(self.cycles)} decisions, "
                f"{int(np.mean(self.cycles))} cycles each" if self.cycles else "")
@@ -498,14 +496,65 @@ class HRLController:
         self.watchdog.close()
 
 
-@dataclass
-class _Handover:
-    """Per-episode state of the goal handover: the best goal distance on the last
-    waypoint, when it was reached, and whether the prior has taken over."""
+def loop_counts(planner: Any) -> dict[str, int]:
+    """A planner's running totals behind its ``episode_stats`` (this loop's keys).
 
-    best_m: float = float("inf")
-    best_s: float = 0.0
-    on: bool = False
+    ``planner`` has the controller's ``watchdog``, ``status_counts``, ``global_layer``,
+    ``task`` and ``handover`` (:class:`HRLController`, :class:`armreflex.sw.mpc.MPCPlanner`).
+    """
+    s = planner.watchdog.stats
+    return {
+        "late_decisions": s.late, "holds": s.held,
+        "interlock_stops": int(planner.status_counts[Status.STOP]),
+        "interlock_slows": int(planner.status_counts[Status.SLOW]),
+        "replans": planner.global_layer.plans,
+        "global_fallbacks": planner.global_layer.fallbacks,
+        "stall_skips": planner.task.stall_skips, "goal_handovers": planner.handover.count,
+    }
+
+
+class GoalHandover:
+    """The goal handover (module docstring, step 4), for every planner on the controller.
+
+    On the task's last waypoint, once the goal distance has made no progress
+    (:data:`HANDOVER_PROGRESS_M`) for ``hold_s`` within ``radius_m`` of the goal, the
+    prior's step takes over for the rest of the episode.
+
+    Parameters
+    ----------
+    radius_m : float or None
+        The handover radius, m; None: never.
+    hold_s : float
+        Time without progress that hands over, s.
+
+    Attributes
+    ----------
+    count : int
+        Episodes handed over so far (a running total).
+    """
+
+    def __init__(self, radius_m: float | None = GOAL_HANDOVER_M,
+                 hold_s: float = HANDOVER_HOLD_S) -> None:
+        self.radius_m, self.hold_s = radius_m, float(hold_s)
+        self.count = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """A new episode: no best distance yet, not handed over."""
+        self.best_m, self.best_s, self.on = float("inf"), 0.0, False
+
+    def check(self, task: ReachTask, dist_goal: float, time_s: float) -> bool:
+        """True once the handover is on for this episode."""
+        if self.on or self.radius_m is None:
+            return self.on
+        if task.index == len(task.waypoints) - 1:
+            if dist_goal < self.best_m - HANDOVER_PROGRESS_M:
+                self.best_m, self.best_s = dist_goal, time_s
+            elif dist_goal <= self.radius_m and time_s - self.best_s >= self.hold_s:
+                self.on = True
+                self.count += 1
+                logger.debug("goal handover at t=%.2f s, %.3f m from the goal", time_s, dist_goal)
+        return self.on
 
 
 def make_learned_planner(name: str, backend: str = "fixed", realtime: bool = False,

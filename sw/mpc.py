@@ -56,9 +56,7 @@ costs are functions.
 from __future__ import annotations
 
 import logging
-import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -76,8 +74,9 @@ from armreflex.sw.controller import (
     GLOBAL_POLICY,
     GOAL_HANDOVER_M,
     HANDOVER_HOLD_S,
-    HANDOVER_PROGRESS_M,
     SPECS,
+    GoalHandover,
+    loop_counts,
     planner_image,
 )
 from armreflex.sw.global_plan import GlobalLayer
@@ -134,15 +133,6 @@ class MPCBackend(Backend):
         plan_obs = np.asarray(obs, dtype=np.float64).copy()
         plan_obs[HINT] = dq / self.prior.max_dq_rad
         return self.prior.decide(plan_obs, safety)
-
-
-@dataclass
-class _Handover:
-    """Per-episode state of the goal handover (the HRL controller's rule, module docstring)."""
-
-    best_m: float = math.inf
-    best_s: float = 0.0
-    on: bool = False
 
 
 class MPCPlanner:
@@ -204,9 +194,7 @@ class MPCPlanner:
         self.global_layer = GlobalLayer(MLPPolicy.load(models / GLOBAL_POLICY), global_period_s,
                                         replan_distance_m)
         self.task = ReachTask(stall_s=stall_s)
-        self.goal_handover_m, self.handover_hold_s = goal_handover_m, float(handover_hold_s)
-        self._handover = _Handover()
-        self.handovers = 0
+        self.handover = GoalHandover(goal_handover_m, handover_hold_s)
         self.status_counts = np.zeros(3, dtype=np.int64)
         self.local_latency_s: list[float] = []
         self.last_obs = np.zeros(0, dtype=np.float32)
@@ -215,14 +203,7 @@ class MPCPlanner:
 
     def _counts(self) -> dict[str, int]:
         """Running totals behind :meth:`episode_stats` (the HRL controller's keys)."""
-        s = self.watchdog.stats
-        return {
-            "late_decisions": s.late, "holds": s.held,
-            "interlock_stops": int(self.status_counts[Status.STOP]),
-            "interlock_slows": int(self.status_counts[Status.SLOW]),
-            "replans": self.global_layer.plans, "global_fallbacks": self.global_layer.fallbacks,
-            "stall_skips": self.task.stall_skips, "goal_handovers": self.handovers,
-        }
+        return loop_counts(self)
 
     def episode_stats(self) -> dict[str, int]:
         """This episode's counts, as :meth:`HRLController.episode_stats
@@ -251,7 +232,7 @@ class MPCPlanner:
                              f" Hz decisions, but the world decides at "
                              f"{decision_hz_of(period):g} Hz")
         self._counts_at_reset = self._counts()
-        self._handover = _Handover()
+        self.handover.reset()
         self.observer.reset()
         self.optimizer.forecast.reset(world)
         self.optimizer.reset(world)
@@ -267,7 +248,7 @@ class MPCPlanner:
         self.last_obs, self.last_safety = obs, safety
         dyn = np.asarray(st.dynamic_mask)
         self.optimizer.forecast.update(float(st.time_s), np.asarray(st.obstacle_positions)[dyn])
-        if self._hand_over(state.dist_goal, float(st.time_s)):
+        if self.handover.check(self.task, state.dist_goal, float(st.time_s)):
             decision = self._prior.decide(obs, safety)
         else:
             self.engine.context = DecisionContext(world, st, self.task)
@@ -277,20 +258,6 @@ class MPCPlanner:
         self.status_counts[decision.status] += 1
         self.local_latency_s.append(time.perf_counter() - t0)
         return decision.dq_rad
-
-    def _hand_over(self, dist_goal: float, time_s: float) -> bool:
-        """The HRL controller's goal handover: on the last waypoint, within
-        ``goal_handover_m`` and without progress for ``handover_hold_s``, the floor acts."""
-        h = self._handover
-        if h.on or self.goal_handover_m is None:
-            return h.on
-        if self.task.index == len(self.task.waypoints) - 1:
-            if dist_goal < h.best_m - HANDOVER_PROGRESS_M:
-                h.best_m, h.best_s = dist_goal, time_s
-            elif dist_goal <= self.goal_handover_m and time_s - h.best_s >= self.handover_hold_s:
-                h.on = True
-                self.handovers += 1
-        return h.on
 
     def describe(self) -> str:
         """One line on what the planner did (interlock, watchdog, choices, time)."""
@@ -305,7 +272,7 @@ class MPCPlanner:
             f"{self.status_counts[Status.SLOW] / total:.0%} slow, "
             f"{self.status_counts[Status.STOP] / total:.0%} stop; watchdog holds: {s.held} "
             f"(late {s.late_held} of {s.late} late, errors {s.errors}); "
-            f"global plans: {self.global_layer.plans}; goal handovers: {self.handovers}; "
+            f"global plans: {self.global_layer.plans}; goal handovers: {self.handover.count}; "
             f"decision {1e3 * np.mean(self.local_latency_s or [0.0]):.2f} ms mean"
         )
 

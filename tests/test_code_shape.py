@@ -11,8 +11,8 @@ Two rules over the packages (``app``, ``common``, ``hw_model``, ``rtl``, ``sim``
   ``lazy`` (``# deferred: torch``), on one of its lines or in the comment lines
   right above it.
 
-The whole tree's check is ``xfail`` while the remaining debt (which it prints) is paid; the modules split by the readability work
-(:data:`CLEAN`) must already pass.
+Both hold over the whole tree; the modules split by the readability work
+(:data:`CLEAN`) are also checked on their own, so a missing one is noticed.
 """
 
 from __future__ import annotations
@@ -20,8 +20,6 @@ from __future__ import annotations
 import ast
 import re
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("app", "common", "hw_model", "rtl", "sim", "sw", "training", "armreflex_pkg")
@@ -147,8 +145,6 @@ def test_the_split_modules_are_readable():
     assert violations(files) == []
 
 
-@pytest.mark.xfail(strict=False, reason="issue 31 item 5: the remaining long functions and "
-                   "unexplained inner imports are not all paid yet (the failure lists them)")
 def test_no_long_function_and_no_unexplained_inner_import():
     found = violations()
     assert not found, "\n".join(found)

@@ -154,19 +154,20 @@ def test_a_stall_at_the_goal_is_handed_to_the_prior(models, actor, world):
         world.reset("static", seed=0)
         ctl.reset(world)
         assert len(ctl.waypoints) == 1
-        assert not ctl._hand_over(0.060, 0.0)  # outside the radius: never
-        assert not ctl._hand_over(0.060, 1.75)
-        assert not ctl._hand_over(0.040, 2.0)  # progress: the clock starts again
-        assert not ctl._hand_over(0.0395, 2.75)  # under 1 mm better is no progress
-        assert ctl._hand_over(0.0395, 2.875)
-        assert ctl._hand_over(0.030, 3.0)  # ... for the rest of the episode
+        assert not ctl.handover.check(ctl.task, 0.060, 0.0)  # outside the radius: never
+        assert not ctl.handover.check(ctl.task, 0.060, 1.75)
+        assert not ctl.handover.check(ctl.task, 0.040, 2.0)  # progress: the clock starts again
+        assert not ctl.handover.check(ctl.task, 0.0395, 2.75)  # under 1 mm better is no progress
+        assert ctl.handover.check(ctl.task, 0.0395, 2.875)
+        assert ctl.handover.check(ctl.task, 0.030, 3.0)  # ... for the rest of the episode
         dq = ctl.act(world)
         expected = PriorBackend(ctl.image).decide(ctl.last_obs, ctl.last_safety).dq_rad
         np.testing.assert_array_equal(dq, expected)
         assert ctl.episode_stats()["goal_handovers"] == 1
         ctl.reset(world)
         assert ctl.episode_stats()["goal_handovers"] == 0
-        assert not ctl._hand_over(0.040, 0.0) and not ctl._hand_over(0.040, 0.7)
+        h = ctl.handover
+        assert not h.check(ctl.task, 0.040, 0.0) and not h.check(ctl.task, 0.040, 0.7)
     finally:
         ctl.close()
 
@@ -179,10 +180,11 @@ def test_the_handover_waits_for_the_last_waypoint_and_can_be_off(models, actor, 
                             goal_handover_m=radius)
         ctl.reset(world)
         assert ctl.index < len(ctl.waypoints) - 1  # an intermediate waypoint
-        assert not ctl._hand_over(0.04, 0.0) and not ctl._hand_over(0.04, 5.0)
+        h = ctl.handover
+        assert not h.check(ctl.task, 0.04, 0.0) and not h.check(ctl.task, 0.04, 5.0)
         ctl.task.set_waypoints(ctl.waypoints[-1:], world.time_s)
-        assert not ctl._hand_over(0.04, 5.0)
-        assert ctl._hand_over(0.04, 6.0) is (radius is not None)
+        assert not ctl.handover.check(ctl.task, 0.04, 5.0)
+        assert ctl.handover.check(ctl.task, 0.04, 6.0) is (radius is not None)
         ctl.close()
     with pytest.raises(ValueError, match="goal_handover_m=0"):
         HRLController(spec, actor, _image(actor), "fixed", models=models, goal_handover_m=0.0)

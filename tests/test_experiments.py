@@ -255,6 +255,16 @@ def test_interlock_predicted_runs(tmp_path, capsys):
     assert "static apf: success" in capsys.readouterr().out
 
 
+def test_ssm_settings_runs(tmp_path, capsys):
+    out = tmp_path / "ssm.json"
+    assert load_experiment("ssm_settings").main(
+        ["--scene", "static", "--rates", "25", "--episodes", "1", "--variant", "no-retreat",
+         "retreat=false", "--json", str(out)]) == 0
+    assert [r["label"] for r in _json(out)["rows"]] == ["radii", "ssm", "ssm, no-retreat"]
+    assert "static apf 25 Hz ssm, no-retreat: success" in capsys.readouterr().out
+    assert load_experiment("ssm_settings").main(["--variant", "x", "nope=1"]) == 2
+
+
 def test_waypoints_where_needed_runs(tmp_path, capsys):
     out = tmp_path / "wn.json"
     assert load_experiment("waypoints_where_needed").main(

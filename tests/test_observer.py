@@ -59,7 +59,7 @@ def test_padding_rows_are_invalid(world):
 
 def test_one_flange_query_and_no_closest_point_query_per_decision(world, monkeypatch):
     """The snapshot fetches the flange once and measures moving spheres analytically."""
-    calls = {"getLinkState": 0, "getClosestPoints": 0, "dh_frames": 0}
+    calls = {"getLinkState": 0, "getClosestPoints": 0, "arm_frames": 0}
     for name in ("getLinkState", "getClosestPoints"):
         real = getattr(pb, name)
 
@@ -67,12 +67,12 @@ def test_one_flange_query_and_no_closest_point_query_per_decision(world, monkeyp
             calls[_name] += 1
             return _real(*a, **k)
         monkeypatch.setattr(pb, name, spy)
-    real_dh = kin.dh_frames
+    real_frames = kin.arm_frames
 
-    def dh_spy(q):
-        calls["dh_frames"] += 1
-        return real_dh(q)
-    monkeypatch.setattr(kin, "dh_frames", dh_spy)
+    def frames_spy(q):
+        calls["arm_frames"] += 1
+        return real_frames(q)
+    monkeypatch.setattr(kin, "arm_frames", frames_spy)
     world.step(np.zeros(6))
     for key in calls:
         calls[key] = 0
@@ -81,7 +81,7 @@ def test_one_flange_query_and_no_closest_point_query_per_decision(world, monkeyp
     world.snapshot()
     # (the flange pose is usually already cached: World.step read it for the metrics)
     assert calls["getLinkState"] <= 1
-    assert calls["getClosestPoints"] == 0 and calls["dh_frames"] == 1
+    assert calls["getClosestPoints"] == 0 and calls["arm_frames"] == 1  # one FK per decision
 
 
 def test_bad_interlock_slots_raise():

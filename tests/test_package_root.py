@@ -63,13 +63,13 @@ def test_the_subpackages_still_resolve_to_their_folders():
 
 
 def test_the_root_imports_only_the_registration():
-    """The root sits above every layer, so it must stay light: the ids and the version."""
+    """The root sits above every layer, so it must stay light: the ids and nothing else."""
     tree = ast.parse((ROOT / "armreflex_pkg" / "__init__.py").read_text())
     modules = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
     modules |= {a.name for node in ast.walk(tree) if isinstance(node, ast.Import)
                 for a in node.names}
     ours = {m for m in modules if m and m.startswith("armreflex")}
-    assert ours == {"armreflex.training.registration", "armreflex.app.version"}
+    assert ours == {"armreflex.training.registration"}
 
 
 def test_pyproject_maps_the_root_beside_the_folders():

@@ -1,4 +1,4 @@
-"""The ``armreflex train lstm|local|global|ddpg|export|ship|promote`` commands.
+"""The ``armreflex train lstm|local|global|ddpg|export|ship|promote|distill`` commands.
 
 :func:`add_train_parser` registers them on the main CLI's subparsers. It
 imports nothing heavy: SB3, torch and the envs are imported inside the
@@ -24,6 +24,7 @@ Examples::
     armreflex train local --seeds 0,1,2 --ray                # three seeds as Ray tasks
     armreflex train export runs/x/local_sac.ckpt/model_100000.zip --out /tmp/cand/local_sac.npz
     armreflex train promote models/candidates/300k           # a staged set over models/
+    armreflex train distill --teacher mpc --seed 0           # DAgger (training.distill_cli)
 
 A sweep (``--seeds``) trains one model per seed, ``<out stem>_seed<K>.zip``
 (and its ``.npz``), each recorded in the manifest. Locally the runs go one
@@ -44,6 +45,7 @@ from pathlib import Path
 from armreflex.common.distributed import DistributedError, ray_map
 from armreflex.common.files import models_dir, write_atomic
 from armreflex.sw.policy_io import MLPPolicy
+from armreflex.training.distill_cli import add_distill_parser
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
@@ -85,6 +87,7 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     _add_export_parser(sub)
     _add_ship_parser(sub)
     _add_promote_parser(sub)
+    add_distill_parser(sub)
     return train
 
 

@@ -63,10 +63,10 @@ class DistillConfig:
     noise_m: tuple[float, float] = (0.0, 0.01)
     dropout: tuple[float, float] = (0.0, 0.1)
     hidden: tuple[int, ...] = (64, 64)
-    residual_gain: float = 0.5
+    residual_gain: float = 1.0
     target: str = "plan"
     learning_rate: float = 1e-3
-    epochs: int = 20
+    epochs: int = 10
     batch_size: int = 256
     weight_decay: float = 0.0
     calibration: int = 4096

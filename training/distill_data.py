@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import logging
+import signal
 import zipfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
@@ -52,12 +53,14 @@ logger = logging.getLogger(__name__)
 HINT = FIELDS["dq_hint"].slice
 SEED_TAG = 0x0D15_7111
 """Mixed into every generator of the planning, so its draws differ from the other seeds'."""
-COLUMNS = {"obs": np.float16, "hint": np.float32, "teacher_dq": np.float32,
-           "teacher_plan": np.float32, "status": np.int8, "teacher_acted": np.bool_,
+COLUMNS = {"obs": np.float16, "hint": np.float32, "teacher_dq": np.float16,
+           "teacher_plan": np.float16, "status": np.int8, "teacher_acted": np.bool_,
            "round": np.int16, "episode": np.int32, "step": np.int16, "scene": np.int8,
            "holdout": np.bool_}
-"""The columns of a label set and how they are stored (``obs`` in float16: 3 significant
-digits of values of order 1; the hint, from which the target is made, in float32)."""
+"""The columns of a label set and how they are stored: ``obs`` in float16 (3 significant
+digits of values of order 1), the teacher's steps too (6e-5 rad at 0.1 rad, 0.06 % of the
+bound), the hint, from which the target is made, in float32; about 140 bytes a label
+compressed."""
 
 
 @dataclass(frozen=True)
@@ -77,7 +80,23 @@ class EpisodeTask:
 
 
 def plan_round(cfg: DistillConfig, seed: int, round_index: int) -> list[EpisodeTask]:
-    """The episodes of one round, drawn from ``(seed, round)`` alone."""
+    """The episodes of one round, drawn from ``(seed, round)`` alone.
+
+    Parameters
+    ----------
+    cfg : DistillConfig
+        Episodes per round, scene weights, sensor ranges, β, the hold-out rule.
+    seed : int
+        The run's seed.
+    round_index : int
+        The round (0: the teacher alone).
+
+    Returns
+    -------
+    list of EpisodeTask
+        Scenes by weight, world seeds in [1,000,000, 2**31), the sensor's noise and
+        dropout uniform in the config's ranges, a seed for each episode's β draws.
+    """
     rng = np.random.default_rng([SEED_TAG, int(seed), int(round_index)])
     names = [s for s, _ in cfg.scene_weights]
     w = np.array([wt for _, wt in cfg.scene_weights], dtype=np.float64)
@@ -186,12 +205,13 @@ def _init_worker(teacher: str, cfg: DistillConfig, models: Path | None) -> None:
     import torch  # deferred: the torch thread setting of a fresh worker process
 
     global _LABELLER
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     torch.set_num_threads(1)
     _LABELLER = _Labeller(teacher, cfg, models)
 
 
 def _label_task(task: EpisodeTask, student: Student | None) -> tuple[EpisodeTask, dict]:
-    """One episode in a worker (or in this process when there are no workers)."""
+    """One episode in a worker process."""
     if _LABELLER is None:
         raise RuntimeError("distill worker: not initialised")
     return task, _LABELLER.episode(task, student)
@@ -200,32 +220,60 @@ def _label_task(task: EpisodeTask, student: Student | None) -> tuple[EpisodeTask
 def label_round(tasks: list[EpisodeTask], student: Student | None, teacher: str,
                 cfg: DistillConfig, workers: int, models: Path | None = None,
                 progress: bool = True) -> tuple[dict[str, np.ndarray], dict[str, float]]:
-    """Label every episode of a round; returns the label columns and the round's outcome.
+    """Label every episode of a round.
 
-    ``workers`` processes (``concurrent.futures``; 0: in this process). The columns come
-    back in episode order whatever the number of workers.
+    Parameters
+    ----------
+    tasks : list of EpisodeTask
+        The round's episodes (:func:`plan_round`).
+    student : Student or None
+        The student that acts with probability 1 − β (None: round 0, the teacher alone).
+    teacher : str
+        ``mpc``, ``mpc-oracle`` or ``mpc-cv``.
+    cfg : DistillConfig
+        The world's rate and stepping mode, the student's name.
+    workers : int
+        Processes (``concurrent.futures``, one torch thread each; 0: this process).
+    models : Path, optional
+        The models folder (default :func:`~armreflex.common.files.models_dir`).
+    progress : bool
+        Show a tqdm bar.
+
+    Returns
+    -------
+    columns : dict of ndarray
+        :data:`COLUMNS`, in episode order whatever the number of workers.
+    outcome : dict
+        The episodes' count, success and collision rates.
     """
     from tqdm import tqdm  # deferred: the progress bar, only while labelling
 
-    global _LABELLER
     bar = tqdm(total=len(tasks), desc=f"round {tasks[0].round} labels" if tasks else "labels",
                unit="ep", disable=not progress, leave=False)
     done: dict[int, dict] = {}
     try:
         if workers == 0:
-            _LABELLER = _LABELLER or _Labeller(teacher, cfg, models)
-            for task in tasks:
-                done[task.episode] = _label_task(task, student)[1]
-                bar.update(1)
+            here = _Labeller(teacher, cfg, models)
+            try:
+                for task in tasks:
+                    done[task.episode] = here.episode(task, student)
+                    bar.update(1)
+            finally:
+                here.close()
         else:
-            with ProcessPoolExecutor(workers, initializer=_init_worker,
-                                     initargs=(teacher, cfg, models)) as pool:
+            pool = ProcessPoolExecutor(workers, initializer=_init_worker,
+                                       initargs=(teacher, cfg, models))
+            try:
                 futures = [pool.submit(_label_task, t, student) for t in tasks]
+                labels = 0
                 for fut in as_completed(futures):
                     task, result = fut.result()
                     done[task.episode] = result
+                    labels += len(result["rows"]["obs"])
                     bar.update(1)
-                    bar.set_postfix(labels=sum(len(d["rows"]["obs"]) for d in done.values()))
+                    bar.set_postfix(labels=labels)
+            finally:  # on Ctrl-C or an error: finish the running episodes, drop the rest
+                pool.shutdown(wait=True, cancel_futures=True)
     finally:
         bar.close()
     return _columns(tasks, done), _outcome(tasks, done)
