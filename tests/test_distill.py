@@ -9,14 +9,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 from armreflex.app import cli
+from armreflex.sim.scene import load_scene
+from armreflex.sim.world import World, WorldConfig
 from armreflex.sw.controller import shipped_models_present
+from armreflex.sw.episode import run_episode
 from armreflex.sw.observation import OBS_DIM
+from armreflex.sw.planners import make_planner
 from armreflex.sw.policy_io import MLPPolicy, residual_action
 from armreflex.training.distill import residual_targets
 from armreflex.training.distill_config import CONFIG_FILE, load_distill_config
 from armreflex.training.distill_data import HINT, load_labels, plan_round
 from armreflex.training.envs import TRAIN_SEED_BASE
 
+REPO_MODELS = Path(__file__).resolve().parents[1] / "models"
 needs_models = pytest.mark.skipif(not shipped_models_present(), reason="shipped models missing")
 
 TINY = """
@@ -84,6 +89,38 @@ def test_distill_end_to_end_and_resume(tmp_path: Path) -> None:
     assert (ckpt / "labels_r00.npz").read_bytes() == first["labels_r00.npz"]
     # reproducible from the seed, with another number of workers
     assert (out / "tiny.npz").read_bytes() == first["tiny.npz"]
+    _runs_as_reflex(tmp_path, out)
+
+
+def _runs_as_reflex(tmp_path: Path, out: Path) -> None:
+    """The student and its image, installed as models/reflex*.npz, are ``reflex``'s."""
+    models = tmp_path / "models"
+    models.mkdir()
+    for name in ("global_ppo.npz", "lstm.pt"):
+        (models / name).symlink_to(REPO_MODELS / name)
+    (models / "reflex.npz").write_bytes((out / "tiny.npz").read_bytes())
+    (models / "reflex_image.npz").write_bytes((out / "tiny_image.npz").read_bytes())
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ARMREFLEX_MODELS", str(models))
+        planner = make_planner("reflex", "fixed")
+        world = World(WorldConfig(kinematic=True))
+        try:
+            result = run_episode(world, planner, load_scene("static"), 100_000)
+        finally:
+            world.close()
+            planner.close()
+    assert planner.name == "reflex" and planner.backend_name == "fixed"
+    assert result.metrics.n_decisions == len(planner.local_latency_s) > 0  # it decided
+
+
+@needs_models
+def test_reflex_without_a_student_says_how_to_train_it(tmp_path: Path, capsys) -> None:
+    code = cli.main(["eval", "--planner", "reflex", "--scene", "static", "--episodes", "1",
+                     "--models", str(tmp_path), "--quiet"])
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines()
+           if not ln.startswith("pybullet build")]
+    assert code == 2 and len(err) == 1, err
+    assert "reflex.npz" in err[0] and "armreflex train distill" in err[0]
 
 
 @needs_models

@@ -74,7 +74,8 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     """
     train = subparsers.add_parser("train", help="train a model (lstm, local, global, ddpg) "
                                                 "or export a saved one")
-    sub = train.add_subparsers(dest="train_target", metavar="{lstm,local,global,ddpg,export}")
+    sub = train.add_subparsers(dest="train_target",
+                               metavar="{lstm,local,global,ddpg,export,ship,promote,distill}")
     sub.required = True
     helps = {
         "lstm": "obstacle trajectory predictor (models/lstm.pt)",
