@@ -29,6 +29,8 @@ from armreflex.sw.observation import OBS_DIM, OBS_LAYOUT_VERSION
 SHIPPED_IMAGE = "local_sac_image.npz"
 SHIPPED_HIDDEN = (64, 64)
 RANDOM_SEED = 0
+DEFAULT_REPORT_OUT = "reports/hw"
+"""Where ``hw report`` writes unless ``--out`` says otherwise."""
 
 
 
@@ -145,7 +147,10 @@ def _report(args: argparse.Namespace) -> int:
     out = Path(args.out)
     seeds, clk = _board_args(args)
     command = (f"armreflex hw report --board {args.board} --lanes {args.lanes} --seeds "
-               f"{' '.join(map(str, seeds))} --sys-clk-mhz {clk / 1e6:g}")
+               f"{' '.join(map(str, seeds))} --sys-clk-mhz {clk / 1e6:g}"
+               + (f" --interlock {args.interlock}" if args.interlock != "image" else "")
+               + (f" --image {args.image}" if args.image else "")
+               + (f" --out {args.out}" if args.out != DEFAULT_REPORT_OUT else ""))
     print(f"placing and routing {args.board} in context: {args.lanes} lanes, nextpnr seeds "
           f"{' '.join(map(str, seeds))} (cached with `hw build`; minutes per seed)...",
           flush=True)
@@ -322,7 +327,8 @@ def add_hw_parser(subparsers) -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="in-context synthesis + timing report over nextpnr "
                                       "seeds (Markdown and JSON), no bitstream")
     p.add_argument("--image", default=None, help="image (default: shipped or seeded random)")
-    p.add_argument("--out", default="reports/hw", help="output folder (default reports/hw)")
+    p.add_argument("--out", default=DEFAULT_REPORT_OUT,
+                   help=f"output folder (default {DEFAULT_REPORT_OUT})")
     _board_options(p)
     p.add_argument("--baseline", action="store_true",
                    help="also rewrite synth_baseline.json (the drift tests' reference)")

@@ -475,9 +475,10 @@ def results_document(bench: BenchFile, date: str, plots: str | None = None) -> s
         "the SHA-256 of the code (`common/`, `hw_model/`, `sim/`, `sw/`), the cell's scene "
         "file and the models the planner uses: with the cache current the command above "
         "rewrites `bench.json` in about a minute; a changed source file re-measures every "
-        "cell (about 1.5–2 hours on two cores), an edited scene its own cells, a retrained "
+        "cell, an edited scene its own cells, a retrained "
         "model the cells of the planners that use it; `--fresh` re-measures everything and "
-        "`--prune` deletes the blocks a full run did not use.", "",
+        "`--prune` deletes the blocks a full run did not use. This run took "
+        f"{bench.data.get('wall_time_s', 0) / 60:.0f} minutes of wall time (`wall_time_s`).", "",
         "## Headline", "", f"Command: `{bench.command()}`", "",
         "Success % [95 % CI] / moving-arm collisions %; Δ is HRL's success minus the floor's, "
         "in points.", "",
