@@ -62,7 +62,8 @@ from armreflex.sim.rates import (  # light: no numpy, no simulator
 
 PLANNERS = (
     "hrl", "apf", "sac-only", "ddpg", "astar-apf", "ompl", "hrl-nointerlock", "hrl-nolstm",
-    "hrl-fixed", "astar-attract", "mpc", "mpc-cv", "mpc-oracle", "reflex",
+    "hrl-fixed", "astar-attract", "mpc", "mpc-cv", "mpc-oracle", "reflex", "reflex-oracle",
+    "reflex-nolstm", "reflex-goal",
 )
 """Planner names (``armreflex.sw.episode.PLANNERS``, kept here so ``--help`` needs no import)."""
 BACKENDS = ("fixed", "float", "rtl")

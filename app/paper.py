@@ -40,6 +40,10 @@ LABELS = {
     "mpc": "MPC (LSTM prediction)",
     "mpc-cv": "MPC (constant velocity)",
     "mpc-oracle": "MPC oracle (true future; privileged)",
+    "reflex": "reflex (distilled from the MPC)",
+    "reflex-oracle": "reflex, distilled from the oracle",
+    "reflex-nolstm": "reflex, no LSTM prediction",
+    "reflex-goal": "reflex, goal only (no global layer)",
 }
 
 

@@ -28,6 +28,11 @@ WEIGHT_BITS = 16
 BIAS_BITS = 32
 ACC_BITS = 40
 MAX_FAN_IN = 128
+#: Largest residual gain ``g``: the residual head's correction ``g · tanh`` may reach
+#: ``g`` action bounds, so at 2 it can turn any joint's prior step into any step in the
+#: bound (the MPC teacher often reverses a saturated APF step). The table then holds
+#: ``action_max_rad · g · tanh``, which must stay inside the action format.
+RESIDUAL_GAIN_MAX = 2.0
 INT16_MIN = -(1 << 15)
 INT16_MAX = (1 << 15) - 1
 

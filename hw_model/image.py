@@ -141,7 +141,8 @@ class AcceleratorImage:
         Residual add: first observation input of the prior step (``dq_hint``),
         whose ``D_L`` words are added to the action; -1 turns the add off.
     residual_gain : float
-        ``g`` in (0, 1]: the table holds ``action_max_rad · g · tanh`` (0 when off).
+        ``g`` in (0, ``formats.RESIDUAL_GAIN_MAX``]: the table holds
+        ``action_max_rad · g · tanh`` (0 when off).
     residual_mul, residual_shift : int
         The hint words in the action format, ``round_shift(x·mul, shift)``;
         ``1 <= mul <= 2**shift`` and ``shift <= 30`` (both 0 when off).
@@ -841,8 +842,12 @@ def _validate_meaning(img: AcceleratorImage, src: str) -> None:
         raise ImageError(f"{src}: action_limit {img.action_limit} does not match action_max_rad "
                          f"{amax} at action_frac {img.action_frac} (need {want_limit})")
     if img.residual and not (isinstance(img.residual_gain, (int, float))
-                             and 0.0 < float(img.residual_gain) <= 1.0):
-        raise ImageError(f"{src}: residual_gain {img.residual_gain!r} is not in (0, 1]")
+                             and 0.0 < float(img.residual_gain) <= fmt.RESIDUAL_GAIN_MAX):
+        raise ImageError(f"{src}: residual_gain {img.residual_gain!r} is not in "
+                         f"(0, {fmt.RESIDUAL_GAIN_MAX}]")
+    if img.lut_amplitude_rad * (1 << img.action_frac) > fmt.INT16_MAX:
+        raise ImageError(f"{src}: the table's amplitude {img.lut_amplitude_rad} rad does not fit "
+                         f"the action format at action_frac {img.action_frac}")
     want_lut = tanh_lut(img.lut_bits, img.act_frac[-1], img.action_frac, img.lut_amplitude_rad)
     if not np.array_equal(np.asarray(img.lut), want_lut):
         gain = f", residual_gain {img.residual_gain}" if img.residual else ""
@@ -1068,7 +1073,8 @@ def image_from_float(
     description : str
         Stored in the image.
     residual_gain : float
-        ``g`` in (0, 1] of a residual actor (ignored without ``residual_index``).
+        ``g`` in (0, ``formats.RESIDUAL_GAIN_MAX``] of a residual actor (ignored without
+        ``residual_index``).
     residual_index : int
         First observation input of the prior step the action adds (``dq_hint``);
         -1: not residual. Those inputs need ``input_offset`` 0 and one common
@@ -1232,8 +1238,9 @@ def _residual_params(gain: float, index: int, obs_dim: int, act_dim: int, scale:
     if not 0 <= index <= obs_dim - act_dim:
         raise ImageError(f"image_from_float: residual_index {index} puts the {act_dim} hint "
                          f"inputs past the {obs_dim} observation inputs")
-    if not 0.0 < float(gain) <= 1.0:
-        raise ImageError(f"image_from_float: residual_gain {gain!r} is not in (0, 1]")
+    if not 0.0 < float(gain) <= fmt.RESIDUAL_GAIN_MAX:
+        raise ImageError(f"image_from_float: residual_gain {gain!r} is not in "
+                         f"(0, {fmt.RESIDUAL_GAIN_MAX}]")
     sl = slice(index, index + act_dim)
     if np.any(offset[sl] != 0.0):
         raise ImageError("image_from_float: the residual hint inputs need input_offset 0")

@@ -27,6 +27,12 @@
 # end): `armreflex train ship` installs its model_<SHIP_AT>.zip as models/<name>.zip with its
 # manifest entry (SHIP_AT=400000 FT_STEPS=0 reproduces the set before stage 2, SHIP_AT=0
 # keeps each run's last model).
+#
+# `scripts/train_all.sh distill` runs the DAgger distillation of the reflex planner's student
+# (`armreflex train distill`, both cores: DISTILL_WORKERS labelling processes): the shipped
+# student from the mpc teacher, seed 0; DISTILL=all then the student of the oracle teacher,
+# the no-LSTM and goal-only ablations and seeds 1 and 2 (models/seeds/reflex_seed<K>.npz),
+# each at the same budget. Rerun it to resume: each run goes on after its last round.
 set -u
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -39,6 +45,8 @@ GLOBAL_STEPS=${GLOBAL_STEPS:-300000}
 FT_STEPS=${FT_STEPS:-450000}
 SHIP_AT=${SHIP_AT:-450000}
 CONFIGS=training/configs
+DISTILL=${DISTILL:-shipped}
+DISTILL_WORKERS=${DISTILL_WORKERS:-2}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
 run() {  # run OUT TARGET ARGS... : one training of OUT (.zip), logged
@@ -100,9 +108,33 @@ queue_b() {
     staged ddpg models/ddpg.zip "$CONFIGS/ddpg.toml"
 }
 
+distill() {  # distill OUT TEACHER CONFIG SEED : one DAgger run, resumed where it stopped
+    local out=$1 teacher=$2 config=$3 seed=$4 name resume=()
+    name=$(basename "$out" .npz)
+    [ -f "${out%.npz}.distill/state.json" ] && resume=(--resume)
+    echo "$(date -u +%FT%TZ) start $name: train distill --teacher $teacher --config $config" \
+         "--seed $seed ${resume[*]}" >> "$LOGS/driver.log"
+    "$PY" -m armreflex.training.cli distill --teacher "$teacher" --config "$config" \
+        --seed "$seed" --out "$out" --workers "$DISTILL_WORKERS" "${resume[@]}" --no-progress \
+        >> "$LOGS/$name.log" 2>&1
+    echo "$(date -u +%FT%TZ) end   $name: rc=$?" >> "$LOGS/driver.log"
+}
+
+queue_distill() {  # the shipped student; DISTILL=all adds its other teacher, ablations, seeds
+    distill models/reflex.npz mpc "$CONFIGS/distill.toml" 0
+    [ "$DISTILL" = all ] || return 0
+    distill models/reflex_oracle.npz mpc-oracle "$CONFIGS/distill.toml" 0
+    distill models/reflex_nolstm.npz mpc "$CONFIGS/distill_nolstm.toml" 0
+    distill models/reflex_goal.npz mpc "$CONFIGS/distill_goal.toml" 0
+    for seed in 1 2; do
+        distill "models/seeds/reflex_seed$seed.npz" mpc "$CONFIGS/distill.toml" "$seed"
+    done
+}
+
 case "${1:-all}" in
     a) queue_a ;;
     b) queue_b ;;
     all) queue_a & queue_b & wait ;;
-    *) echo "usage: $0 [a|b|all]" >&2; exit 2 ;;
+    distill) queue_distill ;;
+    *) echo "usage: $0 [a|b|all|distill]" >&2; exit 2 ;;
 esac

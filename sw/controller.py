@@ -198,12 +198,24 @@ SPECS: dict[str, PlannerSpec] = {
     "reflex": PlannerSpec("reflex.npz", "lstm", "fuzzy", True,
                           trained_by="armreflex train distill --teacher mpc "
                                      "(docs/training.md)"),
+    "reflex-oracle": PlannerSpec("reflex_oracle.npz", "lstm", "fuzzy", True,
+                                 trained_by="armreflex train distill --teacher mpc-oracle "
+                                            "--out models/reflex_oracle.npz"),
+    "reflex-nolstm": PlannerSpec("reflex_nolstm.npz", "cv", "fuzzy", True,
+                                 trained_by="armreflex train distill --config "
+                                            "training/configs/distill_nolstm.toml"),
+    "reflex-goal": PlannerSpec("reflex_goal.npz", "lstm", "fuzzy", False,
+                               trained_by="armreflex train distill --config "
+                                          "training/configs/distill_goal.toml"),
 }
 """The planners built on this controller. ``apf`` is the prior-only floor: the full
 HRL system with the APF step as the action. DDPG gets the same interlock as the
 SAC layers (equal footing; the paper's DDPG had none). ``reflex`` is the local layer
-distilled from the sampling MPC (:mod:`armreflex.sw.mpc`) by DAgger; it is not shipped
-until a trained student is."""
+distilled from the sampling MPC (:mod:`armreflex.sw.mpc`) by DAgger; its ablations
+(issue 33) are the student of the privileged teacher (``reflex-oracle``), the student
+with constant-velocity predictions in its observation (``reflex-nolstm``) and the one
+given the goal only (``reflex-goal``). A distillation config's ``[run] name`` picks its
+student's spec here by actor file (:func:`armreflex.training.distill_data.student_spec`)."""
 
 
 def shipped_models_present(models: Path | None = None) -> bool:

@@ -31,7 +31,7 @@ What a decision does (:meth:`MPCPlanner.act`)
    capsules from each obstacle's predicted centre at each step; the table and
    the static shapes, exact (:mod:`armreflex.sw.mpc_geometry`); joint limits
    and self-collision; smoothness and energy of Δq. The roll-outs slow and stop
-   where the interlock would (:class:`~armreflex.sw.mpc_rollout.GateModel`).
+   where the interlock would (:func:`~armreflex.sw.mpc_rollout.gate_model`: either rule).
 5. MPPI: weights ``exp(−(S − S_min)/T)``; the weighted plan is rolled out too
    and kept only if it scores at least as well as the best candidate, so the
    executed plan never costs more than the floor's roll-out.
@@ -83,7 +83,7 @@ from armreflex.sw.global_plan import GlobalLayer
 from armreflex.sw.local_obs import LocalObserver
 from armreflex.sw.mpc_config import MPCSettings, load_settings
 from armreflex.sw.mpc_optimizer import DecisionContext, Forecast, MPCOptimizer, PredictionTap
-from armreflex.sw.mpc_rollout import PLAN_STEP_S, GateModel
+from armreflex.sw.mpc_rollout import PLAN_STEP_S, gate_model
 from armreflex.sw.observation import FIELDS, K_OBSTACLES, OBS_LAYOUT_VERSION
 from armreflex.sw.policy_io import MLPPolicy
 from armreflex.sw.prior import PriorBackend
@@ -178,10 +178,8 @@ class MPCPlanner:
         forecast = Forecast(PREDICTION[name], settings.horizon_steps, tap)
         self.optimizer = MPCOptimizer(settings, forecast, max_dq_rad(PLAN_STEP_S),
                                       step_ratio=self.decision_period_s / PLAN_STEP_S)
-        ilk = image.interlock
-        if getattr(ilk, "mode", "radii") == "radii" and settings.model_interlock:
-            self.optimizer.gate = GateModel(ilk.stop_distance_m, ilk.slow_distance_m,
-                                            ilk.slow_factor)
+        if settings.model_interlock:  # the image's rule, radii or SSM, in the roll-outs
+            self.optimizer.gate = gate_model(image.interlock)
         self.engine = MPCBackend(self._prior, self.optimizer)
         self.watchdog = Watchdog(self.engine, deadline_s or self.decision_period_s,
                                  realtime=realtime)

@@ -26,6 +26,7 @@ from armreflex.sw.mpc_rollout import (
     Candidates,
     GateModel,
     Problem,
+    SsmGateModel,
     Timer,
     rollout,
     rollout_open_loop,
@@ -202,7 +203,7 @@ class MPCOptimizer:
         self._bodies = {fine: (ArmBody(with_fine=fine), ArmBody(with_fine=fine,
                                                                 with_spheres=False))
                         for fine in (True, False)}
-        self.gate: GateModel | None = None
+        self.gate: GateModel | SsmGateModel | None = None
         self._sdf_cache: dict[tuple, StaticSDF] = {}
         self.rng = np.random.default_rng(0)
         self._clear_plan()

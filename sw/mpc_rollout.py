@@ -23,7 +23,8 @@ a roll-out that comes within ``goal_tolerance_m`` of the goal stops paying cost
 the end effector held the probe 2 cm short of the goal until it timed out.
 The roll-out model is kinematic (``q + Δq``, clipped to the joint limits, as the
 world's target is), and the interlock's fixed-radii rule scales each step as the
-real gate will (:class:`GateModel`): near a hand the arm dodges at half speed.
+real gate will (:class:`GateModel`; :class:`SsmGateModel` for the speed-and-separation
+rule): near a hand the arm dodges at half speed.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from armreflex.hw_model.interlock import InterlockConfig
 from armreflex.sim import kinematics as kin
 from armreflex.sim.rates import REFERENCE_PERIOD_S
 from armreflex.sw.apf import APFGains, apf_step
@@ -99,9 +101,16 @@ class GateModel:
     stop_m: float
     slow_m: float
     slow_factor: float
+    needs_motion = False
+    """The rule reads positions only (:class:`SsmGateModel` also reads velocities)."""
 
-    def factor(self, spheres: np.ndarray, centres: np.ndarray) -> np.ndarray:
-        """The gate's scale per configuration: spheres (S, K, 3), centres (M, 3) → (K,)."""
+    def factor(self, spheres: np.ndarray, centres: np.ndarray,
+               sphere_vel: np.ndarray | None = None,
+               obstacle_vel: np.ndarray | None = None) -> np.ndarray:
+        """The gate's scale per configuration: spheres (S, K, 3), centres (M, 3) → (K,).
+
+        The velocities are :class:`SsmGateModel`'s inputs; this rule ignores them.
+        """
         if not len(centres):
             return np.ones(spheres.shape[1])
         # |s − c|² = |s|² − 2 s·c + |c|², the cross term one matrix product
@@ -109,6 +118,99 @@ class GateModel:
               + np.einsum("mx,mx->m", centres, centres)).min(axis=(0, 2))
         return np.where(d2 < self.stop_m**2, 0.0,
                         np.where(d2 < self.slow_m**2, self.slow_factor, 1.0))
+
+
+@dataclass(frozen=True)
+class SsmGateModel:
+    """The interlock's speed-and-separation rule (``InterlockConfig.mode == "ssm"``) in the
+    roll-outs, in floats (:mod:`armreflex.hw_model.interlock` has the rule and its integers).
+
+    For arm sphere ``i`` at ``p`` moving at ``w`` and obstacle ``j`` at ``o`` moving at
+    ``u``, with the surface distance ``d = |p − o| − r_i − r_obs`` and ``ê = (p − o) / |p −
+    o|``: ``S_p = max(u·ê, v_min)·(T_r + T_s) + |w|·(T_r + T_s/2) + C``; a pair with ``d <
+    S_p`` stops the step unless the step retreats from it (``w·(p − o) > 0``, the retreat
+    rule: then it only slows), and one with ``d < S_p + M_slow`` slows it. The roll-outs
+    take ``u`` from the forecast's consecutive centres and ``w`` from the configuration's
+    last step (a feedback candidate's step is decided after its gate is judged) or, on a
+    fixed path, from the step itself.
+
+    Attributes
+    ----------
+    sphere_radii_m : ndarray (S,)
+    obstacle_radius_m, margin_m, slow_margin_m : float
+        ``r_obs``, ``C`` and ``M_slow``, m.
+    obstacle_time_s, sphere_time_s : float
+        ``T_r + T_s`` and ``T_r + T_s/2``, s.
+    min_speed_mps : float
+        ``v_min``, m/s.
+    retreat : bool
+    slow_factor : float
+    """
+
+    sphere_radii_m: np.ndarray
+    obstacle_radius_m: float
+    margin_m: float
+    slow_margin_m: float
+    obstacle_time_s: float
+    sphere_time_s: float
+    min_speed_mps: float
+    retreat: bool
+    slow_factor: float
+    needs_motion = True
+    """The rule reads the spheres' and the obstacles' velocities."""
+
+    @classmethod
+    def from_config(cls, cfg: InterlockConfig) -> SsmGateModel:
+        """The model of an SSM :class:`~armreflex.hw_model.interlock.InterlockConfig`."""
+        return cls(np.asarray(cfg.sphere_radii_m, dtype=np.float64),
+                   float(cfg.obstacle_radius_m), float(cfg.margin_m),
+                   float(cfg.slow_margin_m), cfg.reaction_time_s + cfg.stop_time_s,
+                   cfg.reaction_time_s + 0.5 * cfg.stop_time_s,
+                   float(cfg.min_closing_speed_mps), bool(cfg.retreat), float(cfg.slow_factor))
+
+    def factor(self, spheres: np.ndarray, centres: np.ndarray,
+               sphere_vel: np.ndarray | None = None,
+               obstacle_vel: np.ndarray | None = None) -> np.ndarray:
+        """The gate's scale per configuration (K,).
+
+        Parameters
+        ----------
+        spheres : ndarray (S, K, 3)
+        centres : ndarray (M, 3)
+        sphere_vel : ndarray (S, K, 3), optional
+            m/s (None: at rest).
+        obstacle_vel : ndarray (M, 3), optional
+            m/s (None: at rest).
+        """
+        if not len(centres):
+            return np.ones(spheres.shape[1])
+        e = spheres[:, :, None, :] - centres[None, None]  # (S, K, M, 3): p − o
+        dist = np.sqrt(np.einsum("skmx,skmx->skm", e, e))
+        closing = (np.einsum("skmx,mx->skm", e, obstacle_vel) / np.maximum(dist, 1e-9)
+                   if obstacle_vel is not None else np.zeros_like(dist))
+        s_p = np.maximum(closing, self.min_speed_mps) * self.obstacle_time_s + self.margin_m
+        if sphere_vel is not None:
+            s_p = s_p + (np.linalg.norm(sphere_vel, axis=-1) * self.sphere_time_s)[..., None]
+        d = dist - self.sphere_radii_m[:, None, None] - self.obstacle_radius_m
+        stop = d < s_p
+        if self.retreat and sphere_vel is not None:
+            stop &= np.einsum("skx,skmx->skm", sphere_vel, e) <= 0.0
+        slow = (d < s_p + self.slow_margin_m).any(axis=(0, 2))
+        return np.where(stop.any(axis=(0, 2)), 0.0, np.where(slow, self.slow_factor, 1.0))
+
+
+def gate_model(cfg: InterlockConfig) -> GateModel | SsmGateModel:
+    """The roll-outs' model of an interlock configuration (either rule)."""
+    if cfg.mode == "ssm":
+        return SsmGateModel.from_config(cfg)
+    return GateModel(cfg.stop_distance_m, cfg.slow_distance_m, cfg.slow_factor)
+
+
+def _obstacle_vel(problem: Problem, h: int) -> np.ndarray:
+    """The forecast obstacles' velocities at roll-out step ``h``, m/s (M, 3)."""
+    c = problem.centres
+    h = min(h, len(c) - 2)
+    return (c[h + 1] - c[h]) / PLAN_STEP_S if len(c) > 1 else np.zeros_like(c[0])
 
 
 @dataclass
@@ -134,7 +236,7 @@ class Problem:
     static : StaticDistance or None
         Distance to the static shapes used by the costs (None: no shapes).
     max_dq_rad : float
-    gate : GateModel or None
+    gate : GateModel or SsmGateModel or None
         The interlock as the roll-outs model it (None: not modelled).
     """
 
@@ -149,7 +251,7 @@ class Problem:
     shapes: StaticShapes
     static: StaticDistance | None
     max_dq_rad: float = 0.1
-    gate: GateModel | None = None
+    gate: GateModel | SsmGateModel | None = None
     tail_m: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
@@ -264,11 +366,30 @@ def _apf_action(problem: Problem, body: ArmBody, k: Kinematics, row: int, q: np.
                     spheres_m=points[:, body.spheres].T, table=table_rows(body, points))
 
 
-def _gate(problem: Problem, body: ArmBody, frames: np.ndarray, h: int) -> np.ndarray | None:
-    """The interlock model's scale of each configuration's step at roll-out step ``h``."""
+def _gate(problem: Problem, body: ArmBody, frames: np.ndarray, h: int,
+          last: tuple[np.ndarray, int] | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The interlock model's scale of each configuration's step at roll-out step ``h``.
+
+    ``last`` is the spheres (S, K or 1, 3) of an earlier step and how many steps earlier
+    (the velocity an SSM model judges). Returns the scale and the spheres now (None
+    without a model).
+    """
     if problem.gate is None:
+        return None, None
+    spheres = body.sphere_centres(frames)
+    if not problem.gate.needs_motion:
+        return problem.gate.factor(spheres, problem.centres[h]), spheres
+    vel = None if last is None else (spheres - last[0]) / (last[1] * PLAN_STEP_S)
+    return problem.gate.factor(spheres, problem.centres[h], vel,
+                               _obstacle_vel(problem, h)), spheres
+
+
+def _spheres_before(problem: Problem, body: ArmBody) -> tuple[np.ndarray, int] | None:
+    """The spheres one step before the decision (at ``q0 − prev_dq``), for an SSM model."""
+    if problem.gate is None or not problem.gate.needs_motion:
         return None
-    return problem.gate.factor(body.sphere_centres(frames), problem.centres[h])
+    before = fk_batch((problem.q0 - problem.prev_dq)[None]).frames
+    return body.sphere_centres(before), 1
 
 
 def rollout(problem: Problem, cand: Candidates, settings: MPCSettings, body: ArmBody,
@@ -307,6 +428,7 @@ def rollout(problem: Problem, cand: Candidates, settings: MPCSettings, body: Arm
     k0 = fk_batch(problem.q0[None])  # step 0: one configuration for all candidates
     t = timer.add("fk", t)
     q, k = np.repeat(problem.q0[None], K, axis=0), k0
+    last = _spheres_before(problem, body)
     for h in range(H):
         if h % every == 0:
             ee = np.broadcast_to(k.ee, (K, 3))
@@ -316,7 +438,8 @@ def rollout(problem: Problem, cand: Candidates, settings: MPCSettings, body: Arm
             cart += cand.dodge_m[:, h]
             jac = k.jacobian if h else np.broadcast_to(k0.jacobian, (K, 3, 6))
             feedback = damped_pinv_step(jac, cart, settings.damping_m)
-            gate = _gate(problem, body, k.frames, h)
+            gate, now = _gate(problem, body, k.frames, h, last)
+            last = None if now is None else (now, every)
         a = feedback + cand.joint_rad[:, h]
         if cand.apf is not None and h < settings.apf_steps:
             r = cand.apf
@@ -401,8 +524,16 @@ def rollout_open_loop(problem: Problem, plans: np.ndarray, settings: MPCSettings
         starts = np.concatenate([np.broadcast_to(before, (7, N, 4, 4)),
                                  k.frames[:, : (H - 1) * N]], axis=1)
         spheres = body.sphere_centres(starts).reshape(-1, H, N, 3)
-        scale = np.stack([problem.gate.factor(spheres[:, h], problem.centres[h])
-                          for h in range(H)])
+        if problem.gate.needs_motion:  # each step's own motion: the next start (the end)
+            ends = np.concatenate([spheres[:, 1:], body.sphere_centres(
+                k.frames[:, (H - 1) * N:]).reshape(-1, 1, N, 3)], axis=1)
+            vel = (ends - spheres) / PLAN_STEP_S
+            scale = np.stack([problem.gate.factor(spheres[:, h], problem.centres[h], vel[:, h],
+                                                  _obstacle_vel(problem, h))
+                              for h in range(H)])
+        else:
+            scale = np.stack([problem.gate.factor(spheres[:, h], problem.centres[h])
+                              for h in range(H)])
         if np.any(scale < 1.0):
             qs = _integrate(problem, actions, scale)
             k = fk_batch(qs.reshape(-1, 6))

@@ -291,7 +291,8 @@ def _register_shipped() -> tuple[str, ...]:
         "hrl": _Shipped("hrl"), "sac-only": _Shipped("sac-only"), "ddpg": _Shipped("ddpg"),
         "hrl-nointerlock": _Shipped("hrl-nointerlock"), "hrl-nolstm": _Shipped("hrl-nolstm"),
         "hrl-fixed": _Shipped("hrl-fixed"), "astar-attract": _astar_attract,
-        "reflex": _Shipped("reflex"),
+        "reflex": _Shipped("reflex"), "reflex-oracle": _Shipped("reflex-oracle"),
+        "reflex-nolstm": _Shipped("reflex-nolstm"), "reflex-goal": _Shipped("reflex-goal"),
         **{name: _MPC(name) for name in MPC_PLANNERS},
     }
     missing = set(SPECS) - set(built_in)

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 from armreflex.common.files import write_atomic
+from armreflex.hw_model.formats import RESIDUAL_GAIN_MAX
 
 POLICY_FORMAT_VERSION = 1
 HEADS = ("tanh", "argmax", "linear", "residual")
@@ -59,7 +60,7 @@ class MLPPolicy:
     action_scale : float
         Multiplier of the ``tanh`` and ``residual`` heads (rad for joint steps).
     residual_gain : float
-        ``g`` of the residual head, in (0, 1] (0 for the other heads).
+        ``g`` of the residual head, in (0, ``RESIDUAL_GAIN_MAX``] (0 for the other heads).
     residual_index : int
         Start of the prior step in the observation, for the residual head (-1 otherwise).
     meta : dict
@@ -79,8 +80,9 @@ class MLPPolicy:
         if self.head not in HEADS:
             raise PolicyFileError(f"policy head {self.head!r} is not one of {HEADS}")
         if self.head == "residual":
-            if not (0.0 < float(self.residual_gain) <= 1.0):
-                raise PolicyFileError(f"residual_gain={self.residual_gain!r}: must be in (0, 1]")
+            if not (0.0 < float(self.residual_gain) <= RESIDUAL_GAIN_MAX):
+                raise PolicyFileError(f"residual_gain={self.residual_gain!r}: must be in "
+                                      f"(0, {RESIDUAL_GAIN_MAX}]")
             if not (isinstance(self.residual_index, int) and 0 <= self.residual_index
                     <= self.obs_dim - self.act_dim):
                 raise PolicyFileError(f"residual_index={self.residual_index!r}: the prior's "

@@ -11,14 +11,14 @@ import pytest
 from armreflex.app import cli
 from armreflex.sim.scene import load_scene
 from armreflex.sim.world import World, WorldConfig
-from armreflex.sw.controller import shipped_models_present
+from armreflex.sw.controller import SPECS, shipped_models_present
 from armreflex.sw.episode import run_episode
 from armreflex.sw.observation import OBS_DIM
 from armreflex.sw.planners import make_planner
 from armreflex.sw.policy_io import MLPPolicy, residual_action
 from armreflex.training.distill import residual_targets
 from armreflex.training.distill_config import CONFIG_FILE, load_distill_config
-from armreflex.training.distill_data import HINT, load_labels, plan_round
+from armreflex.training.distill_data import HINT, load_labels, plan_round, student_spec
 from armreflex.training.envs import TRAIN_SEED_BASE
 
 REPO_MODELS = Path(__file__).resolve().parents[1] / "models"
@@ -164,6 +164,26 @@ def test_shipped_config_and_round_plan() -> None:
     assert all(cfg.noise_m[0] <= t.noise_m <= cfg.noise_m[1] for t in tasks)
     assert all(t.beta == cfg.beta[0] for t in tasks)
     assert sum(t.holdout for t in tasks) == len(tasks) // cfg.holdout_every
+
+
+@pytest.mark.parametrize(("config", "planner", "predictor", "hierarchical"), [
+    ("distill.toml", "reflex", "lstm", True),
+    ("distill_nolstm.toml", "reflex-nolstm", "cv", True),
+    ("distill_goal.toml", "reflex-goal", "lstm", False),
+])
+def test_ablation_configs_pick_their_students_observer(config, planner, predictor,
+                                                       hierarchical) -> None:
+    """Each ablation config is the shipped one but for its name, and its name selects the
+    planner spec whose observer the student is trained on (and the floor of round 0)."""
+    cfg = load_distill_config(CONFIG_FILE.with_name(config))
+    spec = student_spec(cfg.name)
+    assert spec == SPECS[planner] and spec.actor == f"{cfg.name}.npz"
+    assert (spec.predictor, spec.hierarchical, spec.prior_only) == (predictor, hierarchical,
+                                                                   False)
+    shipped = dataclasses.asdict(load_distill_config(CONFIG_FILE))
+    mine = dataclasses.asdict(cfg)
+    assert {k for k in shipped if shipped[k] != mine[k]} <= {"name", "path"}  # equal budget
+    assert student_spec("somebody_else").predictor == SPECS["apf"].predictor
 
 
 def test_residual_target_reproduces_the_teachers_step() -> None:

@@ -265,6 +265,20 @@ def test_ssm_settings_runs(tmp_path, capsys):
     assert load_experiment("ssm_settings").main(["--variant", "x", "nope=1"]) == 2
 
 
+def test_mpc_settings_runs(tmp_path, capsys):
+    out = tmp_path / "mpc.json"
+    exp = load_experiment("mpc_settings")
+    assert exp.main(["--scenes", "static", "--episodes", "1", "--planner", "mpc-cv",
+                     "--variant", "K16", "sampler.samples=16", "--json", str(out)]) == 0
+    rows = _json(out)["rows"]
+    assert [r["label"] for r in rows] == ["shipped", "K16"] and rows[0]["only_variant"] == 0
+    assert "static K16: success" in capsys.readouterr().out
+    assert exp.main(["--variant", "x", "sampler.nope=1"]) == 2
+    assert exp.main(["--episodes", "1", "--variant", "x", "sampler.samples=0"]) == 2
+    assert "--variant x: sampler.samples = 0" in capsys.readouterr().err
+    assert exp.main(["--seed", "1190", "--episodes", "20"]) == 2  # the bench's seeds
+
+
 def test_waypoints_where_needed_runs(tmp_path, capsys):
     out = tmp_path / "wn.json"
     assert load_experiment("waypoints_where_needed").main(
@@ -333,7 +347,7 @@ def _sh(name: str, *args: str, **env: str) -> subprocess.CompletedProcess:
                           text=True, env={**os.environ, **env}, timeout=600)
 
 
-@pytest.mark.parametrize("name", ["lstm_targeted.sh", "stage2_knobs.sh",
+@pytest.mark.parametrize("name", ["lstm_targeted.sh", "stage2_knobs.sh", "reflex_validation.sh",
                                   "where_needed_trained.sh"])
 def test_a_driver_without_a_step_prints_its_usage(name):
     r = _sh(name)

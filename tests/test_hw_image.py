@@ -120,7 +120,7 @@ def test_residual_factor_choices():
 @pytest.mark.parametrize(("kw", "needle"), [
     ({"residual_index": 7}, "residual_index"),  # 7 + 6 > 12
     ({"residual_gain": 0.0}, "residual_gain"),
-    ({"residual_gain": 1.5}, "residual_gain"),
+    ({"residual_gain": 2.5}, "residual_gain"),
     ({"input_offset": 1.0}, "input_offset"),
 ])
 def test_image_from_float_refuses_bad_residuals(kw, needle):
@@ -287,7 +287,7 @@ RESIDUAL_EDITS = [
      "residual_mul"),
     ("mul_float", lambda h: h.update(residual_mul=13107.0), None, "residual_mul"),
     ("gain_zero", lambda h: h.update(residual_gain=0.0), None, "residual_gain"),
-    ("gain_big", lambda h: h.update(residual_gain=1.5), None, "residual_gain"),
+    ("gain_big", lambda h: h.update(residual_gain=2.5), None, "residual_gain"),
     ("gain_str", lambda h: h.update(residual_gain="0.5"), None, "residual_gain"),
     # meaning: the conversion, the hint scaling and the table
     ("mul_wrong", lambda h: h.update(residual_mul=13109), None, "action format"),

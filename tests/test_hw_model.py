@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from armreflex.hw_model import formats as fmt
 from armreflex.hw_model import mlp
-from armreflex.hw_model.image import random_float_actor, random_image, tanh_lut
+from armreflex.hw_model.image import ImageError, random_float_actor, random_image, tanh_lut
 
 
 def test_round_shift_half_up_and_saturation():
@@ -129,6 +130,25 @@ def test_residual_clip_saturates_at_the_action_limit():
         assert y[row_same].tolist() == [sign * lim] * 3  # ... and the clip holds it there
         assert np.all(np.abs(y[1 - row_same]) <= 1)  # hint and correction cancel
         np.testing.assert_array_equal(y, np.clip(total, -lim, lim))
+
+
+def test_residual_gain_two_reverses_a_saturated_hint():
+    """At g = 2 (``fmt.RESIDUAL_GAIN_MAX``) a correction can turn a full hint into the opposite
+    full step, which g = 1 cannot: the table holds 2 · action_max, inside the action format."""
+    import dataclasses
+
+    assert fmt.RESIDUAL_GAIN_MAX == 2.0
+    img = _residual_image(gain=fmt.RESIDUAL_GAIN_MAX)
+    lim = img.action_limit
+    assert abs(int(img.lut.max()) - 2 * lim) <= 1 and abs(int(img.lut.min()) + 2 * lim) <= 1
+    x = np.zeros((1, 8), dtype=np.int64)
+    x[0, 2:5] = 4096  # the hint at +1.0: +0.1 rad
+    biases = [b.copy() for b in img.biases]
+    biases[-1][:] = -(1 << 30)  # tanh = -1
+    y = mlp.forward_layers(dataclasses.replace(img, biases=biases), x)[-1]
+    assert np.all(y <= -lim + 1)  # the step reversed: about -0.1 rad
+    with pytest.raises(ImageError, match="residual_gain"):
+        _residual_image(gain=fmt.RESIDUAL_GAIN_MAX + 0.5)
 
 
 def test_residual_off_is_the_plain_actor():

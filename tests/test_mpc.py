@@ -359,3 +359,67 @@ def test_at_100_hz_a_decision_applies_a_quarter_plan_step_and_a_25_hz_world_is_r
     finally:
         slow.close()
         planner.close()
+
+
+def _ssm_image():
+    from armreflex.hw_model.image import random_image
+    from armreflex.hw_model.interlock import image_under
+
+    img = random_image(69, (8,), seed=3, n_spheres=kin.N_SPHERES, n_obstacles=5)
+    radii = tuple(float(r) for r in kin.SPHERE_RADII_M)
+    return image_under(img, "ssm", sphere_radii_m=radii, decision_period_s=0.04)[0]
+
+
+def test_ssm_gate_model_is_the_interlocks_rule() -> None:
+    """The roll-outs' SSM model gives hw_model's integer status on random pairs (those
+    within 3 mm of a threshold, where the integers' rounding decides, left out)."""
+    from armreflex.hw_model import interlock as ilk
+    from armreflex.sw.mpc_rollout import SsmGateModel, gate_model
+
+    image = _ssm_image()
+    model = gate_model(image.interlock)
+    assert isinstance(model, SsmGateModel) and model.needs_motion
+    rng = np.random.default_rng(5)
+    S, M, B = kin.N_SPHERES, 5, 400
+    spheres = rng.normal(0, 0.05, (S, B, 3)) + rng.uniform(-0.8, 0.8, (1, B, 3))  # arm by arm
+    centres = rng.uniform(-0.5, 0.5, (M, 3))
+    w = rng.normal(0, 0.6, (S, B, 3))
+    u = rng.normal(0, 1.0, (M, 3))
+    got = model.factor(spheres, centres, w, u)
+    status, _ = ilk.ssm_interlock(
+        image, ilk.quantize_positions(image, spheres.transpose(1, 0, 2)),
+        ilk.quantize_reach(image, w.transpose(1, 0, 2), "sphere"),
+        np.broadcast_to(ilk.quantize_positions(image, centres), (B, M, 3)),
+        np.broadcast_to(ilk.quantize_reach(image, u, "obstacle"), (B, M, 3)),
+        np.ones((B, M), dtype=bool))
+    want = np.choose(status, [1.0, model.slow_factor, 0.0])  # OK, SLOW, STOP
+    # the margin of every pair to its thresholds, m: far from all of them the rules agree
+    e = spheres[:, :, None] - centres[None, None]
+    dist = np.linalg.norm(e, axis=-1)
+    closing = np.maximum(np.einsum("skmx,mx->skm", e, u) / dist, model.min_speed_mps)
+    s_p = (closing * model.obstacle_time_s + model.margin_m
+           + (np.linalg.norm(w, axis=-1) * model.sphere_time_s)[..., None])
+    d = dist - model.sphere_radii_m[:, None, None] - model.obstacle_radius_m
+    near = np.minimum(np.abs(d - s_p), np.abs(d - s_p - model.slow_margin_m)) < 0.003
+    clear = ~near.any(axis=(0, 2))
+    assert clear.sum() > 200 and min(np.sum(got[clear] == v) for v in (0.0, 0.5, 1.0)) > 20
+    np.testing.assert_array_equal(got[clear], want[clear])
+
+
+def test_ssm_gate_model_stops_an_approach_and_passes_a_retreat_slowed() -> None:
+    from armreflex.sw.mpc_rollout import gate_model
+
+    model = gate_model(_ssm_image().interlock)
+    r = float(model.sphere_radii_m[0])
+    spheres = np.zeros((kin.N_SPHERES, 1, 3))
+    spheres[:] = [5.0, 5.0, 5.0]  # far away but sphere 0
+    spheres[0, 0] = [0.0, 0.0, 0.0]
+    gap = 0.12  # surface distance
+    centre = np.array([[r + model.obstacle_radius_m + gap, 0.0, 0.0]])
+    toward = np.array([[-1.5, 0.0, 0.0]])  # the hand closes at 1.5 m/s
+    at_rest = np.zeros((kin.N_SPHERES, 1, 3))
+    assert model.factor(spheres, centre, at_rest, 0 * toward)[0] == 1.0  # a still hand: ok
+    assert model.factor(spheres, centre, at_rest, toward)[0] == 0.0  # a fast one: stop
+    away = at_rest.copy()
+    away[0, 0] = [-0.5, 0.0, 0.0]  # the sphere moves away from it
+    assert model.factor(spheres, centre, away, toward)[0] == model.slow_factor

@@ -31,8 +31,8 @@ from armreflex.sw.policy_io import MLPPolicy, PolicyFileError
 
 REPO_MODELS = Path(__file__).resolve().parents[1] / "models"
 SHIPPED = ("apf", "astar-apf", "ompl", "hrl", "sac-only", "ddpg", "hrl-nointerlock",
-           "hrl-nolstm", "hrl-fixed", "astar-attract", "reflex", "mpc", "mpc-cv",
-           "mpc-oracle")
+           "hrl-nolstm", "hrl-fixed", "astar-attract", "reflex", "reflex-oracle",
+           "reflex-nolstm", "reflex-goal", "mpc", "mpc-cv", "mpc-oracle")
 
 
 def _negate(actor):  # module level: picklable, as a hook must be

@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from armreflex.hw_model.formats import RESIDUAL_GAIN_MAX
 from armreflex.sim.rates import DEFAULT_DECISION_HZ, RateError, check_decision_hz
 from armreflex.sim.scene import SCENES_DIR
 from armreflex.sim.sensor import MAX_NOISE_M
@@ -129,7 +130,8 @@ def _why(key: str, v: Any) -> str | None:
         "hidden": (isinstance(v, list) and 1 <= len(v) <= 4
                    and all(_is_int(h) and 1 <= h <= MAX_HIDDEN for h in v),
                    f"1 to 4 layer widths in [1, {MAX_HIDDEN}]"),
-        "residual_gain": (_is_number(v) and 0.0 < v <= 1.0, "a number in (0, 1]"),
+        "residual_gain": (_is_number(v) and 0.0 < v <= RESIDUAL_GAIN_MAX,
+                          f"a number in (0, {RESIDUAL_GAIN_MAX}]"),
         "target": (v in TARGETS, f"one of {', '.join(TARGETS)}"),
         "learning_rate": (_is_number(v) and 0.0 < v <= 1.0, "a number in (0, 1]"),
         "weight_decay": (_is_number(v) and v >= 0.0, "a number >= 0"),

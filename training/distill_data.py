@@ -193,7 +193,15 @@ class _Labeller:
 
 
 def student_spec(name: str) -> PlannerSpec:
-    """The student's planner spec: the floor's observer (the teacher's), ``<name>.npz``."""
+    """The student's planner spec: the shipped one whose actor is ``<name>.npz``.
+
+    ``reflex`` (and ``reflex_oracle``) have the floor's observer, the teacher's;
+    ``reflex_nolstm`` sees constant-velocity predictions and ``reflex_goal`` the goal
+    only (:data:`armreflex.sw.controller.SPECS`). Another name gets the floor's observer.
+    """
+    for spec in SPECS.values():
+        if spec.actor == f"{name}.npz" and not spec.prior_only:
+            return spec
     return replace(SPECS["apf"], actor=f"{name}.npz", prior_only=False)
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 from armreflex.common.files import write_json
+from armreflex.hw_model import formats as fmt
 from armreflex.hw_model import mlp as hwm
 from armreflex.hw_model.image import AcceleratorImage, image_from_float, residual_input_scale
 from armreflex.hw_model.interlock import InterlockConfig
@@ -120,9 +121,10 @@ def residual_of(actor: MLPPolicy) -> tuple[float, int]:
         return 0.0, -1
     gain = float(getattr(actor, "residual_gain", 0.0))
     index = int(getattr(actor, "residual_index", -1))
-    if not 0.0 < gain <= 1.0 or index < 0:
+    if not 0.0 < gain <= fmt.RESIDUAL_GAIN_MAX or index < 0:
         raise QuantizeError(f"residual actor with residual_gain {gain!r} and residual_index "
-                            f"{index!r}: need a gain in (0, 1] and an index >= 0")
+                            f"{index!r}: need a gain in (0, {fmt.RESIDUAL_GAIN_MAX}] and an "
+                            f"index >= 0")
     return gain, index
 
 
