@@ -321,7 +321,7 @@ def test_export_reproduces_the_runs_actor_and_refuses_bad_input(tmp_path, capsys
                  ["export", str(shipped), "--out", str(out)],
                  ["export", str(run), "--config", str(cfg), "--out", str(tmp_path / "x.zip")],
                  ["export", str(run), "--config", str(cfg), "--out", str(out),
-                  "--residual-gain", "2"]):
+                  "--residual-gain", "2.5"]):  # past RESIDUAL_GAIN_MAX
         assert cli.main(argv) == 2, argv
         captured = capsys.readouterr()
         err = captured.err.strip().splitlines()

@@ -155,7 +155,7 @@ def _add_export_parser(sub: argparse._SubParsersAction) -> None:
                    help="the run's training config (default: the shipped local.toml)")
     p.add_argument("--out", type=Path, required=True, help="policy file to write (.npz)")
     p.add_argument("--residual-gain", type=float, default=None, metavar="G",
-                   help="deploy the residual head with gain G in (0, 1] instead of the "
+                   help="deploy the residual head with gain G in (0, 2] instead of the "
                         "config's (the same weights, a smaller or larger correction)")
     p.set_defaults(func=run_export, train_target="export")
 

@@ -111,8 +111,9 @@ def export_model(model_path: str | Path, config_path: str | Path, out: str | Pat
         ``[run] name`` + ``.zip``, so ``armreflex quantize`` and the planners
         treat it as that run's actor.
     gain : float, optional
-        Residual gain to deploy instead of the config's, in (0, 1] (a residual
-        run's config only): the same weights with a scaled correction.
+        Residual gain to deploy instead of the config's, in (0,
+        ``hw_model.formats.RESIDUAL_GAIN_MAX``] (a residual run's config only): the same
+        weights with a scaled correction.
 
     Returns
     -------
