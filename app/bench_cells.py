@@ -33,9 +33,9 @@ the privileged true-future oracle, a measuring instrument (never a baseline to b
 PRIVILEGED = ("mpc-oracle",)
 """Rows that see what no robot could (the obstacles' true future): the headroom, left out
 of every "best planner" comparison."""
-REFLEX_METHODS = ("reflex",)
-"""The distilled students that are shipped (the oracle's student and the ablations join
-once they are: the bench needs every method's model)."""
+REFLEX_METHODS = ("reflex", "reflex-oracle")
+"""The distilled students that are shipped: the shipped student and the privileged
+teacher's (the other ablations join once they are: the bench needs every method's model)."""
 METHODS = ("apf", "astar-apf", "ompl", "ddpg", "sac-only", "hrl", *MPC_METHODS, *REFLEX_METHODS)
 """Rows of every scene table: the floor, the baselines, the learned planners, then the MPC
 teacher and its oracle."""
@@ -53,7 +53,8 @@ TARGET_COMPARISONS = (*(("sac-only", sc) for sc in GLOBAL_LAYER_SCENES), ("hrl",
                       *(("ddpg", sc) for sc in ("dynamic-fast", "goal-blocked", "cluttered",
                                                 "warehouse")),
                       *((m, sc) for m in MPC_METHODS for sc in HEADLINE_SCENES),
-                      *(("reflex", sc) for sc in HEADLINE_SCENES))
+                      *(("reflex", sc) for sc in HEADLINE_SCENES),
+                      *(("reflex-oracle", sc) for sc in (*PREDICTION_SCENES, "cluttered")))
 """Cells the targets compare HRL with (it beats SAC only where the global layer should
 count, the no-LSTM variant where prediction should), HRL's own and the floor's cells where
 that scene is not a headline one, SAC only on dynamic-fast (where a 20-episode cell put
@@ -61,7 +62,7 @@ it far above HRL), and DDPG, the end-to-end baseline that scores highest on the 
 seeds, on the hard scenes and warehouse: headline counts too; and the three MPC planners
 on every headline scene (the teacher, its constant-velocity twin, and the oracle whose
 success is each scene's headroom); the distilled student (``reflex``) on every headline
-scene (issue 33's targets)."""
+scene and the privileged teacher's student on the three hard scenes (issue 33's targets)."""
 BLOCK = 20
 """Consecutive seeds per cached block of a cell."""
 COUNTERS = (("late_decisions", "late"), ("holds", "holds"), ("interlock_stops", "stops"),
