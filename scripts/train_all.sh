@@ -49,12 +49,15 @@ DISTILL=${DISTILL:-shipped}
 DISTILL_WORKERS=${DISTILL_WORKERS:-2}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-run() {  # run OUT TARGET ARGS... : one training of OUT (.zip), logged
+run() {  # run OUT TARGET ARGS... : one training of OUT (.zip, or a distilled .npz), logged
     local out=$1; shift
-    local name
-    name=$(basename "$out" .zip)
+    local name checkpoint
+    case $out in  # what exists once the run has a checkpoint to resume from
+        *.npz) name=$(basename "$out" .npz) checkpoint=${out%.npz}.distill/state.json ;;
+        *) name=$(basename "$out" .zip) checkpoint=${out%.zip}.ckpt/model.zip ;;
+    esac
     local resume=()
-    [ -f "${out%.zip}.ckpt/model.zip" ] && resume=(--resume)
+    [ -f "$checkpoint" ] && resume=(--resume)
     echo "$(date -u +%FT%TZ) start $name: armreflex train $* ${resume[*]}" >> "$LOGS/driver.log"
     "$PY" -m armreflex.training.cli "$@" --out "$out" "${resume[@]}" --no-progress \
         >> "$LOGS/$name.log" 2>&1
@@ -109,15 +112,7 @@ queue_b() {
 }
 
 distill() {  # distill OUT TEACHER CONFIG SEED : one DAgger run, resumed where it stopped
-    local out=$1 teacher=$2 config=$3 seed=$4 name resume=()
-    name=$(basename "$out" .npz)
-    [ -f "${out%.npz}.distill/state.json" ] && resume=(--resume)
-    echo "$(date -u +%FT%TZ) start $name: train distill --teacher $teacher --config $config" \
-         "--seed $seed ${resume[*]}" >> "$LOGS/driver.log"
-    "$PY" -m armreflex.training.cli distill --teacher "$teacher" --config "$config" \
-        --seed "$seed" --out "$out" --workers "$DISTILL_WORKERS" "${resume[@]}" --no-progress \
-        >> "$LOGS/$name.log" 2>&1
-    echo "$(date -u +%FT%TZ) end   $name: rc=$?" >> "$LOGS/driver.log"
+    run "$1" distill --teacher "$2" --config "$3" --seed "$4" --workers "$DISTILL_WORKERS"
 }
 
 queue_distill() {  # the shipped student; DISTILL=all adds its other teacher, ablations, seeds
