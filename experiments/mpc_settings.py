@@ -23,30 +23,14 @@ import argparse
 import sys
 import tempfile
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from armreflex.app.evaluate import evaluate
 from armreflex.app.report.paired import paired
 from armreflex.common.files import write_json
-from armreflex.sw.mpc import make_mpc_planner
 from armreflex.sw.mpc_config import CONFIG_FILE, load_settings
-from armreflex.sw.planners import PlannerOptions, register_planner
-
-
-@dataclass(frozen=True)
-class Settings:
-    """A planner factory: the MPC ``planner`` over the settings file ``config`` (picklable)."""
-
-    planner: str
-    config: str
-
-    def __call__(self, backend: str, realtime: bool, options: PlannerOptions) -> Any:
-        return make_mpc_planner(self.planner, backend, realtime, config=Path(self.config),
-                                decision_period_s=options.decision_period_s,
-                                interlock=options.interlock,
-                                min_closing_speed_mps=options.min_closing_speed_mps)
+from armreflex.sw.planners import MPCFactory, register_planner
 
 
 def parse_change(text: str, shipped: dict[str, dict[str, Any]]) -> tuple[str, str, Any]:
@@ -101,7 +85,7 @@ def register_rows(args: argparse.Namespace, folder: Path) -> list[tuple[str, str
         except ValueError as exc:
             raise ValueError(f"--variant {label}: {str(exc).split(': ', 1)[-1]}") from None
         name = f"mpc-settings-{i}"
-        register_planner(name, Settings(args.planner, str(path)), replace=True)
+        register_planner(name, MPCFactory(args.planner, str(path)), replace=True)
         out.append((label, name))
     return out
 

@@ -42,7 +42,10 @@ of :meth:`armreflex.sw.apf.APFGains.at_period`, and the watchdog's deadline is t
 period. The global layer keeps its 0.4 s. A learned actor records the rate it was
 trained at (its ``meta.decision_hz``; none recorded: 25 Hz, the rate of every model
 shipped before rates were a setting), and :meth:`HRLController.from_spec` refuses
-another rate with :class:`TrainedRateError`; the floor (``apf``) runs at any rate.
+another rate with :class:`TrainedRateError`; the floor (``apf``) runs at any rate. A
+planner's model for another rate than 25 Hz sits beside its 25 Hz one as
+``<stem>_<hz>hz.npz`` (``reflex_100hz.npz``; :meth:`PlannerSpec.at_rate`), and
+:meth:`HRLController.from_spec` takes it at that rate where it is shipped.
 
 The planners are built by name (:func:`armreflex.sw.planners.make_planner`); a
 variant of a spec is :meth:`HRLController.from_spec`, and the experiments' settings
@@ -54,7 +57,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -185,6 +188,31 @@ class PlannerSpec:
     def image(self) -> str:
         """Accelerator image of the actor (``armreflex quantize`` output)."""
         return self.actor.replace(".npz", "_image.npz")
+
+    def at_rate(self, decision_hz: float, models: Path | None = None) -> PlannerSpec:
+        """This spec at a decision rate: its actor trained for that rate, where one is shipped.
+
+        A learned planner's model for a rate other than 25 Hz is ``<stem>_<hz>hz.npz``
+        beside the 25 Hz one (``reflex_100hz.npz``, with ``reflex_100hz_image.npz``).
+
+        Parameters
+        ----------
+        decision_hz : float
+            The loop's decision rate, Hz.
+        models : Path, optional
+            Default :func:`~armreflex.common.files.models_dir`.
+
+        Returns
+        -------
+        PlannerSpec
+            The rate's spec where its actor file exists; else this one (which
+            :func:`check_trained_rate` then refuses at a rate it was not trained at).
+        """
+        hz = round(decision_hz)
+        if self.prior_only or hz == round(decision_hz_of(REFERENCE_PERIOD_S)):
+            return self
+        rated = replace(self, actor=f"{Path(self.actor).stem}_{hz}hz.npz")
+        return rated if (models_dir(models) / rated.actor).is_file() else self
 
 
 SPECS: dict[str, PlannerSpec] = {
@@ -387,7 +415,8 @@ class HRLController:
         models : Path, optional
             Default :func:`~armreflex.common.files.models_dir`.
         **kwargs
-            The constructor's other arguments.
+            The constructor's other arguments. At a ``decision_period_s`` other than
+            25 Hz's, the actor is :meth:`PlannerSpec.at_rate`'s, where it is shipped.
 
         Raises
         ------
@@ -397,13 +426,14 @@ class HRLController:
             The actor's accelerator image is missing.
         """
         models = models_dir(models)
+        period = kwargs.get("decision_period_s", REFERENCE_PERIOD_S)
+        spec = spec.at_rate(decision_hz_of(period), models)
         if not (models / spec.actor).is_file():
             raise ValueError(f"{models / spec.actor}: no actor for planner {name!r}; "
                              f"make it with {spec.trained_by}")
         actor = MLPPolicy.load(models / spec.actor)
         if not spec.prior_only:
-            check_trained_rate(name, actor,
-                               kwargs.get("decision_period_s", REFERENCE_PERIOD_S))
+            check_trained_rate(name, actor, period)
         image_path = models / spec.image
         if not image_path.is_file():
             raise ValueError(f"{image_path}: no accelerator image; run: armreflex quantize "

@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeAlias
 
 from armreflex.sim.rates import REFERENCE_PERIOD_S
@@ -260,14 +261,25 @@ def _ompl(backend: str, realtime: bool, options: PlannerOptions) -> Planner:
 
 
 @dataclass(frozen=True)
-class _MPC:
-    """The factory of an MPC planner (:data:`armreflex.sw.mpc.MPC_PLANNERS`)."""
+class MPCFactory:
+    """The factory of an MPC planner (:data:`armreflex.sw.mpc.MPC_PLANNERS`), picklable.
+
+    Attributes
+    ----------
+    name : str
+        ``mpc``, ``mpc-cv`` or ``mpc-oracle``.
+    config : str, optional
+        Its settings file (default: the shipped ``sw/configs/mpc.toml``); a variant's,
+        for a settings sweep (``experiments/mpc_settings.py``).
+    """
 
     name: str
+    config: str | None = None
 
     def __call__(self, backend: str, realtime: bool, options: PlannerOptions) -> Planner:
         options.check_only(self.name, ())
         return make_mpc_planner(self.name, backend, realtime,
+                                config=None if self.config is None else Path(self.config),
                                 decision_period_s=options.decision_period_s,
                                 interlock=options.interlock,
                                 min_closing_speed_mps=options.min_closing_speed_mps)
@@ -293,7 +305,7 @@ def _register_shipped() -> tuple[str, ...]:
         "hrl-fixed": _Shipped("hrl-fixed"), "astar-attract": _astar_attract,
         "reflex": _Shipped("reflex"), "reflex-oracle": _Shipped("reflex-oracle"),
         "reflex-nolstm": _Shipped("reflex-nolstm"), "reflex-goal": _Shipped("reflex-goal"),
-        **{name: _MPC(name) for name in MPC_PLANNERS},
+        **{name: MPCFactory(name) for name in MPC_PLANNERS},
     }
     missing = set(SPECS) - set(built_in)
     if missing:  # every shipped spec is a planner by its own name

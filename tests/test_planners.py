@@ -201,6 +201,33 @@ def test_a_model_records_its_rate_and_runs_at_it_alone(tmp_path):
         MLPPolicy.load(tmp_path / "bad.npz")
 
 
+def test_a_planner_takes_its_model_for_the_rate_where_one_is_shipped(tmp_path):
+    models = tmp_path / "models"
+    models.mkdir()
+    for f in REPO_MODELS.iterdir():
+        if f.is_file():
+            (models / f.name).symlink_to(f)
+    spec = SPECS["reflex"]
+    assert spec.at_rate(25, models) is spec and spec.at_rate(100, models) is spec
+    with pytest.raises(TrainedRateError, match="reflex was trained at 25 Hz; --decision-hz 100"):
+        HRLController.from_spec(spec, "reflex", models=models,
+                                decision_period_s=decision_period_s(100))
+    actor = MLPPolicy.load(models / spec.actor)
+    fast = MLPPolicy(actor.weights, actor.biases, actor.head, 0.025,
+                     {**actor.meta, "decision_hz": 100}, actor.residual_gain,
+                     actor.residual_index)
+    fast.save(models / "reflex_100hz.npz")
+    (models / "reflex_100hz_image.npz").symlink_to(REPO_MODELS / spec.image)
+    assert spec.at_rate(100, models).actor == "reflex_100hz.npz"
+    assert spec.at_rate(50, models) is spec and SPECS["apf"].at_rate(100, models) is SPECS["apf"]
+    ctl = HRLController.from_spec(spec, "reflex", models=models,
+                                  decision_period_s=decision_period_s(100))
+    assert ctl.spec.actor == "reflex_100hz.npz" and ctl.decision_period_s == 0.01
+    with pytest.raises(TrainedRateError):  # the 100 Hz file is not taken at 50 Hz
+        HRLController.from_spec(spec, "reflex", models=models,
+                                decision_period_s=decision_period_s(50))
+
+
 @pytest.mark.parametrize("hz, bound", [(25, 0.1), (50, 0.05), (100, 0.025)])
 def test_the_floor_runs_at_every_rate_with_the_loops_bound_and_deadline(hz, bound):
     ctl = make_planner("apf", "fixed", options=_at(hz))

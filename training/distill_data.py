@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import signal
 import zipfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -197,11 +198,14 @@ def student_spec(name: str) -> PlannerSpec:
 
     ``reflex`` (and ``reflex_oracle``) have the floor's observer, the teacher's;
     ``reflex_nolstm`` sees constant-velocity predictions and ``reflex_goal`` the goal
-    only (:data:`armreflex.sw.controller.SPECS`). Another name gets the floor's observer.
+    only (:data:`armreflex.sw.controller.SPECS`). A student for another rate,
+    ``<stem>_<hz>hz`` (:meth:`~armreflex.sw.controller.PlannerSpec.at_rate`), has its
+    25 Hz planner's observer. Another name gets the floor's observer.
     """
+    base = re.sub(r"_\d+hz$", "", name)
     for spec in SPECS.values():
-        if spec.actor == f"{name}.npz" and not spec.prior_only:
-            return spec
+        if spec.actor == f"{base}.npz" and not spec.prior_only:
+            return replace(spec, actor=f"{name}.npz")
     return replace(SPECS["apf"], actor=f"{name}.npz", prior_only=False)
 
 
