@@ -65,9 +65,11 @@ from armreflex.app.bench_cells import (
     TARGET_COMPARISONS,
     CellCache,
     _fingerprint,
+    available,
 )
 from armreflex.app.bench_headroom import headroom_table
 from armreflex.app.bench_rates import rate_table
+from armreflex.app.bench_reflex import distill_table, loop_table
 from armreflex.app.bench_tables import (
     ABLATIONS,
     BACKENDLESS,
@@ -87,8 +89,8 @@ __all__ = [
 ]
 
 HARD_SCENES = ("dynamic-fast", "goal-blocked", "cluttered")
-TABLES = ("static", "dynamic", "hard", "headroom", "rates", "latency", "ablation",
-          "industrial", "welding", "prediction", "apf", "targets", "seeds")
+TABLES = ("static", "dynamic", "hard", "headroom", "rates", "distill", "loop", "latency",
+          "ablation", "industrial", "welding", "prediction", "apf", "targets", "seeds")
 
 
 class Bench(CellCache):
@@ -130,8 +132,9 @@ class Bench(CellCache):
 
     def table_scene(self, scene: str, methods: tuple[str, ...] = METHODS,
                     title: str = "") -> dict[str, Any]:
-        """One scene: every method's success, collision classes, path, energy and counters."""
-        md, out = tables.scene_table(self, scene, methods, title)
+        """One scene: every shipped method's success, collision classes, path, energy and
+        counters."""
+        md, out = tables.scene_table(self, scene, available(methods), title)
         self.sections.append(md)
         self.data.setdefault("scenes", {})[scene] = out
         return out
@@ -164,6 +167,16 @@ class Bench(CellCache):
         md, self.data["rates"] = rate_table(self)
         self.sections.append(md)
 
+    def distill(self) -> None:
+        """The distilled student against its teacher, the oracle and the floor (issue 33)."""
+        md, self.data["distill"] = distill_table(self)
+        self.sections.append(md)
+
+    def loop(self) -> None:
+        """The student at 100 Hz with SSM against itself at 25 Hz and the MPC (issue 34)."""
+        md, self.data["loop"] = loop_table(self)
+        self.sections.append(md)
+
     def targets(self) -> None:
         """The learning issue's targets: the learned rows against the floor, fixed vs float."""
         md, self.data["targets"] = tables.targets_table(self)
@@ -171,7 +184,7 @@ class Bench(CellCache):
 
     def table_industrial(self, methods: tuple[str, ...] = METHODS) -> None:
         """Table 4: the three industrial scenes, with the paper's marks beside ours."""
-        md, self.data["table_industrial"] = tables.industrial_table(self, methods)
+        md, self.data["table_industrial"] = tables.industrial_table(self, available(methods))
         self.sections.append(md)
 
     def welding(self) -> None:
@@ -238,6 +251,10 @@ def run_tables(bench: Bench, only: set[str], seed: int) -> None:
         bench.headroom()
     if "rates" in only:
         bench.rates()
+    if "distill" in only:
+        bench.distill()
+    if "loop" in only:
+        bench.loop()
     if "latency" in only:
         bench.table_latency(("apf", "astar-apf", "ompl", "ddpg", "hrl"), ("fixed", "float"))
     if "ablation" in only:

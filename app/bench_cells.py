@@ -33,9 +33,9 @@ the privileged true-future oracle, a measuring instrument (never a baseline to b
 PRIVILEGED = ("mpc-oracle",)
 """Rows that see what no robot could (the obstacles' true future): the headroom, left out
 of every "best planner" comparison."""
-REFLEX_METHODS = ("reflex", "reflex-oracle")
-"""The distilled students that are shipped: the shipped student and the privileged
-teacher's (the other ablations join once they are: the bench needs every method's model)."""
+REFLEX_METHODS = ("reflex", "reflex-oracle", "reflex-nolstm", "reflex-goal")
+"""The distilled students: the shipped one and its ablations (issue 33), each in the tables
+where its model is shipped (:func:`shipped`)."""
 METHODS = ("apf", "astar-apf", "ompl", "ddpg", "sac-only", "hrl", *MPC_METHODS, *REFLEX_METHODS)
 """Rows of every scene table: the floor, the baselines, the learned planners, then the MPC
 teacher and its oracle."""
@@ -53,16 +53,19 @@ TARGET_COMPARISONS = (*(("sac-only", sc) for sc in GLOBAL_LAYER_SCENES), ("hrl",
                       *(("ddpg", sc) for sc in ("dynamic-fast", "goal-blocked", "cluttered",
                                                 "warehouse")),
                       *((m, sc) for m in MPC_METHODS for sc in HEADLINE_SCENES),
-                      *(("reflex", sc) for sc in HEADLINE_SCENES),
-                      *(("reflex-oracle", sc) for sc in (*PREDICTION_SCENES, "cluttered")))
+                      ("mpc", "narrow"), ("mpc-oracle", "narrow"),
+                      *(("reflex", sc) for sc in (*HEADLINE_SCENES, "narrow")),
+                      *((m, sc) for m in REFLEX_METHODS[1:]
+                        for sc in (*PREDICTION_SCENES, "cluttered")))
 """Cells the targets compare HRL with (it beats SAC only where the global layer should
 count, the no-LSTM variant where prediction should), HRL's own and the floor's cells where
 that scene is not a headline one, SAC only on dynamic-fast (where a 20-episode cell put
 it far above HRL), and DDPG, the end-to-end baseline that scores highest on the validation
 seeds, on the hard scenes and warehouse: headline counts too; and the three MPC planners
 on every headline scene (the teacher, its constant-velocity twin, and the oracle whose
-success is each scene's headroom); the distilled student (``reflex``) on every headline
-scene and the privileged teacher's student on the three hard scenes (issue 33's targets)."""
+success is each scene's headroom), the teacher and the oracle on narrow too; the distilled
+student (``reflex``) on every headline scene and narrow, and its ablations on the three
+hard scenes (issue 33's targets)."""
 BLOCK = 20
 """Consecutive seeds per cached block of a cell."""
 COUNTERS = (("late_decisions", "late"), ("holds", "holds"), ("interlock_stops", "stops"),
@@ -72,6 +75,18 @@ PRIOR_IMAGE_FIELDS = ("obs_layout_version", "n_spheres", "n_obstacles", "pos_fra
                       "slow_sq", "slow_factor", "action_max_rad")
 """What the prior-only floor reads of its image (:class:`armreflex.sw.prior.PriorBackend`:
 the interlock, its slots and the slow gate; the actor's weights are unused)."""
+
+
+def shipped(planner: str, models: Path | None = None) -> bool:
+    """False for a learned planner whose actor is not in ``models`` (default: the models
+    folder): an ablation not trained yet has no row. The MPC and the baselines: True."""
+    spec = SPECS.get(planner)
+    return spec is None or (models_dir(models) / spec.actor).is_file()
+
+
+def available(methods: tuple[str, ...]) -> tuple[str, ...]:
+    """The ``methods`` that are :func:`shipped`, in order."""
+    return tuple(m for m in methods if shipped(m))
 
 
 class CellCache:
@@ -152,7 +167,7 @@ class CellCache:
         key = f"{planner}@{scene}/{backend}/{n}/{self.seed}/{models_dir()}{self._rate_key}"
         if key in self.cells:
             return self.cells[key]
-        fp = _fingerprint(planner, scene)
+        fp = _fingerprint(planner, scene, self.decision_hz)
         blocks = [self._block(planner, scene, backend, start,
                               min(BLOCK, self.seed + n - start), fp)
                   for start in range(self.seed, self.seed + n, BLOCK)]
@@ -202,11 +217,13 @@ class CellCache:
         return len(stale)
 
 
-def _fingerprint(planner: str, scene: str) -> str:
+def _fingerprint(planner: str, scene: str, decision_hz: int | None = None) -> str:
     """SHA-256 over the packages' source, the scene's TOML and the model files a planner uses.
 
     Only the cell's own scene file counts, so editing one scene re-measures
-    that scene's cells and no other.
+    that scene's cells and no other. At a ``decision_hz`` other than 25 Hz a learned
+    planner's files are those of its model for that rate, where one is shipped
+    (:meth:`armreflex.sw.controller.PlannerSpec.at_rate`).
     """
     h = hashlib.sha256()
     root = Path(__file__).resolve().parent.parent
@@ -217,6 +234,8 @@ def _fingerprint(planner: str, scene: str) -> str:
         h.update(f.read_bytes())
     h.update(resolve_scene_path(scene).read_bytes())
     spec = SPECS.get(planner)
+    if spec is not None and decision_hz is not None:
+        spec = spec.at_rate(decision_hz)
     if planner in MPC_METHODS:  # its settings, its prediction and waypoints, the floor's gate
         h.update(MPC_CONFIG.read_bytes())
         for name in (GLOBAL_POLICY, "lstm.pt"):

@@ -24,6 +24,10 @@ LSTM, and the oracle."""
 PAIRS = (("mpc", "apf"), ("mpc", "hrl"), ("mpc", "mpc-cv"), ("mpc-oracle", "mpc"),
          ("mpc-oracle", "apf"))
 """The paired splits reported per scene (A against B over their shared seeds)."""
+EASY_SCENES = ("static", "dynamic", "warehouse", "narrow")
+"""Scenes where the MPC must only match the floor, and the oracle reach :data:`EASY_ORACLE`."""
+EASY_ROWS = ("apf", "mpc", "mpc-oracle")
+EASY_ORACLE = 0.99
 ORACLE_GOALS = {"dynamic-fast": 0.98, "goal-blocked": 0.95, "cluttered": 0.95}
 """The oracle's success goals (issue 32), met too when every failure is unavoidable."""
 LEAD_POINTS = 5.0
@@ -48,6 +52,25 @@ def _scene(cells: CellCache, scene: str) -> dict[str, Any]:
     out["oracle_failures"] = oracle["by_class"]
     out["oracle_cases"] = oracle["cases"]
     return out
+
+
+def _easy_checks(easy: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """The targets off the hard scenes: mpc at least the floor, the oracle ≥ 99 %."""
+    checks = []
+    for scene, r in easy.items():
+        f, m, o = r["apf"], r["mpc"], r["mpc-oracle"]
+        checks.append({"check": f"{scene}: mpc ≥ the floor's success, ≤ its moving-arm "
+                                "collisions",
+                       "figure": f"{100 * m['success_rate']:.1f} / "
+                                 f"{100 * m['collision_moving_rate']:.1f} % against "
+                                 f"{100 * f['success_rate']:.1f} / "
+                                 f"{100 * f['collision_moving_rate']:.1f} %",
+                       "met": m["success_rate"] >= f["success_rate"]
+                       and m["collision_moving_rate"] <= f["collision_moving_rate"]})
+        checks.append({"check": f"{scene}: oracle ≥ {100 * EASY_ORACLE:g} %",
+                       "figure": f"{100 * o['success_rate']:.1f} % (n {o['n_episodes']})",
+                       "met": o["success_rate"] >= EASY_ORACLE})
+    return checks
 
 
 def _checks(data: dict[str, Any], prediction_scenes: tuple[str, ...]) -> list[dict[str, Any]]:
@@ -93,7 +116,11 @@ def headroom_table(cells: CellCache, scenes: tuple[str, ...],
                    prediction_scenes: tuple[str, ...]) -> tuple[str, dict[str, Any]]:
     """The section's Markdown and its ``bench.json`` data (module docstring)."""
     data = {scene: _scene(cells, scene) for scene in scenes}
-    out = {"scenes": data, "checks": _checks(data, prediction_scenes)}
+    n = cells.target_episodes
+    easy = {scene: {m: cells.cell(m, scene, episodes=n)["aggregate"] for m in EASY_ROWS}
+            for scene in EASY_SCENES}
+    out = {"scenes": data, "easy": easy,
+           "checks": _checks(data, prediction_scenes) + _easy_checks(easy)}
     return "\n".join(headroom_markdown(out)), out
 
 
@@ -126,6 +153,13 @@ def headroom_markdown(out: dict[str, Any], command: str = "") -> list[str]:
         lines.append(f"| {scene} | " + " | ".join(
             f"{p['only_a']} / {p['only_b']}, p = {p['p']:.3g}" for p in d["paired"].values())
             + " |")
+    easy = out.get("easy", {})
+    if easy:
+        lines += ["", "The other scenes, where the MPC must match the floor:", "",
+                  "| scene | " + " | ".join(LABELS[m] for m in EASY_ROWS) + " |",
+                  "|---|" + "---|" * len(EASY_ROWS)]
+        lines += [f"| {scene} | " + " | ".join(_cell(r[m]) for m in EASY_ROWS) + " |"
+                  for scene, r in easy.items()]
     cases = [(scene, c) for scene, d in data.items() for c in d["oracle_cases"]]
     if cases:
         lines += ["", "The oracle's failures:", "", "| scene | seed | outcome | class | why |",

@@ -2,10 +2,11 @@
 
 Issue 34 asks what a faster loop and a speed-and-separation interlock buy. For each scene
 of :data:`RATE_SCENES`, each rate of :data:`RATES` and each interlock of
-:data:`INTERLOCKS`, :func:`rate_table` evaluates the floor, the MPC and (at the rate it
-was trained at, 25 Hz) HRL, through a :class:`~armreflex.app.bench_cells.CellCache` of
-that rate and interlock sharing the bench's cache folder, so its cells are cached and
-pruned like every other. The fixed-radii column at 25 Hz is the bench's own cell.
+:data:`INTERLOCKS`, :func:`rate_table` evaluates the floor, the MPC and, at the rates they
+have a model for (:func:`runs_at`), HRL and the distilled student, through a
+:class:`~armreflex.app.bench_cells.CellCache` of that rate and interlock sharing the
+bench's cache folder, so its cells are cached and pruned like every other. The
+fixed-radii column at 25 Hz is the bench's own cell.
 
 Its MPC decision time is the cells' own per-episode latency (this machine, under the
 bench's load: an upper bound of an idle machine's; ``benchmarks/bench_decision.py --mpc``
@@ -20,6 +21,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from armreflex.app.bench_cells import CellCache
 from armreflex.app.paper import LABELS
+from armreflex.common.files import models_dir
+from armreflex.sim.rates import DEFAULT_DECISION_HZ
+from armreflex.sw.controller import SPECS
 
 if TYPE_CHECKING:
     from armreflex.app.bench import Bench
@@ -29,14 +33,25 @@ RATES = (25, 50, 100)
 """Decision rates, Hz."""
 INTERLOCKS = ("radii", "ssm")
 """The shipped fixed radii (the images' own) and speed-and-separation monitoring."""
-RATE_PLANNERS = ("apf", "hrl", "mpc")
-"""The floor, the learned planner, the MPC teacher."""
-TRAINED_HZ = {"hrl": 25}
-"""Planners that run only at the rate they were trained at (they refuse another)."""
+RATE_PLANNERS = ("apf", "hrl", "reflex", "mpc")
+"""The floor, the learned planners (the SAC layer, the distilled student), the MPC teacher."""
 
 
-def _cache(bench: Bench, hz: int, interlock: str) -> CellCache:
-    """The cells of one rate and interlock, in the bench's folder (the default's own cache)."""
+def runs_at(planner: str, hz: int) -> bool:
+    """True when ``planner`` runs at ``hz``: the floor and the MPC at every rate, a learned
+    planner at the rates it has a shipped model for (25 Hz, or its ``<stem>_<hz>hz.npz``:
+    :meth:`armreflex.sw.controller.PlannerSpec.at_rate`); it refuses any other."""
+    spec = SPECS.get(planner)
+    if spec is None or spec.prior_only:
+        return True
+    rated = spec.at_rate(hz)
+    return (models_dir() / rated.actor).is_file() and (hz == DEFAULT_DECISION_HZ
+                                                       or rated is not spec)
+
+
+def rate_cache(bench: Bench, hz: int, interlock: str) -> CellCache:
+    """The cells of one rate and interlock, in the bench's folder (25 Hz with the radii: the
+    bench's own cache)."""
     if hz == 25 and interlock == "radii":
         return bench
     return CellCache(bench.episodes, bench.seed, bench.workers, bench.out, fresh=bench.fresh,
@@ -66,9 +81,9 @@ def rate_table(bench: Bench) -> tuple[str, dict[str, Any]]:
     for scene in RATE_SCENES:
         for hz in RATES:
             for il in INTERLOCKS:
-                cells = _cache(bench, hz, il)
+                cells = rate_cache(bench, hz, il)
                 for planner in RATE_PLANNERS:
-                    if TRAINED_HZ.get(planner, hz) != hz:
+                    if not runs_at(planner, hz):
                         continue
                     cell = cells.cell(planner, scene, episodes=bench.episodes)
                     data.setdefault(scene, {}).setdefault(planner, {})[f"{hz}/{il}"] = \
@@ -96,7 +111,9 @@ def rate_markdown(data: dict[str, Any], command: str = "") -> list[str]:
     lines += ["Each cell: success % / moving-arm collisions % / struck while stopped %; mean "
               "time to the goal over successes; interlock stops summed over the episodes. "
               "`radii` is the shipped fixed-radius interlock, `ssm` speed-and-separation "
-              "monitoring (`--interlock ssm`); HRL runs only at the 25 Hz it was trained at.",
+              "monitoring (`--interlock ssm`); a learned planner runs only at the rates it has a "
+              "model for (HRL at 25 Hz; `reflex` at 25 Hz and at 100 Hz with "
+              "its `reflex_100hz.npz`).",
               "", "| scene | planner | n | " + " | ".join(cols) + " |",
               "|---|---|---|" + "---|" * len(cols)]
     for scene, planners in data.items():

@@ -387,7 +387,7 @@ def _comparison_checks(cells: CellCache, out: dict[str, Any]) -> list[tuple[str,
         # every headline cell against float on its own seeds (the headline count)
         fl = cells.agg("hrl", scene, "float", cells.target_episodes)
         fx = out[scene]["hrl"]  # the headline cell above: fixed, the same seeds
-        pp = 100 * (fx["success_rate"] - fl["success_rate"])
+        pp = round(100 * (fx["success_rate"] - fl["success_rate"]), 9)  # 1.0, not 1.0000001
         out[f"{scene}/fixed_minus_float_pp"] = pp
         checks.append((f"{scene}: fixed point within 1 point of float ({pp:+.1f} points, "
                        f"n = {fl['n_episodes']})", abs(pp) <= 1.0))

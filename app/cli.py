@@ -477,8 +477,9 @@ def _add_eval_parser(sub: Any) -> None:
                    help=f"number of episodes (at most {MAX_EPISODES})")
     p.add_argument("--seed", type=_seed, default=0,
                    help="first episode seed; episode i uses seed + i")
-    p.add_argument("--backend", choices=BACKENDS, default="float",
-                   help="accelerator backend for learned planners")
+    p.add_argument("--backend", choices=BACKENDS, default="fixed",
+                   help="accelerator backend for learned planners (default: fixed, the "
+                        "integer model the bench and the accelerator run)")
     p.add_argument("--workers", type=_workers, default=1,
                    help=f"worker processes (at most {available_cpus()}, the CPUs available; "
                    "never more than episodes)")

@@ -30,7 +30,8 @@
 #
 # `scripts/train_all.sh distill` runs the DAgger distillation of the reflex planner's student
 # (`armreflex train distill`, both cores: DISTILL_WORKERS labelling processes): the shipped
-# student from the mpc teacher, seed 0; DISTILL=all then the student of the oracle teacher,
+# student from the mpc teacher, seed 0, and its 100 Hz model (models/reflex_100hz.npz, the one
+# `--planner reflex --decision-hz 100` takes); DISTILL=all then the student of the oracle teacher,
 # the no-LSTM and goal-only ablations and seeds 1 and 2 (models/seeds/reflex_seed<K>.npz),
 # each at the same budget. Rerun it to resume: each run goes on after its last round.
 set -u
@@ -117,6 +118,7 @@ distill() {  # distill OUT TEACHER CONFIG SEED : one DAgger run, resumed where i
 
 queue_distill() {  # the shipped student; DISTILL=all adds its other teacher, ablations, seeds
     distill models/reflex.npz mpc "$CONFIGS/distill.toml" 0
+    distill models/reflex_100hz.npz mpc "$CONFIGS/distill_100hz.toml" 0
     [ "$DISTILL" = all ] || return 0
     distill models/reflex_oracle.npz mpc-oracle "$CONFIGS/distill.toml" 0
     distill models/reflex_nolstm.npz mpc "$CONFIGS/distill_nolstm.toml" 0

@@ -37,7 +37,7 @@ def test_a_longer_cell_reuses_a_shorter_ones_blocks(tmp_path, counted) -> None:
 
 def test_a_changed_model_file_is_measured_again(tmp_path, counted, monkeypatch) -> None:
     bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", "static")
-    monkeypatch.setattr(bench_cells, "_fingerprint", lambda planner, scene: "another model")
+    monkeypatch.setattr(bench_cells, "_fingerprint", lambda planner, scene, hz=None: "other")
     bench_mod.Bench(1, 1000, 1, tmp_path).cell("apf", "static")
     assert counted == [(1000, 1), (1000, 1)]
 

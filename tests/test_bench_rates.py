@@ -14,10 +14,10 @@ def _summary(success: float, p99: float) -> dict:
 
 def test_the_default_rate_and_interlock_are_the_bench_itself(tmp_path):
     bench = Bench(20, 1000, 1, tmp_path)
-    assert br._cache(bench, 25, "radii") is bench
-    other = br._cache(bench, 100, "ssm")
+    assert br.rate_cache(bench, 25, "radii") is bench
+    other = br.rate_cache(bench, 100, "ssm")
     assert other is not bench and other.decision_hz == 100 and other.interlock == "ssm"
-    assert br._cache(bench, 50, "radii").interlock is None  # the images' own radii
+    assert br.rate_cache(bench, 50, "radii").interlock is None  # the images' own radii
 
 
 def test_hrl_only_at_its_trained_rate_and_the_mpc_against_each_period():

@@ -98,3 +98,18 @@ def test_the_section_lists_every_row_and_target():
     assert text.count("| dynamic-fast |") == 3  # rows, pairs, the oracle's case
     assert "**missed**" not in text or "met" in text
     assert len(ROWS) == 5
+
+
+def test_off_the_hard_scenes_the_mpc_matches_the_floor_and_the_oracle_reaches_99():
+    from armreflex.app.bench_headroom import _easy_checks
+
+    def agg(success, moving):
+        return {"success_rate": success, "collision_moving_rate": moving, "n_episodes": 200}
+
+    easy = {"narrow": {"apf": agg(0.985, 0.015), "mpc": agg(0.99, 0.01),
+                       "mpc-oracle": agg(0.985, 0.0)}}
+    mpc, oracle = _easy_checks(easy)
+    assert mpc["met"] and "99.0 / 1.0 % against 98.5 / 1.5 %" in mpc["figure"]
+    assert not oracle["met"] and oracle["figure"] == "98.5 % (n 200)"
+    easy["narrow"]["mpc"] = agg(0.99, 0.02)
+    assert not _easy_checks(easy)[0]["met"]

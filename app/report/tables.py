@@ -14,6 +14,7 @@ from typing import Any
 
 from armreflex.app.bench_headroom import headroom_markdown
 from armreflex.app.bench_rates import rate_markdown
+from armreflex.app.bench_reflex import distill_markdown, loop_markdown
 from armreflex.app.paper import (
     LABELS,
     PAPER_TABLE1,
@@ -30,9 +31,10 @@ HEADLINE_SCENES = ("static", "dynamic", "dynamic-fast", "goal-blocked", "clutter
 """Rows of the headline table."""
 HEADLINE_COLUMNS = (("apf", "prior only (floor)"), ("hrl", "HRL-SAC-PPO"),
                     ("sac-only", "SAC only"), ("ddpg", "DDPG"), ("astar-apf", "A*+APF"),
-                    ("ompl", "OMPL"), ("mpc", "MPC (LSTM)"))
+                    ("ompl", "OMPL"), ("mpc", "MPC (LSTM)"), ("reflex", "reflex (distilled)"))
 """Columns of the headline table: the floor, the learned planners, the baselines, and the
-look-ahead MPC (the teacher; its privileged oracle is in the headroom section only)."""
+look-ahead MPC (the teacher; its privileged oracle is in the headroom section only) and its
+distilled student."""
 CHANGE_ROWS = (("apf", "prior only (floor)"), ("hrl", "HRL-SAC-PPO"), ("sac-only", "SAC only"),
                ("hrl-nolstm", "no-LSTM"), ("hrl-fixed", "fixed weights"), ("ddpg", "DDPG"))
 """Rows of :func:`change`, per scene."""
@@ -356,6 +358,16 @@ def _section_rates(bench: BenchFile) -> list[str]:
     return rate_markdown(r, f"{bench.command()} --only rates")
 
 
+def _section_distill(bench: BenchFile) -> list[str]:
+    d = bench.data.get("distill")
+    return distill_markdown(d, f"{bench.command()} --only distill") if d else []
+
+
+def _section_loop(bench: BenchFile) -> list[str]:
+    d = bench.data.get("loop")
+    return loop_markdown(d, f"{bench.command()} --only loop") if d else []
+
+
 def _section_targets(bench: BenchFile) -> list[str]:
     t = bench.data.get("targets")
     if not t:
@@ -421,7 +433,8 @@ def _section_seeds(bench: BenchFile) -> list[str]:
 
 
 SECTIONS: tuple[Callable[[BenchFile], list[str]], ...] = (
-    _section_scenes, _section_headroom, _section_rates, _section_targets, _section_seeds,
+    _section_scenes, _section_headroom, _section_rates, _section_distill, _section_loop,
+    _section_targets, _section_seeds,
     _section_ablation, _section_industrial, _section_latency, _section_welding,
     _section_prediction, _section_apf)
 """The sections of ``docs/results.md`` after the headline, in order."""
