@@ -67,7 +67,7 @@ def test_headline_rows_and_change(tmp_path):
     lines = headline(new)
     assert lines[2] == ("| dynamic-fast (n = 200) | 80.0 [75.0, 85.0] / 10.0 | "
                         "90.0 [85.0, 95.0] / 10.0 (Δ +10.0) | 85.0 [80.0, 90.0] / 10.0 (n = 20) "
-                        "| — | — | — | — |")
+                        "| — | — | — | — | — |")  # DDPG, A*+APF, OMPL, MPC, reflex
     assert lines[3].startswith("| warehouse (n = 200) | 70.0 [65.0, 75.0] / 10.0 |")
     old = BenchFile.load(_bench(tmp_path, "old.json", scenes={
         "dynamic-fast": {"apf": _cell(0.5), "hrl": _cell(0.6)}}))
