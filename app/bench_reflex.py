@@ -25,7 +25,7 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from armreflex.app.bench_cells import HEADLINE_SCENES, PREDICTION_SCENES, CellCache
+from armreflex.app.bench_cells import HEADLINE_SCENES, PREDICTION_SCENES, CellCache, shipped
 from armreflex.app.bench_rates import rate_cache
 from armreflex.app.paper import LABELS
 from armreflex.app.report.paired import paired
@@ -58,11 +58,6 @@ LOOP_HZ = 100
 LOOP_SCENES = ("dynamic-fast", "static", "dynamic")
 LOOP_MOVING_MAX = 0.01
 """Issue 34: at most 1 % moving-arm collisions on dynamic-fast at 100 Hz with SSM."""
-
-
-def shipped(planner: str) -> bool:
-    """True when ``planner``'s actor is in the models folder."""
-    return (models_dir() / SPECS[planner].actor).is_file()
 
 
 def _rows(cell: dict[str, Any]) -> dict[int, dict[str, Any]]:
