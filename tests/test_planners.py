@@ -205,7 +205,7 @@ def test_a_planner_takes_its_model_for_the_rate_where_one_is_shipped(tmp_path):
     models = tmp_path / "models"
     models.mkdir()
     for f in REPO_MODELS.iterdir():
-        if f.is_file():
+        if f.is_file() and not f.name.startswith("reflex_100hz"):  # a shipped one, or not
             (models / f.name).symlink_to(f)
     spec = SPECS["reflex"]
     assert spec.at_rate(25, models) is spec and spec.at_rate(100, models) is spec
