@@ -16,6 +16,7 @@ from typing import Any
 from armreflex.app.bench_cells import CellCache
 from armreflex.app.headroom import CLASSES, headroom
 from armreflex.app.paper import LABELS
+from armreflex.app.report.cells import by_seed
 from armreflex.app.report.paired import paired
 
 ROWS = ("apf", "hrl", "mpc-cv", "mpc", "mpc-oracle")
@@ -35,16 +36,12 @@ LEAD_POINTS = 5.0
 UNAVOIDABLE = CLASSES[:2]
 
 
-def _rows(cell: dict[str, Any]) -> dict[int, dict[str, Any]]:
-    return {int(r["seed"]): r for r in cell["per_episode"]}
-
-
 def _scene(cells: CellCache, scene: str) -> dict[str, Any]:
     """One scene's aggregates, paired splits and the oracle's classified failures."""
     got = {m: cells.cell(m, scene) for m in ROWS}
     out: dict[str, Any] = {"rows": {m: c["aggregate"] for m, c in got.items()}, "paired": {}}
     for a, b in PAIRS:
-        split = paired(_rows(got[a]), _rows(got[b]), (a, b))
+        split = paired(*(by_seed(got[m]["per_episode"]) for m in (a, b)), (a, b))
         out["paired"][f"{a} vs {b}"] = {"n": len(split.seeds), "only_a": split.only_a,
                                         "only_b": split.only_b, "p": split.p}
     oracle = headroom("mpc-oracle", scene, len(got["mpc-oracle"]["per_episode"]), cells.seed,

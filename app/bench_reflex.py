@@ -26,8 +26,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from armreflex.app.bench_cells import HEADLINE_SCENES, PREDICTION_SCENES, CellCache, shipped
-from armreflex.app.bench_rates import rate_cache
+from armreflex.app.bench_rates import rate_cache, runs_at
 from armreflex.app.paper import LABELS
+from armreflex.app.report.cells import by_seed
 from armreflex.app.report.paired import paired
 from armreflex.common.files import models_dir
 from armreflex.sw.controller import SPECS
@@ -60,10 +61,6 @@ LOOP_MOVING_MAX = 0.01
 """Issue 34: at most 1 % moving-arm collisions on dynamic-fast at 100 Hz with SSM."""
 
 
-def _rows(cell: dict[str, Any]) -> dict[int, dict[str, Any]]:
-    return {int(r["seed"]): r for r in cell["per_episode"]}
-
-
 def _check(check: str, figure: str, met: bool) -> dict[str, Any]:
     return {"check": check, "figure": figure, "met": bool(met)}
 
@@ -74,7 +71,7 @@ def _pct(x: float) -> str:
 
 def _wins(a: dict[str, Any], b: dict[str, Any], names: tuple[str, str]) -> tuple[bool, str]:
     """A beats B over their shared seeds at p < 0.05 (sign test), and the split's figure."""
-    split = paired(_rows(a), _rows(b), names)
+    split = paired(by_seed(a["per_episode"]), by_seed(b["per_episode"]), names)
     return (split.only_a > split.only_b and split.p < 0.05,
             f"only {names[0]} {split.only_a}, only {names[1]} {split.only_b}, p = {split.p:.3g}")
 
@@ -111,8 +108,9 @@ def _pooled(cells: CellCache, a: str, b: str) -> tuple[bool, str]:
     rows_b: dict[int, dict[str, Any]] = {}
     for i, scene in enumerate(HARD):
         key = (i + 1) * 10**8
-        rows_a.update({key + s: row for s, row in _rows(cells.cell(a, scene)).items()})
-        rows_b.update({key + s: row for s, row in _rows(cells.cell(b, scene)).items()})
+        for rows, name in ((rows_a, a), (rows_b, b)):
+            got = by_seed(cells.cell(name, scene)["per_episode"])
+            rows.update({key + seed: row for seed, row in got.items()})
     split = paired(rows_a, rows_b, (a, b))
     return (split.only_a > split.only_b and split.p < 0.05,
             f"{split.successes_a} against {split.successes_b} of {len(split.seeds)}; only {a} "
@@ -186,8 +184,7 @@ def distill_table(bench: Bench) -> tuple[str, dict[str, Any]]:
     data: dict[str, Any] = {}
     cells_by: dict[str, dict[str, Any]] = {}
     for scene in SCENES:
-        # the MPC rows off the headline scenes (narrow) run the bench's --episodes
-        cells = {m: bench.cell(m, scene, episodes=None if m.startswith("mpc") else n)
+        cells = {m: bench.cell(m, scene, episodes=n)
                  for m in (*TEACHERS, *students)}
         if scene in HEADLINE_SCENES and "reflex" in students:
             cells["reflex/float"] = bench.cell("reflex", scene, "float", n)
@@ -232,10 +229,9 @@ def distill_table(bench: Bench) -> tuple[str, dict[str, Any]]:
 
 def loop_table(bench: Bench) -> tuple[str, dict[str, Any]]:
     """The section's Markdown and its ``bench.json`` data (module docstring)."""
-    fast = SPECS["reflex"].at_rate(LOOP_HZ)
     checks: list[dict[str, Any]] = []
     rows: dict[str, Any] = {}
-    if fast is SPECS["reflex"]:
+    if not runs_at("reflex", LOOP_HZ):
         checks.append(_check(f"reflex at {LOOP_HZ} Hz", f"no model for {LOOP_HZ} Hz (make it "
                              "with armreflex train distill --config "
                              "training/configs/distill_100hz.toml)", False))

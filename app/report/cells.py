@@ -34,6 +34,11 @@ Rows = dict[int, dict[str, Any]]
 """``{seed: per-episode row}``."""
 
 
+def by_seed(episodes: list[dict[str, Any]]) -> Rows:
+    """Per-episode rows (a cell's or an eval's ``per_episode``) keyed by their seed."""
+    return {int(e["seed"]): e for e in episodes}
+
+
 @dataclass(frozen=True)
 class CellName:
     """One bench cell: a planner on a scene with a backend."""
@@ -133,7 +138,7 @@ class BenchCells:
                               f"{', '.join(sorted(self._scenes()))}; the float backend only "
                               "for HRL's headline cells)")
         res = self.bench().cell(cell.planner, cell.scene, cell.backend, n)
-        rows = {int(e["seed"]): e for e in res["per_episode"]}
+        rows = by_seed(res["per_episode"])
         agg = self._cells.get(cell.scene, {}).get(cell.planner) if cell.backend == "fixed" else None
         if agg is not None and round(agg["success_rate"] * n) != sum(
                 bool(e["success"]) for e in rows.values()):
@@ -159,7 +164,7 @@ def eval_rows(path: str | Path) -> Rows:
     if (not isinstance(rows, list) or not rows
             or not all(isinstance(e, dict) and "seed" in e and "success" in e for e in rows)):
         raise ReportError(f"{path}: not an eval JSON (no per_episode rows with seed and success)")
-    return {int(e["seed"]): e for e in rows}
+    return by_seed(rows)
 
 
 def records(side: str, cells: BenchCells | None = None, scene: str | None = None) -> Rows:
