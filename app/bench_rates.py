@@ -51,12 +51,15 @@ def runs_at(planner: str, hz: int) -> bool:
 
 def rate_cache(bench: Bench, hz: int, interlock: str) -> CellCache:
     """The cells of one rate and interlock, in the bench's folder (25 Hz with the radii: the
-    bench's own cache)."""
+    bench's own cache). Its blocks count as the bench's own for ``--prune``: the two share
+    :attr:`~armreflex.app.bench_cells.CellCache.used`."""
     if hz == 25 and interlock == "radii":
         return bench
-    return CellCache(bench.episodes, bench.seed, bench.workers, bench.out, fresh=bench.fresh,
-                     ray=bench.ray, decision_hz=hz,
-                     interlock=None if interlock == "radii" else interlock)
+    cells = CellCache(bench.episodes, bench.seed, bench.workers, bench.out, fresh=bench.fresh,
+                      ray=bench.ray, decision_hz=hz,
+                      interlock=None if interlock == "radii" else interlock)
+    cells.used = bench.used
+    return cells
 
 
 def _summary(cell: dict[str, Any]) -> dict[str, Any]:
@@ -77,7 +80,6 @@ def _summary(cell: dict[str, Any]) -> dict[str, Any]:
 def rate_table(bench: Bench) -> tuple[str, dict[str, Any]]:
     """The section's Markdown and its ``bench.json`` data (module docstring)."""
     data: dict[str, Any] = {}
-    used: set = set()
     for scene in RATE_SCENES:
         for hz in RATES:
             for il in INTERLOCKS:
@@ -88,8 +90,6 @@ def rate_table(bench: Bench) -> tuple[str, dict[str, Any]]:
                     cell = cells.cell(planner, scene, episodes=bench.episodes)
                     data.setdefault(scene, {}).setdefault(planner, {})[f"{hz}/{il}"] = \
                         _summary(cell)
-                used |= cells.used
-    bench.used |= used
     return "\n".join(rate_markdown(data)), data
 
 

@@ -17,6 +17,7 @@ def test_the_default_rate_and_interlock_are_the_bench_itself(tmp_path):
     assert br.rate_cache(bench, 25, "radii") is bench
     other = br.rate_cache(bench, 100, "ssm")
     assert other is not bench and other.decision_hz == 100 and other.interlock == "ssm"
+    assert other.used is bench.used  # its blocks are the bench's for --prune
     assert br.rate_cache(bench, 50, "radii").interlock is None  # the images' own radii
 
 
